@@ -1,0 +1,1 @@
+"""The localiser service of asbuilt."""

@@ -1,0 +1,1 @@
+"""The vlm_broker service of asbuilt."""

@@ -1,0 +1,1 @@
+"""The vlm_worker service of asbuilt."""

@@ -1,0 +1,1 @@
+"""The `asbuilt` command line."""

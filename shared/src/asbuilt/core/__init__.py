@@ -1,0 +1,1 @@
+"""Common library of asbuilt: messages, codec, bus, settings, errors, logging, registry."""
