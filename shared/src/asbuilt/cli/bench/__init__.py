@@ -1,0 +1,1 @@
+"""One module per `asbuilt bench` benchmark, each with add_arguments(parser) and run(args)."""
