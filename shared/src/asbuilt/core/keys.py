@@ -15,6 +15,7 @@ from .messages import (
     VlmRequest,
     VlmResponse,
 )
+from .messages.common import Ack, CapabilityRequest
 from .messages.jobs import Empty, JobControl, JobList, JobState, JobSubmit
 
 SERVICES = (
@@ -51,3 +52,8 @@ JOB_LIST = Endpoint("asbuilt/orchestrator/jobs/list", Empty, JobList)
 JOB_EVENTS = Topic("asbuilt/jobs/{job_id}/events", JobEvent)
 """Progress and trace events of one job; subscribe to `asbuilt/jobs/*/events` for all."""
 ALL_JOB_EVENTS = Topic("asbuilt/jobs/*/events", JobEvent)
+
+LOCALISE = Endpoint("asbuilt/localiser/localise", CapabilityRequest, Ack)
+"""Floorplan localisation of a photo (not implemented yet: answers a not_implemented error)."""
+FUSE = Endpoint("asbuilt/fusion/fuse", CapabilityRequest, Ack)
+"""RGB-D fusion into an instance-labelled reconstruction (not implemented yet: answers a not_implemented error)."""

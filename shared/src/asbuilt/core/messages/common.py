@@ -48,3 +48,9 @@ class JobEvent(Message):
     message: str = ""
     data: dict[str, Any] = Field(default_factory=dict)
     ts: float = 0.0
+
+
+class CapabilityRequest(Message):
+    """Generic request for a capability whose typed contract is not fixed yet (OGC-style inputs)."""
+
+    inputs: dict[str, Any] = Field(default_factory=dict)
