@@ -20,7 +20,7 @@ def _default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         if obj.dtype.hasobject:
             raise InputError("object arrays cannot be encoded")
-        arr = np.ascontiguousarray(obj)
+        arr = obj if obj.flags.c_contiguous else obj.copy(order="C")
         header = arr.dtype.str.encode() + _HEADER_SEP + ",".join(map(str, arr.shape)).encode()
         return msgpack.ExtType(_ND_EXT, len(header).to_bytes(2, "little") + header + arr.tobytes())
     if isinstance(obj, np.generic):
