@@ -1,0 +1,122 @@
+"""Fixtures for gateway tests: a real zenoh router, gateway processes on free ports, an HTTP client."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Iterator
+
+import httpx
+import pytest
+
+from asbuilt.core.testing import free_port, zenoh_router  # noqa: F401
+
+HERE = Path(__file__).resolve().parent
+
+
+class Proc:
+    """A child process started by a test, stopped (and reaped) at the end."""
+
+    def __init__(self, args: list[str], env: dict[str, str], log_path: Path) -> None:
+        self.args = args
+        self.env = env
+        self.log_path = log_path
+        self.log = open(log_path, "ab")
+        self.popen = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+
+    def kill9(self) -> None:
+        """SIGKILL and reap."""
+        self.popen.send_signal(signal.SIGKILL)
+        self.popen.wait(10)
+
+    def stop(self) -> None:
+        """SIGTERM, then SIGKILL after 5 s."""
+        if self.popen.poll() is None:
+            self.popen.terminate()
+            try:
+                self.popen.wait(5)
+            except subprocess.TimeoutExpired:
+                self.kill9()
+        self.log.close()
+
+    def output(self) -> str:
+        """Everything the process wrote so far."""
+        self.log.flush()
+        return self.log_path.read_text(errors="replace")
+
+
+class GatewayProc(Proc):
+    """`python -m asbuilt.gateway` on a free port; `url` is its base URL."""
+
+    def __init__(self, env: dict[str, str], log_path: Path, port: int) -> None:
+        super().__init__([sys.executable, "-m", "asbuilt.gateway"], env, log_path)
+        self.port = port
+        self.url = f"http://127.0.0.1:{port}"
+
+    def wait_live(self, timeout_s: float = 20.0) -> None:
+        """Block until /livez answers."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.popen.poll() is not None:
+                raise RuntimeError(f"gateway exited with {self.popen.returncode}:\n{self.output()}")
+            try:
+                if httpx.get(self.url + "/livez", timeout=1.0).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise TimeoutError(f"gateway did not answer /livez in {timeout_s} s:\n{self.output()}")
+
+
+def gateway_env(router: str, data_dir: Path, port: int, **extra: str) -> dict[str, str]:
+    """Environment for a gateway child process."""
+    env = {
+        **os.environ,
+        "ASBUILT_ZENOH_CONNECT": router,
+        "ASBUILT_DATA_DIR": str(data_dir),
+        "ASBUILT_GATEWAY_PORT": str(port),
+        "ASBUILT_GATEWAY_RECONCILE_INTERVAL_S": "0.5",
+        "ASBUILT_GATEWAY_UNKNOWN_GRACE_S": "1.5",
+        "ASBUILT_GATEWAY_SUBMIT_TIMEOUT_S": "2",
+    }
+    env.pop("ASBUILT_TOKENS", None)
+    env.update(extra)
+    return env
+
+
+@pytest.fixture
+def start_gateway(zenoh_router: str, tmp_path: Path) -> Iterator:  # noqa: F811
+    """Factory: start_gateway(data_dir=None, port=None, **env) -> GatewayProc, live; all stopped at the end."""
+    procs: list[Proc] = []
+
+    def _start(data_dir: Path | None = None, port: int | None = None, **extra: str) -> GatewayProc:
+        port = port or free_port()
+        data = data_dir or tmp_path / "data"
+        proc = GatewayProc(gateway_env(zenoh_router, data, port, **extra), tmp_path / f"gateway-{port}.log", port)
+        procs.append(proc)
+        proc.wait_live()
+        return proc
+
+    yield _start
+    for p in procs:
+        p.stop()
+
+
+@pytest.fixture
+def start_proc(zenoh_router: str, tmp_path: Path) -> Iterator:  # noqa: F811
+    """Factory: start_proc(args, **env) -> Proc connected to the test router; all stopped at the end."""
+    procs: list[Proc] = []
+
+    def _start(args: list[str], name: str = "proc", **extra: str) -> Proc:
+        env = {**os.environ, "ASBUILT_ZENOH_CONNECT": zenoh_router, **extra}
+        proc = Proc(args, env, tmp_path / f"{name}-{len(procs)}.log")
+        procs.append(proc)
+        return proc
+
+    yield _start
+    for p in procs:
+        p.stop()
