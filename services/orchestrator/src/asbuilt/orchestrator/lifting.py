@@ -1,0 +1,302 @@
+"""Lift 2D masks onto the scan: frame transforms, pixel back-projection, visible scan-point assignment, merging."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """x_cloud = scale · R · x_splat + t (splat/render frame → cloud frame)."""
+
+    scale: float
+    rotation: np.ndarray  # (3, 3)
+    translation: np.ndarray  # (3,)
+
+    @classmethod
+    def identity(cls) -> "Similarity":
+        return cls(1.0, np.eye(3), np.zeros(3))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Similarity":
+        return cls(float(d["scale"]), np.asarray(d["rotation"], float).reshape(3, 3), np.asarray(d["translation"], float).reshape(3))
+
+    def to_cloud(self, xyz_splat: np.ndarray) -> np.ndarray:
+        """(N, 3) splat-frame points → (N, 3) cloud-frame points."""
+        return self.scale * np.asarray(xyz_splat, float) @ self.rotation.T + self.translation
+
+    def to_splat(self, xyz_cloud: np.ndarray) -> np.ndarray:
+        """(N, 3) cloud-frame points → (N, 3) splat-frame points."""
+        return (np.asarray(xyz_cloud, float) - self.translation) @ self.rotation / self.scale
+
+    def camera_to_cloud(self, world_to_camera_splat: np.ndarray) -> np.ndarray:
+        """A splat-frame world_to_camera (4, 4) → the same physical camera as a cloud-frame world_to_camera (4, 4).
+
+        K is unchanged: a uniform scale of the world does not change the image."""
+        T = np.asarray(world_to_camera_splat, float)
+        R_cw = T[:3, :3]
+        centre_splat = -R_cw.T @ T[:3, 3]
+        centre_cloud = self.to_cloud(centre_splat[None])[0]
+        R_new = R_cw @ self.rotation.T
+        out = np.eye(4)
+        out[:3, :3] = R_new
+        out[:3, 3] = -R_new @ centre_cloud
+        return out
+
+
+def backproject_pixels(K: np.ndarray, world_to_camera: np.ndarray, depth_m: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """World points (M, 3) of the pixels where `mask` (H, W) bool holds and depth (H, W) is finite and > 0.
+
+    Pixel centres are at integer coordinates + 0.5; depth is along the optical axis (OpenCV axes)."""
+    K = np.asarray(K, float)
+    T = np.asarray(world_to_camera, float)
+    valid = mask & np.isfinite(depth_m) & (depth_m > 0)
+    v, u = np.nonzero(valid)
+    z = depth_m[v, u].astype(float)
+    x = (u + 0.5 - K[0, 2]) / K[0, 0] * z
+    y = (v + 0.5 - K[1, 2]) / K[1, 1] * z
+    cam = np.stack([x, y, z], axis=1)
+    R, t = T[:3, :3], T[:3, 3]
+    return (cam - t) @ R
+
+
+def project_points(K: np.ndarray, world_to_camera: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project (N, 3) world points: returns pixel coordinates (N, 2) float (u, v) and camera depth z (N,)."""
+    K = np.asarray(K, float)
+    T = np.asarray(world_to_camera, float)
+    cam = np.asarray(xyz, float) @ T[:3, :3].T + T[:3, 3]
+    z = cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * cam[:, 0] / z + K[0, 2]
+        v = K[1, 1] * cam[:, 1] / z + K[1, 2]
+    return np.stack([u, v], axis=1), z
+
+
+def visible_pixels(
+    K: np.ndarray,
+    world_to_camera: np.ndarray,
+    depth_m: np.ndarray,
+    xyz: np.ndarray,
+    *,
+    abs_tol: float,
+    rel_tol: float = 0.02,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which points (N, 3) (same frame and units as the camera) are visible in the rendered depth (H, W).
+
+    A point is visible when it projects inside the image in front of the camera and its depth is within
+    abs_tol + rel_tol · depth of the rendered depth at its pixel. Returns (indices (V,), rows (V,), cols (V,))."""
+    h, w = depth_m.shape
+    uv, z = project_points(K, world_to_camera, xyz)
+    ok = np.isfinite(z) & (z > 1e-6)
+    u = np.floor(uv[:, 0]).astype(np.int64, copy=False)
+    v = np.floor(uv[:, 1]).astype(np.int64, copy=False)
+    ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    idx = np.nonzero(ok)[0]
+    u, v, z = u[idx], v[idx], z[idx]
+    d = depth_m[v, u]
+    good = np.isfinite(d) & (d > 0) & (np.abs(z - d) <= abs_tol + rel_tol * d)
+    return idx[good], v[good], u[good]
+
+
+def assign_mask_points(
+    masks: np.ndarray,
+    K: np.ndarray,
+    world_to_camera: np.ndarray,
+    depth_m: np.ndarray,
+    xyz: np.ndarray,
+    *,
+    abs_tol: float,
+    rel_tol: float = 0.02,
+) -> list[np.ndarray]:
+    """Scan-point indices per mask: the visible points (see `visible_pixels`) whose pixel lies in the mask.
+
+    masks (M, H, W) bool; xyz (N, 3) in the camera's world frame. Returns M sorted int64 index arrays.
+    A point can fall in several masks when masks overlap; merging decides its one owner."""
+    idx, rows, cols = visible_pixels(K, world_to_camera, depth_m, xyz, abs_tol=abs_tol, rel_tol=rel_tol)
+    out = []
+    for m in masks:
+        out.append(np.sort(idx[m[rows, cols]]).astype(np.int64))
+    return out
+
+
+def touches_border(mask: np.ndarray, margin: int = 1) -> bool:
+    """True when a (H, W) mask reaches within `margin` pixels of the image frame (a truncated observation)."""
+    if not mask.any():
+        return False
+    return bool(mask[:margin].any() or mask[-margin:].any() or mask[:, :margin].any() or mask[:, -margin:].any())
+
+
+def principal_direction(points: np.ndarray) -> np.ndarray:
+    """Unit direction (3,) of largest spread of (N, 3) points (PCA); +x for fewer than 2 points."""
+    if len(points) < 2:
+        return np.array([1.0, 0.0, 0.0])
+    c = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    return vt[0] / np.linalg.norm(vt[0])
+
+
+@dataclass
+class Evidence:
+    """One observation of an instance: the view, the mask, its score and the label the VLM gave it."""
+
+    view: int
+    mask: int
+    score: float
+    label: str
+    probability: float
+    n_points: int
+    truncated: bool = False
+
+    def to_dict(self) -> dict:
+        return {
+            "view": self.view,
+            "mask": self.mask,
+            "score": self.score,
+            "label": self.label,
+            "probability": self.probability,
+            "n_points": self.n_points,
+            "truncated": self.truncated,
+        }
+
+
+@dataclass
+class Instance:
+    """A 3D instance on the scan: its evidence; its points are where `InstanceMap.owner == id`."""
+
+    id: int
+    evidence: list[Evidence] = field(default_factory=list)
+
+    def label_votes(self) -> dict[str, float]:
+        """Summed score·probability per label over the evidence ('unknown' excluded)."""
+        votes: dict[str, float] = {}
+        for e in self.evidence:
+            if e.label != "unknown":
+                votes[e.label] = votes.get(e.label, 0.0) + e.score * e.probability
+        return votes
+
+    @property
+    def label(self) -> str:
+        votes = self.label_votes()
+        return max(votes, key=lambda k: (votes[k], k)) if votes else "unknown"
+
+    @property
+    def probability(self) -> float:
+        """Highest label probability any observation gave the winning label."""
+        lab = self.label
+        return max((e.probability for e in self.evidence if e.label == lab), default=0.0)
+
+    @property
+    def best_score(self) -> float:
+        """Highest mask score among the observations that carry the winning label."""
+        lab = self.label
+        return max((e.score for e in self.evidence if e.label == lab), default=0.0)
+
+    @property
+    def views(self) -> list[int]:
+        return sorted({e.view for e in self.evidence})
+
+    def confident(self, score_min: float, prob_min: float) -> bool:
+        """True when one observation of the winning label has mask score ≥ score_min and probability ≥ prob_min."""
+        lab = self.label
+        return any(e.label == lab and e.score >= score_min and e.probability >= prob_min for e in self.evidence)
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "evidence": [e.to_dict() for e in self.evidence]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Instance":
+        return cls(int(d["id"]), [Evidence(**e) for e in d["evidence"]])
+
+
+class InstanceMap:
+    """All instances of a job over an N-point scan; every scan point has at most one owner (-1 = none).
+
+    `owner` (N,) int32 and `strength` (N,) float32: the score·probability of the observation that won the point."""
+
+    def __init__(self, n_points: int) -> None:
+        self.owner = np.full(n_points, -1, np.int32)
+        self.strength = np.zeros(n_points, np.float32)
+        self.instances: dict[int, Instance] = {}
+        self.next_id = 0
+
+    def points_of(self, inst_id: int) -> np.ndarray:
+        """Scan-point indices (K,) int64 owned by `inst_id`."""
+        return np.nonzero(self.owner == inst_id)[0]
+
+    def add_observation(
+        self,
+        points: np.ndarray,
+        evidence: Evidence,
+        *,
+        iou_merge: float = 0.3,
+        containment_merge: float = 0.6,
+    ) -> tuple[int, str]:
+        """Merge one mask's scan points (K,) with its evidence into the map; returns (instance id, decision).
+
+        The observation joins the existing instance it overlaps most when the overlap is strong:
+        IoU ≥ iou_merge, or (same label and the new points lie ≥ containment_merge inside it, or it
+        lies that much inside the new points). Otherwise it starts a new instance. Contested points go
+        to the stronger observation, so no point ends in two instances."""
+        points = np.unique(np.asarray(points, np.int64))
+        strength = float(evidence.score * evidence.probability)
+        target, decision = None, "new"
+        if len(points):
+            owners = self.owner[points]
+            owned = owners[owners >= 0]
+            if len(owned):
+                ids, counts = np.unique(owned, return_counts=True)
+                sizes = {int(i): int((self.owner == i).sum()) for i in ids}
+                best = None
+                for i, c in zip(ids.tolist(), counts.tolist()):
+                    inst = self.instances[i]
+                    union = len(points) + sizes[i] - c
+                    iou = c / union if union else 0.0
+                    inside_new = c / len(points)
+                    inside_old = c / sizes[i] if sizes[i] else 0.0
+                    same = inst.label == evidence.label or "unknown" in (inst.label, evidence.label)
+                    if iou >= iou_merge or (same and max(inside_new, inside_old) >= containment_merge):
+                        key = (iou, c)
+                        if best is None or key > best[0]:
+                            best = (key, i, same)
+                if best is not None:
+                    target = best[1]
+                    decision = "merged" if best[2] else "merged_conflicting_label"
+        if target is None:
+            target = self.next_id
+            self.next_id += 1
+            self.instances[target] = Instance(target)
+        self.instances[target].evidence.append(evidence)
+        take = (self.owner[points] == target) | (self.owner[points] < 0) | (self.strength[points] < strength)
+        chosen = points[take]
+        self.owner[chosen] = target
+        self.strength[chosen] = np.maximum(self.strength[chosen], strength)
+        return target, decision
+
+    def prune(self, min_points: int) -> list[int]:
+        """Drop instances owning fewer than `min_points` points (their points become unowned); returns dropped ids."""
+        counts = np.bincount(self.owner[self.owner >= 0], minlength=self.next_id) if self.next_id else np.zeros(0, int)
+        dropped = [i for i in list(self.instances) if counts[i] < min_points]
+        for i in dropped:
+            del self.instances[i]
+            sel = self.owner == i
+            self.owner[sel] = -1
+            self.strength[sel] = 0.0
+        return dropped
+
+    def state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """(JSON part, arrays part) for checkpointing."""
+        return (
+            {"next_id": self.next_id, "instances": [inst.to_dict() for inst in self.instances.values()]},
+            {"owner": self.owner, "strength": self.strength},
+        )
+
+    @classmethod
+    def from_state(cls, meta: dict, arrays: dict[str, np.ndarray]) -> "InstanceMap":
+        m = cls(len(arrays["owner"]))
+        m.owner = np.asarray(arrays["owner"], np.int32).copy()
+        m.strength = np.asarray(arrays["strength"], np.float32).copy()
+        m.next_id = int(meta["next_id"])
+        m.instances = {int(d["id"]): Instance.from_dict(d) for d in meta["instances"]}
+        return m

@@ -1,0 +1,716 @@
+"""The `segment` process: the active perception loop as a resumable state machine, one checkpoint per step.
+
+Phases: align → plan (initial looks) → views (render, segment, label, lift, merge; one view per step) →
+reason (scene graph, checks, VLM verification, stop criteria, operations → more views) → finalize (results).
+Cameras live in the splat (render) frame; scan points, instances, the scene graph and every result are in
+the cloud frame; `Similarity` maps between them."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from asbuilt.core.errors import AsbuiltError, Cancelled, DataError, InputError
+from asbuilt.core.logging import get_logger
+from asbuilt.core.messages import AnchorPair, Camera, LabelMasksTask, SceneRef, VerifyTask
+from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRequest, ReasonResult, SiteContext
+
+from . import overlay
+from .lifting import Evidence, InstanceMap, Similarity, assign_mask_points, principal_direction, touches_border
+from .ports import Ports
+from .settings import LoopSettings, SegmentInputs, parse_inputs
+from .state import Checkpoint, atomic_write_bytes
+
+log = get_logger(__name__)
+
+EmitFn = Callable[[dict], None]
+PHASES = ("align", "plan", "views", "reason", "finalize", "done")
+
+
+class SceneCache:
+    """The scan of a job in memory: cloud-frame xyz (N, 3), colours, and its splat-frame copy."""
+
+    def __init__(self, cloud_path: str) -> None:
+        from asbuilt.core.scene import read_cloud
+
+        self.cloud = read_cloud(cloud_path)
+        if len(self.cloud) == 0:
+            raise DataError(cloud_path, "the point cloud has no points")
+        self.xyz = self.cloud.xyz
+        self.rgb = self.cloud.rgb if self.cloud.rgb is not None else np.full((len(self.cloud), 3), 128, np.uint8)
+        self._splat_xyz: np.ndarray | None = None
+        self._sim: Similarity | None = None
+
+    def splat_xyz(self, sim: Similarity) -> np.ndarray:
+        """The scan's points in the splat frame (N, 3)."""
+        if self._splat_xyz is None or self._sim is not sim:
+            self._splat_xyz = sim.to_splat(self.xyz)
+            self._sim = sim
+        return self._splat_xyz
+
+
+def camera_dict(cam: Camera) -> dict:
+    return {"width": cam.width, "height": cam.height, "K": [list(r) for r in cam.K],
+            "world_to_camera": [list(r) for r in cam.world_to_camera]}
+
+
+def camera_from(d: dict) -> Camera:
+    return Camera(width=int(d["width"]), height=int(d["height"]), K=d["K"], world_to_camera=d["world_to_camera"])
+
+
+def mask_bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) pixel box of a (H, W) mask, x1/y1 exclusive."""
+    ys, xs = np.nonzero(mask)
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+
+
+class SegmentJob:
+    """One `segment` job: `run()` steps the state machine until done, checkpointing after every step."""
+
+    def __init__(self, doc: dict, arrays: dict[str, np.ndarray] | None, ports: Ports, *, emit: EmitFn,
+                 cancel: threading.Event | None = None, scene_cache: SceneCache | None = None) -> None:
+        self.doc = doc
+        self.ports = ports
+        self.emit_fn = emit
+        self.cancel = cancel or threading.Event()
+        self.ckpt = Checkpoint(doc["out_dir"])
+        self.inputs: SegmentInputs = parse_inputs(doc["inputs"], LoopSettings(**doc.get("loop_defaults", {})))
+        self.loop: LoopSettings = self.inputs.loop
+        self.scene_ref = SceneRef(**doc["scene"])
+        self._scene = scene_cache
+        self.imap: InstanceMap | None = None
+        if arrays is not None and "owner" in arrays:
+            self.imap = InstanceMap.from_state(doc["instances"], arrays)
+        self.timings: dict[str, float] = doc.setdefault("timings", {})
+
+    # ---- construction -------------------------------------------------------------------------------
+    @staticmethod
+    def new_doc(job_id: str, process: str, inputs: dict, scene: SceneRef, out_dir: str,
+                loop_defaults: LoopSettings) -> dict:
+        """A fresh job document (validates the inputs first)."""
+        parse_inputs(inputs, loop_defaults)
+        now = time.time()
+        return {
+            "job_id": job_id, "process": process, "inputs": inputs, "scene": scene.model_dump(),
+            "out_dir": str(out_dir), "loop_defaults": loop_defaults.model_dump(),
+            "status": "accepted", "progress": 0.0, "message": "accepted", "phase": "align", "seq": 0,
+            "created": now, "started": None, "finished": None, "updated": now,
+            "alignment": None, "block": None, "site": {}, "pending": [], "views": [], "targets": {},
+            "round": 0, "verified": {}, "asked": {}, "reason": None, "stop": None, "trace": [],
+            "instances": {"next_id": 0, "instances": []}, "results": [], "timings": {}, "n_points": 0,
+        }
+
+    # ---- helpers ------------------------------------------------------------------------------------
+    @property
+    def scene(self) -> SceneCache:
+        if self._scene is None:
+            self._scene = SceneCache(self.scene_ref.cloud_path)
+        return self._scene
+
+    @property
+    def sim(self) -> Similarity:
+        a = self.doc["alignment"]
+        if not hasattr(self, "_sim") or self._sim_src is not a:
+            self._sim = Similarity.from_dict(a)
+            self._sim_src = a
+        return self._sim
+
+    def emit(self, kind: str, message: str, data: dict | None = None) -> None:
+        """Record and publish one event; trace events also go into the job's trace."""
+        self.doc["seq"] += 1
+        ev = {"job_id": self.doc["job_id"], "seq": self.doc["seq"], "kind": kind, "progress": self.doc["progress"],
+              "status": self.doc["status"], "message": message, "data": data or {}, "ts": time.time()}
+        if kind == "trace":
+            self.doc["trace"].append({"seq": ev["seq"], "ts": ev["ts"], "step": (data or {}).get("step", ""),
+                                      "message": message, "data": data or {}})
+        self.emit_fn(ev)
+
+    def trace(self, step: str, message: str, **data: Any) -> None:
+        self.emit("trace", message, {"step": step, **_plain(data)})
+
+    def progress(self, value: float, message: str) -> None:
+        self.doc["progress"] = float(max(self.doc["progress"], min(100.0, value)))
+        self.emit("progress", message)
+
+    def checkpoint(self) -> None:
+        self.doc["updated"] = time.time()
+        if self.imap is not None:
+            meta, arrays = self.imap.state()
+            self.doc["instances"] = meta
+        else:
+            arrays = {}
+        self.ckpt.save(self.doc, arrays)
+
+    def _timed(self, stage: str, t0: float) -> None:
+        self.timings[stage] = self.timings.get(stage, 0.0) + (time.perf_counter() - t0)
+
+    # ---- the machine ---------------------------------------------------------------------------------
+    def run(self) -> dict:
+        """Step until done, failed or cancelled; returns the final job document."""
+        if self.doc["status"] in ("successful", "failed", "dismissed"):
+            return self.doc
+        resumed = self.doc["started"] is not None
+        self.doc["status"] = "running"
+        self.doc["started"] = self.doc["started"] or time.time()
+        self.emit("status", "resumed from checkpoint" if resumed else "started",
+                  {"phase": self.doc["phase"], "resumed": resumed})
+        if resumed:
+            self.trace("resume", f"resumed in phase {self.doc['phase']} after {len(self.doc['views'])} views",
+                       phase=self.doc["phase"], views=len(self.doc["views"]), pending=len(self.doc["pending"]))
+        try:
+            while self.doc["phase"] != "done":
+                if self.cancel.is_set():
+                    raise Cancelled(f"job {self.doc['job_id']} cancelled")
+                getattr(self, "_step_" + self.doc["phase"])()
+                self.checkpoint()
+        except Cancelled as exc:
+            self._end("dismissed", exc.message)
+        except AsbuiltError as exc:
+            log.warning("job %s failed: %s", self.doc["job_id"], exc.message)
+            self._end("failed", f"{exc.code}: {exc.message}")
+        except Exception as exc:  # a bug: fail the job with the reason, keep the service alive
+            log.exception("job %s crashed", self.doc["job_id"])
+            self._end("failed", f"internal: {type(exc).__name__}: {exc}")
+        return self.doc
+
+    def _end(self, status: str, message: str) -> None:
+        self.doc["status"] = status
+        self.doc["message"] = message
+        self.doc["finished"] = time.time()
+        self.emit("status", message, {"status": status})
+        self.checkpoint()
+
+    # ---- align ---------------------------------------------------------------------------------------
+    def _step_align(self) -> None:
+        t0 = time.perf_counter()
+        anchors = self._anchors()
+        res = self.ports.align(self.scene_ref, anchors)
+        self._timed("align", t0)
+        self.doc["alignment"] = {
+            "scale": res.scale, "rotation": [list(r) for r in res.rotation], "translation": list(res.translation),
+            "matrix": [list(r) for r in res.matrix], "rmse": res.rmse, "fitness": res.fitness, "method": res.method,
+            "anchors": len(anchors),
+        }
+        self.trace("align", f"aligned splat to cloud by {res.method}: scale {res.scale:.4f}, RMSE {res.rmse:.4f} m, "
+                   f"fitness {res.fitness:.3f}", alignment=self.doc["alignment"])
+        self.doc["phase"] = "plan"
+        self.progress(5, "aligned")
+
+    def _anchors(self) -> list[AnchorPair]:
+        path = self.inputs.anchors
+        if path is None:
+            cand = Path(self.scene_ref.splat_path).with_name("anchors.json")
+            path = str(cand) if cand.is_file() else None
+        if path is None:
+            return []
+        try:
+            data = json.loads(Path(path).read_text())
+            return [AnchorPair(splat=p["splat"], cloud=p["cloud"]) for p in data["pairs"]]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise DataError(path, f"anchors file is not {{\"pairs\": [{{\"splat\": [x,y,z], \"cloud\": [x,y,z]}}]}} ({exc})")
+
+    # ---- plan ----------------------------------------------------------------------------------------
+    def _step_plan(self) -> None:
+        from asbuilt.core import cameras
+
+        xyz = self.scene.xyz
+        finite = np.isfinite(xyz).all(axis=1)
+        if self.inputs.target_block is not None:
+            lo = np.asarray(self.inputs.target_block["min"], float)
+            hi = np.asarray(self.inputs.target_block["max"], float)
+        else:
+            lo, hi = xyz[finite].min(axis=0), xyz[finite].max(axis=0)
+        in_block = finite & np.all((xyz >= lo) & (xyz <= hi), axis=1)
+        if not in_block.any():
+            raise InputError(f"target_block {lo.tolist()}..{hi.tolist()} contains no scan points")
+        self.doc["block"] = {"min": lo.tolist(), "max": hi.tolist(), "points": int(in_block.sum())}
+        self.doc["n_points"] = int(len(xyz))
+        z = xyz[in_block, 2]
+        self.doc["site"] = {"floor_z": float(np.percentile(z, 1)), "ceiling_z": float(np.percentile(z, 99))}
+        corners = np.array([[x, y, zz] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for zz in (lo[2], hi[2])])
+        cs = self.sim.to_splat(corners)
+        L = self.loop
+        looks = cameras.initial_looks(cs.min(axis=0), cs.max(axis=0), L.image_width, L.image_height, L.fov_deg,
+                                      L.initial_looks)
+        for cam in looks:
+            self._enqueue("initial", cam, reason="initial look covering the target block")
+        self.imap = InstanceMap(len(xyz))
+        self.trace("plan", f"{len(looks)} initial looks cover the block {np.round(lo, 2).tolist()}..{np.round(hi, 2).tolist()} "
+                   f"({int(in_block.sum())} scan points)", block=self.doc["block"], site=self.doc["site"],
+                   cameras=[self._cam_cloud(c) for c in looks])
+        self.doc["phase"] = "views"
+        self.progress(8, "planned initial looks")
+
+    def _enqueue(self, kind: str, cam: Camera, *, reason: str, target_key: str | None = None,
+                 operation: dict | None = None, questions: list[dict] | None = None) -> None:
+        vid = len(self.doc["views"]) + len(self.doc["pending"])
+        self.doc["pending"].append({"id": vid, "kind": kind, "camera": camera_dict(cam), "reason": reason,
+                                    "target_key": target_key, "operation": operation, "questions": questions or []})
+
+    def _cam_cloud(self, cam: Camera) -> dict:
+        """A splat-frame camera as the cloud-frame camera dict (K, world_to_camera, width, height)."""
+        return {"width": cam.width, "height": cam.height, "K": [list(r) for r in cam.K],
+                "world_to_camera": self.sim.camera_to_cloud(cam.world_to_camera_array).tolist()}
+
+    # ---- views ---------------------------------------------------------------------------------------
+    def _step_views(self) -> None:
+        if not self.doc["pending"]:
+            self.doc["phase"] = "reason"
+            return
+        spec = self.doc["pending"][0]
+        if len(self.doc["views"]) >= self.loop.max_views:
+            self.trace("view_skipped", f"view {spec['id']} not rendered: the job reached max_views={self.loop.max_views}",
+                       view=spec["id"], target_key=spec["target_key"])
+            self.doc["pending"] = []
+            self.doc["phase"] = "reason"
+            return
+        self._process_view(spec)
+        self.doc["pending"].pop(0)
+        n_init = sum(1 for v in self.doc["views"] if v["kind"] == "initial")
+        if self.doc["round"] == 0:
+            total = max(1, n_init + sum(1 for p in self.doc["pending"] if p["kind"] == "initial"))
+            self.progress(8 + 52 * n_init / total, f"view {spec['id']} done")
+        else:
+            self.progress(60 + 35 * min(1.0, self.doc["round"] / self.loop.max_rounds) * 0.99, f"view {spec['id']} done")
+
+    def _process_view(self, spec: dict) -> None:
+        vid = spec["id"]
+        cam = camera_from(spec["camera"])
+        L = self.loop
+        t0 = time.perf_counter()
+        rr = self.ports.render(self.scene_ref, cam)
+        self._timed("render", t0)
+        rgb = np.asarray(rr.rgb, np.uint8)
+        depth = np.asarray(rr.depth_m, np.float32)
+        alpha = np.asarray(rr.alpha, np.float32)
+        depth = np.where(alpha > 0.5, depth, np.nan).astype(np.float32)
+        rgb_path = self.ckpt.asset(f"views/{vid:03d}_rgb.png")
+        atomic_write_bytes(rgb_path, overlay.png_bytes(rgb))
+        self.trace("view", f"view {vid} ({spec['kind']}): {spec['reason']}", view=vid, kind=spec["kind"],
+                   camera=self._cam_cloud(cam), target_key=spec["target_key"], operation=spec["operation"])
+
+        t0 = time.perf_counter()
+        ms = self.ports.segment(rgb, np.nan_to_num(depth, nan=0.0), cam)
+        self._timed("segment", t0)
+        masks = ms.dense()
+        scores = np.asarray(ms.scores, float)
+
+        t0 = time.perf_counter()
+        tol = L.point_tol_m / self.sim.scale
+        pts_splat = self.scene.splat_xyz(self.sim)
+        per_mask = assign_mask_points(masks, cam.K_array, cam.world_to_camera_array, depth, pts_splat, abs_tol=tol)
+        self._timed("lift", t0)
+        kept, records = [], []
+        for i, (m, pts) in enumerate(zip(masks, per_mask)):
+            rec = {"mask": i, "score": float(scores[i]), "pixels": int(m.sum()), "n_points": int(len(pts))}
+            if rec["pixels"] == 0 or len(pts) < L.min_instance_points:
+                rec["decision"] = "dropped: too few scan points behind the mask"
+            else:
+                rec["bbox"] = list(mask_bbox(m))
+                rec["touches_border"] = touches_border(m)
+                kept.append(i)
+            records.append(rec)
+        self.trace("masks", f"view {vid}: {len(masks)} masks, {len(kept)} kept with scan points behind them",
+                   view=vid, masks=[{k: v for k, v in r.items()} for r in records])
+
+        labels: dict[int, tuple[str, float]] = {}
+        if kept:
+            t0 = time.perf_counter()
+            from asbuilt.core.features import segment_features
+
+            site = self.doc["site"]
+            features = {}
+            for n, i in enumerate(kept, start=1):
+                pts = per_mask[i]
+                features[n] = _plain(segment_features(self.scene.xyz[pts], self.scene.rgb[pts],
+                                                      floor_z=site.get("floor_z"), ceiling_z=site.get("ceiling_z")))
+            marked = overlay.draw_marks(rgb, masks[kept], list(range(1, len(kept) + 1)))
+            atomic_write_bytes(self.ckpt.asset(f"views/{vid:03d}_marks.png"), overlay.png_bytes(marked))
+            task = LabelMasksTask(image=marked, mask_ids=list(range(1, len(kept) + 1)),
+                                  vocabulary=list(self.inputs.vocabulary), features=features)
+            self.trace("prompt", f"view {vid}: asked the VLM to label {len(kept)} numbered masks with the vocabulary",
+                       view=vid, mask_ids=task.mask_ids, vocabulary=task.vocabulary, features=features)
+            ans = self.ports.label(task, L.vlm_deadline_s)
+            self._timed("label", t0)
+            vocab = set(self.inputs.vocabulary)
+            for ml in ans.labels:
+                if 1 <= ml.mask_id <= len(kept):
+                    lab = ml.label if ml.label in vocab else "unknown"
+                    labels[kept[ml.mask_id - 1]] = (lab, float(ml.probability))
+            self.trace("answer", f"view {vid}: {ans.model} labelled {len(ans.labels)} masks", view=vid, model=ans.model,
+                       labels=[{"mask_id": m.mask_id, "mask": kept[m.mask_id - 1] if 1 <= m.mask_id <= len(kept) else None,
+                                "label": m.label, "probability": m.probability} for m in ans.labels])
+
+        assert self.imap is not None
+        for i in kept:
+            lab, prob = labels.get(i, ("unknown", 0.0))
+            rec = records[i]
+            ev = Evidence(view=vid, mask=i, score=rec["score"], label=lab, probability=prob,
+                          n_points=rec["n_points"], truncated=rec["touches_border"])
+            inst_id, decision = self.imap.add_observation(per_mask[i], ev)
+            rec.update({"label": lab, "probability": prob, "instance": inst_id, "decision": decision})
+        if kept:
+            self.trace("merge", f"view {vid}: merged {len(kept)} masks into instances",
+                       view=vid, merges=[{"mask": records[i]["mask"], "instance": records[i]["instance"],
+                                          "label": records[i]["label"], "decision": records[i]["decision"]} for i in kept])
+            captions = {n: records[i]["label"] for n, i in enumerate(kept, start=1)}
+            lab_img = overlay.draw_marks(rgb, masks[kept], list(range(1, len(kept) + 1)), captions=captions)
+            atomic_write_bytes(self.ckpt.asset(f"views/{vid:03d}_labels.png"), overlay.png_bytes(lab_img))
+
+        self.doc["views"].append({
+            "id": vid, "kind": spec["kind"], "reason": spec["reason"], "target_key": spec["target_key"],
+            "operation": spec["operation"], "camera": spec["camera"], "camera_cloud": self._cam_cloud(cam),
+            "rgb": f"views/{vid:03d}_rgb.png", "marks": f"views/{vid:03d}_marks.png" if kept else None,
+            "labels_image": f"views/{vid:03d}_labels.png" if kept else None, "masks": records,
+            "kept": [records[i]["mask"] for i in kept],
+        })
+        for q in spec.get("questions") or []:
+            self._ask(q, vid)
+
+    # ---- reasoning, checks and operations -------------------------------------------------------------
+    def _instance_inputs(self) -> tuple[list[InstanceInput], list[Camera]]:
+        assert self.imap is not None
+        cams = [Camera(**{**v["camera_cloud"]}) for v in self.doc["views"]]
+        by_view = {v["id"]: v for v in self.doc["views"]}
+        out = []
+        rng = np.random.default_rng(0)
+        for inst in self.imap.instances.values():
+            idx = self.imap.points_of(inst.id)
+            if len(idx) == 0:
+                continue
+            if len(idx) > 4000:
+                idx = np.sort(rng.choice(idx, 4000, replace=False))
+            views = []
+            for e in inst.evidence:
+                rec = by_view[e.view]["masks"][e.mask]
+                views.append(InstanceView(view_id=e.view, mask_score=min(1.0, max(0.0, e.score)), bbox=tuple(rec["bbox"]),
+                                          touches_border=bool(rec["touches_border"]), pixels=rec["pixels"]))
+            out.append(InstanceInput(id=inst.id, label=inst.label, label_probability=min(1.0, inst.probability),
+                                     mask_score=min(1.0, inst.best_score), points=self.scene.xyz[idx], views=views))
+        return out, cams
+
+    def _reason(self) -> ReasonResult:
+        insts, cams = self._instance_inputs()
+        site = self.doc["site"]
+        b = self.doc["block"]
+        req = ReasonRequest(instances=insts, cameras=cams, verified=dict(self.doc["verified"]), job_id=self.doc["job_id"],
+                            site=SiteContext(floor_z=site.get("floor_z"), ceiling_z=site.get("ceiling_z"),
+                                             block_min=tuple(b["min"]), block_max=tuple(b["max"])))
+        t0 = time.perf_counter()
+        res = self.ports.reason(req)
+        self._timed("reason", t0)
+        return res
+
+    def _ask(self, q: dict, view_id: int) -> None:
+        """Send one verify question to the VLM on view `view_id`'s image and store the answer."""
+        view = next(v for v in self.doc["views"] if v["id"] == view_id)
+        rgb = overlay.read_png(self.ckpt.dir / view["rgb"])
+        region = q.get("region")
+        if region is None or q.get("view_id") != view_id:
+            region = self._region_around(q["point"], view)
+        h, w = rgb.shape[:2]
+        x0, y0, x1, y1 = (int(np.clip(region[0], 0, w - 1)), int(np.clip(region[1], 0, h - 1)),
+                          int(np.clip(region[2], 1, w)), int(np.clip(region[3], 1, h)))
+        if x1 <= x0 or y1 <= y0:
+            x0, y0, x1, y1 = 0, 0, w, h
+        t0 = time.perf_counter()
+        ans = self.ports.verify(VerifyTask(image=rgb, region=(x0, y0, x1, y1), question=q["question"],
+                                           evidence=_plain(q.get("evidence") or {})), self.loop.vlm_deadline_s)
+        self._timed("verify", t0)
+        self.doc["verified"][q["id"]] = bool(ans.answer)
+        self.doc["asked"][q["id"]] = {"view": view_id, "region": [x0, y0, x1, y1], "answer": bool(ans.answer),
+                                      "probability": ans.probability, "rationale": ans.rationale, "model": ans.model,
+                                      "question": q["question"], "check": q.get("check")}
+        self.trace("verify", f"asked on view {view_id}: {q['question']} → {'yes' if ans.answer else 'no'} "
+                   f"({ans.probability:.2f}; {ans.rationale})", question_id=q["id"], check=q.get("check"), view=view_id,
+                   region=[x0, y0, x1, y1], answer=bool(ans.answer), probability=ans.probability,
+                   rationale=ans.rationale, model=ans.model)
+
+    def _region_around(self, point: list[float], view: dict, half: int = 0) -> list[int]:
+        cam = Camera(**view["camera_cloud"])
+        from .lifting import project_points
+
+        uv, z = project_points(cam.K_array, cam.world_to_camera_array, np.asarray(point, float)[None])
+        half = half or max(16, min(cam.width, cam.height) // 6)
+        if not (np.isfinite(z[0]) and z[0] > 0):
+            return [0, 0, cam.width, cam.height]
+        u, v = uv[0]
+        return [int(u - half), int(v - half), int(u + half), int(v + half)]
+
+    def _step_reason(self) -> None:
+        assert self.imap is not None
+        self.doc["round"] += 1
+        rnd = self.doc["round"]
+        L = self.loop
+        dropped = self.imap.prune(L.min_instance_points)
+        if dropped:
+            self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
+                       instances=dropped)
+        res = self._reason()
+        for _ in range(3):
+            new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None
+                   and q.after_operation is None and any(v["id"] == q.view_id for v in self.doc["views"])]
+            if not new:
+                break
+            for q in new:
+                self._ask(q.model_dump(mode="json"), q.view_id)
+            res = self._reason()
+        self.doc["reason"] = res.model_dump(mode="json")
+        for s in res.steps:
+            self.trace("check", f"{s.check} on {s.subject}: {s.result} — {s.reason}", check=s.check, subject=s.subject,
+                       result=s.result, inputs=s.inputs, round=rnd)
+        for h in res.hypotheses:
+            self.trace("hypothesis", h.text, hypothesis_id=h.id, instance=h.instance_id, point=list(h.point),
+                       status=h.status, round=rnd)
+
+        crit = self._criteria(res)
+        self.trace("stop_check", f"round {rnd}: masks ≥ {L.mask_score_min} and labels ≥ {L.label_prob_min}: "
+                   f"{crit['confident']} ({len(crit['ambiguous'])} ambiguous); dangling ends: {crit['dangling']}; "
+                   f"coverage {crit['coverage']:.3f} (threshold {L.coverage_threshold})", round=rnd, **crit)
+        if crit["confident"] and crit["dangling"] == 0 and crit["coverage"] >= L.coverage_threshold:
+            return self._stop("converged: every kept mask is confident, no dangling ends, coverage "
+                              f"{crit['coverage']:.3f} ≥ {L.coverage_threshold}", crit)
+        if rnd >= L.max_rounds:
+            return self._stop(f"round limit {L.max_rounds} reached", crit)
+        n_ops = self._plan_operations(res, crit)
+        if n_ops == 0:
+            return self._stop("no operation left to try: every open target used its N_max="
+                              f"{L.n_max} operations or the view budget is spent", crit)
+        self.doc["phase"] = "views"
+        self.progress(60 + 35 * min(1.0, rnd / L.max_rounds), f"round {rnd}: {n_ops} operations")
+
+    def _criteria(self, res: ReasonResult) -> dict:
+        assert self.imap is not None
+        L = self.loop
+        ambiguous = [i.id for i in self.imap.instances.values() if not i.confident(L.mask_score_min, L.label_prob_min)]
+        dangling = [e for e in res.ends if e.status in ("pending", "unexplained")]
+        b = self.doc["block"]
+        xyz = self.scene.xyz
+        lo, hi = np.asarray(b["min"]), np.asarray(b["max"])
+        in_block = np.isfinite(xyz).all(axis=1) & np.all((xyz >= lo) & (xyz <= hi), axis=1)
+        recognised = np.zeros(self.imap.next_id + 1, bool)
+        for inst in self.imap.instances.values():
+            recognised[inst.id] = inst.label != "unknown"
+        owner = self.imap.owner
+        ok = (owner >= 0) & recognised[np.maximum(owner, 0)]
+        cov = float((ok & in_block).sum() / max(1, in_block.sum()))
+        return {"confident": not ambiguous, "ambiguous": ambiguous, "dangling": len(dangling),
+                "dangling_ends": [f"{e.instance_id}:{e.end}" for e in dangling], "coverage": cov,
+                "instances": len(self.imap.instances)}
+
+    def _plan_operations(self, res: ReasonResult, crit: dict) -> int:
+        """Turn the reasoner's operations, the ambiguous instances and the uncovered regions into views."""
+        from asbuilt.core import cameras
+
+        L = self.loop
+        targets = self.doc["targets"]
+        budget = L.max_views - len(self.doc["views"])
+        candidates: list[dict] = []
+        covered_keys = set()
+        for op in sorted(res.operations, key=lambda o: o.priority):
+            candidates.append({"key": op.target_key, "op": op.model_dump(mode="json"), "source": "reasoner"})
+            covered_keys.add(op.target_key)
+        for inst_id in crit["ambiguous"]:
+            key = f"instance:{inst_id}"
+            if key not in covered_keys:
+                candidates.append({"key": key, "op": self._instance_op(inst_id, targets.get(key, {}).get("ops", 0)),
+                                   "source": "ambiguity"})
+        if crit["coverage"] < L.coverage_threshold:
+            for gap in self._gaps():
+                candidates.append({"key": gap["key"], "op": gap["op"], "source": "coverage"})
+        n = 0
+        for c in candidates:
+            if n >= min(L.max_ops_per_round, budget):
+                break
+            t = targets.setdefault(c["key"], {"ops": 0, "history": []})
+            if c["op"] is None:
+                continue
+            if t["ops"] >= L.n_max:
+                if not t.get("capped"):
+                    t["capped"] = True
+                    self.trace("n_max", f"{c['key']}: {L.n_max} operations used; left for review", target_key=c["key"])
+                continue
+            if any(p["target_key"] == c["key"] for p in self.doc["pending"]):
+                continue
+            op = c["op"]
+            try:
+                cam = self._camera_for(op, cameras)
+            except AsbuiltError as exc:
+                self.trace("operation_skipped", f"{c['key']}: {op['kind']} impossible ({exc.message})", target_key=c["key"])
+                t["ops"] += 1
+                continue
+            t["ops"] += 1
+            t["history"].append({"round": self.doc["round"], "kind": op["kind"], "view": len(self.doc["views"]) + len(self.doc["pending"])})
+            qs = [q.model_dump(mode="json") for q in res.questions
+                  if q.after_operation == op.get("id") and q.id not in self.doc["verified"]]
+            self._enqueue(op["kind"], cam, reason=op.get("reason", ""), target_key=c["key"], operation=op, questions=qs)
+            self.trace("operation", f"{op['kind']} on {c['key']} ({c['source']}): {op.get('reason', '')} "
+                       f"[{t['ops']}/{L.n_max}]", target_key=c["key"], operation=op, source=c["source"],
+                       camera=self._cam_cloud(cam), count=t["ops"])
+            n += 1
+        return n
+
+    def _instance_op(self, inst_id: int, done: int) -> dict | None:
+        """The next operation for an ambiguous instance: pan when truncated first, then focus / orbit ± / focus."""
+        assert self.imap is not None
+        idx = self.imap.points_of(inst_id)
+        if len(idx) == 0:
+            return None
+        pts = self.scene.xyz[idx]
+        c = pts.mean(axis=0)
+        radius = float(max(0.15, np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)) / 2))
+        inst = self.imap.instances[inst_id]
+        truncated = any(e.truncated for e in inst.evidence)
+        best_view = max(inst.evidence, key=lambda e: e.score * e.probability).view
+        seq = (["pan"] if truncated else []) + ["focus", "orbit", "orbit", "focus", "orbit"]
+        kind = seq[min(done, len(seq) - 1)]
+        op = {"id": f"instance:{inst_id}:{done}", "kind": kind, "target_key": f"instance:{inst_id}",
+              "instance_id": inst_id, "target": c.tolist(), "radius_m": radius, "view_id": best_view, "priority": 5,
+              "reason": f"instance {inst_id} ({inst.label}) is ambiguous: mask score {inst.best_score:.2f}, "
+                        f"label probability {inst.probability:.2f}"}
+        if kind == "pan":
+            d = principal_direction(pts)
+            op.update(direction=d.tolist(), distance_m=radius)
+            op["reason"] += "; its mask touches the frame, pan along its axis"
+        elif kind == "orbit":
+            op.update(angle_deg=35.0 if done % 2 else -35.0, direction=[0.0, 0.0, 1.0])
+            op["reason"] += "; orbit around it to see past occluders"
+        else:
+            op["reason"] += "; focus on it for more pixels"
+        return op
+
+    def _gaps(self) -> list[dict]:
+        """Clusters of uncovered block points (voxel connected components), largest first, as focus operations."""
+        from scipy import ndimage
+
+        assert self.imap is not None
+        L = self.loop
+        b = self.doc["block"]
+        xyz = self.scene.xyz
+        lo = np.asarray(b["min"])
+        in_block = np.isfinite(xyz).all(axis=1) & np.all((xyz >= lo) & (xyz <= np.asarray(b["max"])), axis=1)
+        recognised = np.zeros(self.imap.next_id + 1, bool)
+        for inst in self.imap.instances.values():
+            recognised[inst.id] = inst.label != "unknown"
+        owner = self.imap.owner
+        unc = in_block & ~((owner >= 0) & recognised[np.maximum(owner, 0)])
+        pts = xyz[unc]
+        if len(pts) < L.min_gap_points:
+            return []
+        vox = np.floor((pts - lo) / L.gap_voxel_m).astype(int)
+        shape = vox.max(axis=0) + 1
+        grid = np.zeros(shape, bool)
+        grid[tuple(vox.T)] = True
+        lab, n = ndimage.label(grid, structure=np.ones((3, 3, 3)))
+        comp = lab[tuple(vox.T)]
+        counts = np.bincount(comp, minlength=n + 1)
+        out = []
+        for k in np.argsort(-counts):
+            if k == 0 or counts[k] < L.min_gap_points:
+                continue
+            p = pts[comp == k]
+            c = p.mean(axis=0)
+            key = "gap:" + ",".join(str(int(v)) for v in np.floor((c - lo) / (2 * L.gap_voxel_m)))
+            t = self.doc["targets"].get(key, {})
+            radius = float(max(0.2, np.linalg.norm(p.max(axis=0) - p.min(axis=0)) / 2))
+            view = self._best_view_for(c)
+            kinds = ["focus", "orbit", "orbit", "focus", "orbit"]
+            done = t.get("ops", 0)
+            kind = kinds[min(done, len(kinds) - 1)]
+            op = {"id": f"{key}:{done}", "kind": kind, "target_key": key, "instance_id": -1, "target": c.tolist(),
+                  "radius_m": radius, "view_id": view, "priority": 9,
+                  "reason": f"{int(counts[k])} block points around {np.round(c, 2).tolist()} belong to no recognised entity"}
+            if kind == "orbit":
+                op.update(angle_deg=40.0 if done % 2 else -40.0, direction=[0.0, 0.0, 1.0])
+            out.append({"key": key, "op": op})
+            if len(out) >= 6:
+                break
+        return out
+
+    def _best_view_for(self, point: np.ndarray) -> int | None:
+        """The rendered view that sees `point` (cloud frame) closest to its image centre."""
+        from .lifting import project_points
+
+        best, best_d = None, math.inf
+        for v in self.doc["views"]:
+            cam = Camera(**v["camera_cloud"])
+            uv, z = project_points(cam.K_array, cam.world_to_camera_array, np.asarray(point, float)[None])
+            if not (np.isfinite(z[0]) and z[0] > 0):
+                continue
+            d = float(np.hypot(uv[0, 0] - cam.width / 2, uv[0, 1] - cam.height / 2)) / max(cam.width, cam.height)
+            if d < 0.5 and d + 0.01 * z[0] < best_d:
+                best, best_d = v["id"], d + 0.01 * z[0]
+        return best
+
+    def _camera_for(self, op: dict, cameras) -> Camera:
+        """The splat-frame camera an operation (cloud-frame target, metres) asks for."""
+        sim = self.sim
+        views = {v["id"]: v for v in self.doc["views"]}
+        base_id = op.get("view_id")
+        if base_id is None or base_id not in views:
+            base_id = self._best_view_for(np.asarray(op["target"], float))
+        if base_id is None:
+            base_id = self.doc["views"][0]["id"]
+        base = camera_from(views[base_id]["camera"])
+        target = sim.to_splat(np.asarray(op["target"], float)[None])[0]
+        radius = float(op["radius_m"]) / sim.scale
+        up = sim.rotation.T @ np.array([0.0, 0.0, 1.0])
+        pixels = 0.35 * min(base.width, base.height)
+        kind = op["kind"]
+        if kind == "focus":
+            return cameras.focus(base, target, radius, pixels)
+        if kind == "orbit":
+            axis = op.get("direction") or [0.0, 0.0, 1.0]
+            axis_s = sim.rotation.T @ np.asarray(axis, float)
+            cam = cameras.focus(base, target, radius, pixels)
+            return cameras.orbit(cam, target, float(op.get("angle_deg") or 35.0), axis_s)
+        if kind == "pan":
+            d = np.asarray(op.get("direction") or [1.0, 0.0, 0.0], float)
+            d_s = sim.rotation.T @ d
+            dist = float(op.get("distance_m") or op["radius_m"]) / sim.scale
+            return cameras.pan(base, d_s / np.linalg.norm(d_s), dist)
+        del up
+        raise InputError(f"unknown operation kind {kind!r}")
+
+    # ---- stop and results ------------------------------------------------------------------------------
+    def _stop(self, reason: str, crit: dict) -> None:
+        self.doc["stop"] = {"reason": reason, "round": self.doc["round"], "views": len(self.doc["views"]), **crit}
+        self.trace("stop", f"stopped: {reason}", **self.doc["stop"])
+        self.doc["phase"] = "finalize"
+        self.progress(95, "stopped: " + reason)
+
+    def _step_finalize(self) -> None:
+        from .results import write_results
+
+        t0 = time.perf_counter()
+        files = write_results(self)
+        self._timed("results", t0)
+        self.doc["results"] = files
+        self.doc["phase"] = "done"
+        self.doc["progress"] = 100.0
+        self.doc["status"] = "successful"
+        self.doc["finished"] = time.time()
+        self.doc["message"] = self.doc["stop"]["reason"] if self.doc.get("stop") else "done"
+        self.emit("progress", "results written", {"results": files})
+        self.emit("status", self.doc["message"], {"status": "successful", "results": files})
+
+
+def _plain(obj: Any) -> Any:
+    """JSON-able copy of nested data with numpy values turned into Python ones."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

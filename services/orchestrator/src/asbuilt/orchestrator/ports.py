@@ -1,0 +1,87 @@
+"""What the segment loop needs from the other services, as a Protocol, and its implementation over the bus."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from asbuilt.core import keys
+from asbuilt.core.bus import Endpoint
+from asbuilt.core.errors import ModelOutputError
+from asbuilt.core.messages import (
+    AlignRequest,
+    AlignResult,
+    AnchorPair,
+    Camera,
+    LabelMasksAnswer,
+    LabelMasksTask,
+    MaskSet,
+    RenderRequest,
+    RenderResult,
+    SceneRef,
+    SegmentRequest,
+    VerifyAnswer,
+    VerifyTask,
+    VlmRequest,
+)
+from asbuilt.core.messages.reasoner import ReasonRequest, ReasonResult
+
+
+class Ports(Protocol):
+    """The calls one segment job makes to other services."""
+
+    def align(self, scene: SceneRef, anchors: list[AnchorPair]) -> AlignResult: ...
+
+    def render(self, scene: SceneRef, camera: Camera) -> RenderResult: ...
+
+    def segment(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera) -> MaskSet: ...
+
+    def label(self, task: LabelMasksTask, deadline_s: float) -> LabelMasksAnswer: ...
+
+    def verify(self, task: VerifyTask, deadline_s: float) -> VerifyAnswer: ...
+
+    def reason(self, request: ReasonRequest) -> ReasonResult: ...
+
+
+def reason_endpoint() -> Endpoint:
+    """The reasoner's endpoint from the key table."""
+    return keys.REASON
+
+
+class BusPorts:
+    """`Ports` over a `Bus`: one request per call, with deadlines from the loop settings."""
+
+    def __init__(self, bus, *, render_timeout_s: float = 120.0, segment_timeout_s: float = 120.0,
+                 align_timeout_s: float = 300.0, reason_timeout_s: float = 60.0) -> None:
+        self.bus = bus
+        self.render_timeout_s = render_timeout_s
+        self.segment_timeout_s = segment_timeout_s
+        self.align_timeout_s = align_timeout_s
+        self.reason_timeout_s = reason_timeout_s
+
+    def align(self, scene: SceneRef, anchors: list[AnchorPair]) -> AlignResult:
+        return self.bus.request(keys.ALIGN, AlignRequest(scene=scene, anchors=anchors), timeout_s=self.align_timeout_s)
+
+    def render(self, scene: SceneRef, camera: Camera) -> RenderResult:
+        return self.bus.request(keys.RENDER, RenderRequest(scene=scene, camera=camera, want_ids=False),
+                                timeout_s=self.render_timeout_s)
+
+    def segment(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera) -> MaskSet:
+        return self.bus.request(keys.SEGMENT, SegmentRequest(rgb=rgb, depth_m=depth_m, camera=camera),
+                                timeout_s=self.segment_timeout_s)
+
+    def label(self, task: LabelMasksTask, deadline_s: float) -> LabelMasksAnswer:
+        resp = self.bus.request(keys.VLM_SUBMIT, VlmRequest(task=task, deadline_s=deadline_s), timeout_s=deadline_s + 5)
+        if not isinstance(resp.answer, LabelMasksAnswer):
+            raise ModelOutputError(f"VLM answered {resp.answer.kind} to a label_masks task")
+        return resp.answer
+
+    def verify(self, task: VerifyTask, deadline_s: float) -> VerifyAnswer:
+        resp = self.bus.request(keys.VLM_SUBMIT, VlmRequest(task=task, deadline_s=deadline_s), timeout_s=deadline_s + 5)
+        if not isinstance(resp.answer, VerifyAnswer):
+            raise ModelOutputError(f"VLM answered {resp.answer.kind} to a verify task")
+        return resp.answer
+
+    def reason(self, request: ReasonRequest) -> ReasonResult:
+        return self.bus.request(reason_endpoint(), request, timeout_s=self.reason_timeout_s)

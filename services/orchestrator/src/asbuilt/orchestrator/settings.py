@@ -1,0 +1,121 @@
+"""Orchestrator settings (env prefix ASBUILT_ORCHESTRATOR_) and the per-job loop settings a job's inputs may override."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_settings import SettingsConfigDict
+
+from asbuilt.core.errors import InputError
+from asbuilt.core.settings import ServiceSettings
+
+DEFAULT_VOCABULARY = [
+    "door", "window", "vent", "light", "urinal", "partition", "basin",
+    "wall", "floor", "ceiling", "pipe", "valve", "sprinkler",
+]
+
+
+class LoopSettings(BaseModel):
+    """Knobs of the active perception loop; every field can be set per job in `inputs.loop` (or top-level)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    n_max: int = Field(5, ge=0, le=50, description="most operations per ambiguous target")
+    coverage_threshold: float = Field(0.95, ge=0.0, le=1.0, description="share of block points in a recognised entity")
+    mask_score_min: float = Field(0.7, ge=0.0, le=1.0)
+    label_prob_min: float = Field(0.9, ge=0.0, le=1.0)
+    image_width: int = Field(320, ge=16, le=4096)
+    image_height: int = Field(240, ge=16, le=4096)
+    fov_deg: float = Field(70.0, gt=5.0, lt=170.0)
+    initial_looks: int = Field(6, ge=1, le=64)
+    max_views: int = Field(60, ge=1, le=1000, description="hard cap on rendered views per job")
+    max_rounds: int = Field(8, ge=1, le=100, description="most reasoning rounds")
+    point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
+    min_instance_points: int = Field(15, ge=1)
+    max_ops_per_round: int = Field(12, ge=1)
+    gap_voxel_m: float = Field(0.5, gt=0.0, description="voxel size for clustering uncovered scan points")
+    min_gap_points: int = Field(30, ge=1)
+    vlm_deadline_s: float = Field(60.0, gt=0.0)
+    render_timeout_s: float = Field(120.0, gt=0.0)
+
+
+class SegmentInputs(BaseModel):
+    """The OGC inputs of a `segment` job, validated."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    scan: str = ""
+    vocabulary: list[str] = Field(default_factory=lambda: list(DEFAULT_VOCABULARY))
+    target_block: dict[str, list[float]] | None = None
+    anchors: str | None = None
+    loop: LoopSettings = Field(default_factory=LoopSettings)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _lift_loop_fields(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        loop = dict(data.pop("loop", None) or {})
+        for name in LoopSettings.model_fields:
+            if name in data:
+                loop[name] = data.pop(name)
+        data["loop"] = loop
+        return data
+
+    @model_validator(mode="after")
+    def _check(self) -> "SegmentInputs":
+        if not self.vocabulary or any(not isinstance(w, str) or not w.strip() for w in self.vocabulary):
+            raise ValueError("vocabulary must be a non-empty list of words")
+        if self.target_block is not None:
+            lo, hi = self.target_block.get("min"), self.target_block.get("max")
+            if lo is None or hi is None or len(lo) != 3 or len(hi) != 3 or any(a >= b for a, b in zip(lo, hi)):
+                raise ValueError("target_block needs min and max of 3 numbers each with min < max")
+        return self
+
+
+def parse_inputs(inputs: dict[str, Any], defaults: LoopSettings | None = None) -> SegmentInputs:
+    """Validate a job's inputs; InputError naming the problem when they do not fit."""
+    data = dict(inputs)
+    if defaults is not None:
+        base = defaults.model_dump()
+        loop = dict(data.pop("loop", None) or {})
+        for name in LoopSettings.model_fields:
+            if name in data:
+                loop[name] = data.pop(name)
+        data["loop"] = {**base, **loop}
+    try:
+        return SegmentInputs.model_validate(data)
+    except ValidationError as exc:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'inputs'}: {e['msg']}" for e in exc.errors())
+        raise InputError(f"invalid segment inputs: {problems}") from exc
+
+
+class OrchestratorSettings(ServiceSettings):
+    """How the orchestrator runs; the loop defaults apply to jobs that do not override them."""
+
+    model_config = SettingsConfigDict(env_prefix="ASBUILT_ORCHESTRATOR_", extra="ignore", populate_by_name=True)
+
+    jobs_dir: str = Field("", description="where job folders without an out_dir go and checkpoints are scanned; default <data_dir>/jobs")
+    max_concurrent_jobs: int = Field(1, ge=1, le=16)
+    resume_on_start: bool = True
+    image_width: int = Field(320, ge=16, le=4096)
+    image_height: int = Field(240, ge=16, le=4096)
+    fov_deg: float = Field(70.0, gt=5.0, lt=170.0)
+    initial_looks: int = Field(6, ge=1, le=64)
+    max_views: int = Field(60, ge=1, le=1000)
+    n_max: int = Field(5, ge=0, le=50)
+    coverage_threshold: float = Field(0.95, ge=0.0, le=1.0)
+
+    def loop_defaults(self) -> LoopSettings:
+        """The loop settings jobs start from."""
+        return LoopSettings(
+            image_width=self.image_width,
+            image_height=self.image_height,
+            fov_deg=self.fov_deg,
+            initial_looks=self.initial_looks,
+            max_views=self.max_views,
+            n_max=self.n_max,
+            coverage_threshold=self.coverage_threshold,
+        )
