@@ -108,6 +108,7 @@ class Bus:
             ) from exc
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{service}-handler")
         self._declared: list[Any] = []
+        self._publishers: dict[str, Any] = {}
         self._closed = threading.Event()
 
     def __enter__(self) -> "Bus":
@@ -145,7 +146,11 @@ class Bus:
     def publish(self, topic: Topic[Req] | str, msg: BaseModel | Any) -> None:
         """Put one message on a topic."""
         key = topic.key if isinstance(topic, Topic) else topic
-        self.session.put(key, codec.encode(msg))
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(key)
+            self._declared.append(pub)
+        pub.put(codec.encode(msg))
 
     def subscribe(self, topic: Topic[Req], callback: Callable[[Req], None]) -> Any:
         """Call `callback` with each decoded message on the topic (zenoh's thread: keep it short)."""

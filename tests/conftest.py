@@ -1,0 +1,3 @@
+"""Fixtures for cross-service tests."""
+
+from asbuilt.core.testing import zenoh_router  # noqa: F401
