@@ -57,3 +57,8 @@ LOCALISE = Endpoint("asbuilt/localiser/localise", CapabilityRequest, Ack)
 """Floorplan localisation of a photo (not implemented yet: answers a not_implemented error)."""
 FUSE = Endpoint("asbuilt/fusion/fuse", CapabilityRequest, Ack)
 """RGB-D fusion into an instance-labelled reconstruction (not implemented yet: answers a not_implemented error)."""
+
+from .messages.reasoner import ReasonRequest, ReasonResult  # noqa: E402
+
+REASON = Endpoint("asbuilt/reasoner/reason", ReasonRequest, ReasonResult)
+"""Scene graph, plausibility chain, verify questions, hypotheses and operations for the current instances."""
