@@ -36,12 +36,14 @@ PHASES = ("align", "plan", "views", "reason", "finalize", "done")
 class SceneCache:
     """The scan of a job in memory: cloud-frame xyz (N, 3), colours, and its splat-frame copy."""
 
-    def __init__(self, cloud_path: str) -> None:
-        from asbuilt.core.scene import read_cloud
+    def __init__(self, cloud_path: str = "", *, cloud=None) -> None:
+        if cloud is None:
+            from asbuilt.core.scene import read_cloud
 
-        self.cloud = read_cloud(cloud_path)
+            cloud = read_cloud(cloud_path)
+        self.cloud = cloud
         if len(self.cloud) == 0:
-            raise DataError(cloud_path, "the point cloud has no points")
+            raise DataError(cloud_path or "cloud", "the point cloud has no points")
         self.xyz = self.cloud.xyz
         self.rgb = self.cloud.rgb if self.cloud.rgb is not None else np.full((len(self.cloud), 3), 128, np.uint8)
         self._splat_xyz: np.ndarray | None = None
@@ -74,11 +76,13 @@ class SegmentJob:
     """One `segment` job: `run()` steps the state machine until done, checkpointing after every step."""
 
     def __init__(self, doc: dict, arrays: dict[str, np.ndarray] | None, ports: Ports, *, emit: EmitFn,
-                 cancel: threading.Event | None = None, scene_cache: SceneCache | None = None) -> None:
+                 cancel: threading.Event | None = None, shutdown: threading.Event | None = None,
+                 scene_cache: SceneCache | None = None) -> None:
         self.doc = doc
         self.ports = ports
         self.emit_fn = emit
         self.cancel = cancel or threading.Event()
+        self.shutdown = shutdown or threading.Event()
         self.ckpt = Checkpoint(doc["out_dir"])
         self.inputs: SegmentInputs = parse_inputs(doc["inputs"], LoopSettings(**doc.get("loop_defaults", {})))
         self.loop: LoopSettings = self.inputs.loop
@@ -88,6 +92,11 @@ class SegmentJob:
         if arrays is not None and "owner" in arrays:
             self.imap = InstanceMap.from_state(doc["instances"], arrays)
         self.timings: dict[str, float] = doc.setdefault("timings", {})
+        self._seq_path = self.ckpt.dir / "seq"
+        try:
+            doc["seq"] = max(int(doc.get("seq", 0)), int(self._seq_path.read_text()))
+        except (OSError, ValueError):
+            pass
 
     # ---- construction -------------------------------------------------------------------------------
     @staticmethod
@@ -124,6 +133,7 @@ class SegmentJob:
     def emit(self, kind: str, message: str, data: dict | None = None) -> None:
         """Record and publish one event; trace events also go into the job's trace."""
         self.doc["seq"] += 1
+        atomic_write_bytes(self._seq_path, str(self.doc["seq"]).encode())
         ev = {"job_id": self.doc["job_id"], "seq": self.doc["seq"], "kind": kind, "progress": self.doc["progress"],
               "status": self.doc["status"], "message": message, "data": data or {}, "ts": time.time()}
         if kind == "trace":
@@ -165,6 +175,9 @@ class SegmentJob:
                        phase=self.doc["phase"], views=len(self.doc["views"]), pending=len(self.doc["pending"]))
         try:
             while self.doc["phase"] != "done":
+                if self.shutdown.is_set():
+                    log.info("job %s paused for shutdown in phase %s", self.doc["job_id"], self.doc["phase"])
+                    return self.doc
                 if self.cancel.is_set():
                     raise Cancelled(f"job {self.doc['job_id']} cancelled")
                 getattr(self, "_step_" + self.doc["phase"])()
@@ -236,8 +249,10 @@ class SegmentJob:
         corners = np.array([[x, y, zz] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for zz in (lo[2], hi[2])])
         cs = self.sim.to_splat(corners)
         L = self.loop
+        up_s = self.sim.rotation.T @ np.array([0.0, 0.0, 1.0])
         looks = cameras.initial_looks(cs.min(axis=0), cs.max(axis=0), L.image_width, L.image_height, L.fov_deg,
-                                      L.initial_looks)
+                                      L.initial_looks, up=up_s)
+        self.doc["site"]["walls"] = site_walls(xyz[in_block])
         for cam in looks:
             self._enqueue("initial", cam, reason="initial look covering the target block")
         self.imap = InstanceMap(len(xyz))
@@ -325,11 +340,15 @@ class SegmentJob:
             from asbuilt.core.features import segment_features
 
             site = self.doc["site"]
+            walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
+            pipes = self._known_pipes()
             features = {}
             for n, i in enumerate(kept, start=1):
                 pts = per_mask[i]
-                features[n] = _plain(segment_features(self.scene.xyz[pts], self.scene.rgb[pts],
-                                                      floor_z=site.get("floor_z"), ceiling_z=site.get("ceiling_z")))
+                features[n] = _plain(segment_features(
+                    self.scene.xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
+                    walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=records[i]["pixels"],
+                    mask_bbox=records[i]["bbox"]))
             marked = overlay.draw_marks(rgb, masks[kept], list(range(1, len(kept) + 1)))
             atomic_write_bytes(self.ckpt.asset(f"views/{vid:03d}_marks.png"), overlay.png_bytes(marked))
             task = LabelMasksTask(image=marked, mask_ids=list(range(1, len(kept) + 1)),
@@ -372,6 +391,26 @@ class SegmentJob:
         })
         for q in spec.get("questions") or []:
             self._ask(q, vid)
+
+    def _known_pipes(self) -> list[dict]:
+        """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""
+        if self.imap is None:
+            return []
+        out = []
+        for inst in self.imap.instances.values():
+            if inst.label != "pipe":
+                continue
+            idx = self.imap.points_of(inst.id)
+            if len(idx) < 10:
+                continue
+            pts = self.scene.xyz[idx]
+            c = pts.mean(axis=0)
+            d = principal_direction(pts)
+            t = (pts - c) @ d
+            radial = np.linalg.norm((pts - c) - t[:, None] * d, axis=1)
+            out.append({"start": (c + t.min() * d).tolist(), "end": (c + t.max() * d).tolist(),
+                        "radius": float(np.median(radial))})
+        return out
 
     # ---- reasoning, checks and operations -------------------------------------------------------------
     def _instance_inputs(self) -> tuple[list[InstanceInput], list[Camera]]:
@@ -699,6 +738,34 @@ class SegmentJob:
         self.doc["message"] = self.doc["stop"]["reason"] if self.doc.get("stop") else "done"
         self.emit("progress", "results written", {"results": files})
         self.emit("status", self.doc["message"], {"status": "successful", "results": files})
+
+
+def site_walls(xyz: np.ndarray, *, max_planes: int = 10, min_share: float = 0.02, dist_m: float = 0.03) -> list[list[float]]:
+    """Vertical planes (a, b, c, d with a·x + b·y + c·z + d = 0, unit normal) holding ≥ min_share of the (N, 3)
+    block points: the room's walls, found by repeated RANSAC on a subsample."""
+    import open3d as o3d
+
+    pts = xyz[np.isfinite(xyz).all(axis=1)]
+    if len(pts) > 40000:
+        pts = pts[np.random.default_rng(0).choice(len(pts), 40000, replace=False)]
+    n0 = len(pts)
+    walls: list[list[float]] = []
+    o3d.utility.random.seed(0)
+    for _ in range(max_planes):
+        if len(pts) < max(50, min_share * n0):
+            break
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        plane, inl = pc.segment_plane(distance_threshold=dist_m, ransac_n=3, num_iterations=300)
+        if len(inl) < min_share * n0:
+            break
+        a, b, c, d = (float(v) for v in plane)
+        n = float(np.linalg.norm([a, b, c]))
+        if abs(c) / n < 0.2:
+            walls.append([a / n, b / n, c / n, d / n])
+        keep = np.ones(len(pts), bool)
+        keep[np.asarray(inl)] = False
+        pts = pts[keep]
+    return walls
 
 
 def _plain(obj: Any) -> Any:

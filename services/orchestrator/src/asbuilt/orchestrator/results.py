@@ -1,0 +1,145 @@
+"""Results of a segment job in out_dir: labelled.ply, segments.json, scene_graph.json, trace.json, alignment.json,
+report.html and one snapshot PNG per flagged instance."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .lifting import project_points
+from .state import atomic_write_bytes, atomic_write_json
+
+if TYPE_CHECKING:
+    from .loop import SegmentJob
+
+RESULT_FILES = ["labelled.ply", "segments.json", "scene_graph.json", "trace.json", "alignment.json", "report.html"]
+
+
+def _flag_reasons(job: "SegmentJob", inst, reason: dict) -> list[str]:
+    L = job.loop
+    out = []
+    if not inst.confident(L.mask_score_min, L.label_prob_min):
+        out.append(f"ambiguous after {job.doc['targets'].get(f'instance:{inst.id}', {}).get('ops', 0)} operations: "
+                   f"best mask score {inst.best_score:.2f} (min {L.mask_score_min}), label probability "
+                   f"{inst.probability:.2f} (min {L.label_prob_min})")
+    for end in (reason or {}).get("ends", []):
+        if end["instance_id"] == inst.id and end["status"] in ("pending", "unexplained"):
+            out.append(f"end {end['end']} at {np.round(end['point'], 2).tolist()} is dangling ({end['status']}"
+                       + (f": {end['explanation']}" if end.get("explanation") else "") + ")")
+    return out
+
+
+def _hypothesis(inst_id: int, reason: dict, fallback: list[str]) -> str:
+    hyps = [h for h in (reason or {}).get("hypotheses", []) if h["instance_id"] == inst_id and h["status"] != "rejected"]
+    if hyps:
+        return "; ".join(h["text"] for h in hyps)
+    return "; ".join(fallback)
+
+
+def _best_camera(job: "SegmentJob", inst, point: np.ndarray | None) -> dict:
+    """The cloud-frame camera of the last operation on the instance, else its best view."""
+    views = {v["id"]: v for v in job.doc["views"]}
+    key = f"instance:{inst.id}"
+    hist = job.doc["targets"].get(key, {}).get("history", [])
+    done = [h["view"] for h in hist if h["view"] in views]
+    for ek in job.doc["targets"]:
+        if ek.startswith(f"end:{inst.id}:"):
+            done += [h["view"] for h in job.doc["targets"][ek].get("history", []) if h["view"] in views]
+    vid = done[-1] if done else max(inst.evidence, key=lambda e: e.score * e.probability).view
+    cam = views[vid]["camera_cloud"]
+    return {"view": vid, "K": cam["K"], "world_to_camera": cam["world_to_camera"], "width": cam["width"],
+            "height": cam["height"]}
+
+
+def write_results(job: "SegmentJob") -> list[str]:
+    """Write every result file into the job's out_dir atomically; returns the file names written."""
+    from asbuilt.core.scene import write_labelled_ply
+
+    from . import overlay
+    from .report import write_report
+
+    out = Path(job.doc["out_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    imap = job.imap
+    assert imap is not None
+    L = job.loop
+    vocab = list(job.inputs.vocabulary)
+    labels = list(vocab)
+    if any(i.label == "unknown" for i in imap.instances.values()):
+        labels.append("unknown")
+    reason = job.doc.get("reason") or {}
+    n = len(job.scene.xyz)
+    instance = np.full(n, -1, np.int32)
+    label = np.full(n, -1, np.int32)
+    entries = []
+    files = list(RESULT_FILES)
+    for inst in sorted(imap.instances.values(), key=lambda i: i.id):
+        idx = imap.points_of(inst.id)
+        if len(idx) == 0:
+            continue
+        instance[idx] = inst.id
+        label[idx] = labels.index(inst.label)
+        pts = job.scene.xyz[idx]
+        flags = _flag_reasons(job, inst, reason)
+        entry = {
+            "id": int(inst.id), "label": inst.label,
+            "confidence": round(float(inst.probability * min(1.0, inst.best_score)), 4),
+            "label_probability": round(float(inst.probability), 4), "mask_score": round(float(inst.best_score), 4),
+            "status": "flagged" if flags else "verified", "points": int(len(idx)),
+            "aabb": {"min": pts.min(axis=0).tolist(), "max": pts.max(axis=0).tolist()},
+            "centroid": pts.mean(axis=0).tolist(), "views": inst.views,
+            "evidence": [e.to_dict() for e in inst.evidence],
+        }
+        if flags:
+            cam = _best_camera(job, inst, None)
+            entry["hypothesis"] = _hypothesis(inst.id, reason, flags)
+            entry["flags"] = flags
+            entry["camera"] = {k: cam[k] for k in ("K", "world_to_camera", "width", "height")}
+            view = next(v for v in job.doc["views"] if v["id"] == cam["view"])
+            rgb = overlay.read_png(job.ckpt.dir / view["rgb"])
+            snap = _snapshot(rgb, view, pts)
+            name = f"snapshots/flag_{inst.id:04d}.png"
+            atomic_write_bytes(out / name, overlay.png_bytes(snap))
+            entry["snapshot"] = name
+            files.append(name)
+        entries.append(entry)
+
+    write_labelled_ply(out / "labelled.ply", job.scene.cloud, instance, label, labels)
+    stop = job.doc.get("stop") or {}
+    atomic_write_json(out / "segments.json", {
+        "job_id": job.doc["job_id"], "labels": labels, "instances": entries,
+        "stop": stop, "coverage": stop.get("coverage"), "block": job.doc["block"],
+    })
+    graph = reason.get("graph", {"nodes": [], "edges": []})
+    atomic_write_json(out / "scene_graph.json", {
+        "nodes": graph.get("nodes", []), "edges": graph.get("edges", []), "ends": reason.get("ends", []),
+        "hypotheses": reason.get("hypotheses", []), "consistent": reason.get("consistent"),
+        "frame": "cloud",
+    })
+    atomic_write_json(out / "trace.json", {
+        "job_id": job.doc["job_id"], "stop": stop, "rounds": job.doc["round"], "views": len(job.doc["views"]),
+        "timings_s": job.doc.get("timings", {}), "questions": job.doc.get("asked", {}),
+        "targets": job.doc.get("targets", {}), "steps": job.doc["trace"], "written": time.time(),
+    })
+    atomic_write_json(out / "alignment.json", {**job.doc["alignment"], "direction": "x_cloud = scale * R @ x_splat + t"})
+    write_report(job, entries, labels, out / "report.html")
+    return files
+
+
+def _snapshot(rgb: np.ndarray, view: dict, pts: np.ndarray) -> np.ndarray:
+    """The view's image with the flagged instance's scan points drawn in red."""
+    import cv2
+
+    from asbuilt.core.messages import Camera
+
+    cam = Camera(**view["camera_cloud"])
+    uv, z = project_points(cam.K_array, cam.world_to_camera_array, pts)
+    ok = np.isfinite(z) & (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+    img = rgb.copy()
+    for u, v in uv[ok][:: max(1, ok.sum() // 3000)]:
+        cv2.circle(img, (int(u), int(v)), 1, (255, 0, 0), -1)
+    return img
+

@@ -1,0 +1,138 @@
+"""Back-projection, frame transforms, visible scan-point assignment and instance merging on constructed geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from asbuilt.core import cameras
+from asbuilt.orchestrator.lifting import (
+    Evidence,
+    InstanceMap,
+    Similarity,
+    assign_mask_points,
+    backproject_pixels,
+    project_points,
+    touches_border,
+)
+
+
+def _plane_depth(cam, z_world: float) -> np.ndarray:
+    """Exact depth (H, W) of the plane z = z_world seen by a camera looking straight down +z from z = 0."""
+    return np.full((cam.height, cam.width), z_world - cam.position[2], np.float32)
+
+
+def _camera_down_z(w=64, h=48):
+    return cameras.look_at([0, 0, 0], [0, 0, 1], up=[0, -1, 0], width=w, height=h, fov_deg=60)
+
+
+def test_pixel_backprojects_onto_the_scan_point_it_sees():
+    cam = _camera_down_z()
+    rng = np.random.default_rng(1)
+    scan = np.column_stack([rng.uniform(-1, 1, 500), rng.uniform(-1, 1, 500), np.full(500, 2.0)])
+    uv, z = project_points(cam.K_array, cam.world_to_camera_array, scan)
+    k = int(np.argmin(np.hypot(uv[:, 0] - 40.3, uv[:, 1] - 20.7)))
+    u, v = int(np.floor(uv[k, 0])), int(np.floor(uv[k, 1]))
+    mask = np.zeros((cam.height, cam.width), bool)
+    mask[v, u] = True
+    p = backproject_pixels(cam.K_array, cam.world_to_camera_array, _plane_depth(cam, 2.0), mask)
+    assert p.shape == (1, 3)
+    assert p[0, 2] == pytest.approx(2.0)
+    nearest = int(np.argmin(np.linalg.norm(scan - p[0], axis=1)))
+    assert nearest == k
+    pixel = 2.0 / cam.K_array[0, 0]
+    assert np.linalg.norm(scan[k] - p[0]) < pixel
+
+
+def test_assignment_takes_visible_points_in_the_mask_and_skips_occluded_ones():
+    cam = _camera_down_z()
+    g = np.linspace(-0.8, 0.8, 30)
+    front = np.array([[x, y, 2.0] for x in g for y in g])
+    behind = front.copy()
+    behind[:, 2] = 3.0
+    scan = np.vstack([front, behind])
+    depth = _plane_depth(cam, 2.0)
+    mask = np.zeros((cam.height, cam.width), bool)
+    mask[:, : cam.width // 2] = True
+    (pts,) = assign_mask_points(mask[None], cam.K_array, cam.world_to_camera_array, depth, scan, abs_tol=0.05)
+    assert len(pts) > 0
+    assert (pts < len(front)).all(), "points behind the visible surface must not be assigned"
+    uv, _ = project_points(cam.K_array, cam.world_to_camera_array, scan[pts])
+    assert (uv[:, 0] < cam.width // 2).all()
+    uv_all, _ = project_points(cam.K_array, cam.world_to_camera_array, front)
+    inside = (uv_all[:, 0] >= 0) & (uv_all[:, 0] < cam.width // 2) & (uv_all[:, 1] >= 0) & (uv_all[:, 1] < cam.height)
+    assert set(pts.tolist()) == set(np.nonzero(inside)[0].tolist())
+
+
+def test_similarity_maps_cameras_so_projections_agree_in_both_frames():
+    ang = np.deg2rad(30)
+    R = np.array([[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0], [0, 0, 1]])
+    sim = Similarity(2.5, R, np.array([1.0, -2.0, 0.5]))
+    cam = cameras.look_at([0.2, -3, 1], [0, 0, 1], width=80, height=60, fov_deg=70)
+    pts_splat = np.random.default_rng(2).uniform(-1, 1, (50, 3)) + [0, 0, 1]
+    pts_cloud = sim.to_cloud(pts_splat)
+    np.testing.assert_allclose(sim.to_splat(pts_cloud), pts_splat, atol=1e-9)
+    T_cloud = sim.camera_to_cloud(cam.world_to_camera_array)
+    uv_s, z_s = project_points(cam.K_array, cam.world_to_camera_array, pts_splat)
+    uv_c, z_c = project_points(cam.K_array, T_cloud, pts_cloud)
+    np.testing.assert_allclose(uv_s, uv_c, atol=1e-6)
+    np.testing.assert_allclose(z_c, sim.scale * z_s, rtol=1e-9)
+    R_c = T_cloud[:3, :3]
+    np.testing.assert_allclose(R_c @ R_c.T, np.eye(3), atol=1e-9)
+
+
+def test_touches_border():
+    m = np.zeros((10, 10), bool)
+    m[3:6, 3:6] = True
+    assert not touches_border(m)
+    m[0, 4] = True
+    assert touches_border(m)
+
+
+def _ev(view, mask, label, prob=0.95, score=0.9, n=0):
+    return Evidence(view=view, mask=mask, score=score, label=label, probability=prob, n_points=n)
+
+
+def test_overlapping_observations_of_one_object_merge_into_one_instance():
+    m = InstanceMap(100)
+    a, d1 = m.add_observation(np.arange(0, 40), _ev(0, 0, "door"))
+    b, d2 = m.add_observation(np.arange(20, 60), _ev(1, 3, "door"))
+    assert (d1, d2) == ("new", "merged")
+    assert a == b
+    assert set(m.points_of(a).tolist()) == set(range(60))
+    assert m.instances[a].views == [0, 1]
+
+
+def test_disjoint_observations_stay_separate_and_each_point_has_one_owner():
+    m = InstanceMap(100)
+    a, _ = m.add_observation(np.arange(0, 30), _ev(0, 0, "light"))
+    b, _ = m.add_observation(np.arange(50, 80), _ev(0, 1, "light"))
+    c, _ = m.add_observation(np.arange(25, 35), _ev(1, 0, "vent", prob=0.99, score=0.95))
+    assert len({a, b, c}) == 3
+    owners = [m.owner[i] for i in range(100)]
+    for i in range(25, 35):
+        assert owners[i] == c, "the stronger observation wins contested points"
+    total = sum(len(m.points_of(i)) for i in m.instances)
+    assert total == int((m.owner >= 0).sum())
+
+
+def test_conflicting_labels_on_the_same_points_merge_and_vote():
+    m = InstanceMap(50)
+    a, _ = m.add_observation(np.arange(0, 40), _ev(0, 0, "window", prob=0.6, score=0.8))
+    b, dec = m.add_observation(np.arange(0, 40), _ev(1, 0, "door", prob=0.95, score=0.9))
+    assert a == b and dec == "merged_conflicting_label"
+    assert m.instances[a].label == "door"
+    assert m.instances[a].confident(0.7, 0.9)
+
+
+def test_prune_and_checkpoint_round_trip():
+    m = InstanceMap(30)
+    a, _ = m.add_observation(np.arange(0, 20), _ev(0, 0, "pipe"))
+    b, _ = m.add_observation(np.arange(25, 28), _ev(0, 1, "valve"))
+    assert m.prune(5) == [b]
+    assert (m.owner[25:28] == -1).all()
+    meta, arrays = m.state()
+    m2 = InstanceMap.from_state(meta, arrays)
+    assert list(m2.instances) == [a]
+    np.testing.assert_array_equal(m2.owner, m.owner)
+    assert m2.instances[a].label == "pipe"
