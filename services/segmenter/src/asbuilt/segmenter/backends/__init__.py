@@ -1,0 +1,1 @@
+"""Segmenter backends: `classical` (embedded default, no weights) and `sam` (segment-anything checkpoint)."""

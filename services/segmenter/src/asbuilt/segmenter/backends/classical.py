@@ -1,0 +1,571 @@
+"""Classical segmenter: object regions from depth breaks, normal creases and colour edges, merged and scored.
+
+Pipeline for one (H, W) view:
+1. Edge evidence on every 4-neighbour pixel pair (p, q): a relative depth break (inverse depth is affine
+   on a plane, so its break is the residual of extrapolating either side across the pair), a crease
+   (normal angle across the pair in excess of the curvature on either side, degrees), and a colour
+   difference (CIELAB delta E of the median-filtered image).
+2. Pairs over a threshold cut the pixel grid; 4-connected components of uncut pixels seed regions.
+3. Seeds grow into the cut bands pixel by pixel, preferring the most similar neighbour (depth, normal,
+   colour); band pixels no seed accepts become regions of their own (thin objects).
+4. Neighbouring regions whose shared boundary carries no depth break, no crease and no colour edge are
+   merged; coplanar, similarly coloured regions split by a nearer occluder are merged; tiny regions are
+   absorbed by their neighbours or dropped when depth isolates them.
+5. Each mask's score: 0.6 · boundary evidence (share of its contour, image border excluded, on strong
+   depth, normal or colour edges or against invalid pixels) + 0.4 · solidity (area over convex hull
+   area, hull pixels covered by nearer surfaces counting as the mask's own).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ..protocol import Segmentation
+from ..views import View
+
+_EPS = 1e-9
+
+
+class ClassicalSegmenter:
+    """Object-level regions of a rendered view from its colour, expected depth and normals; no weights."""
+
+    name = "classical"
+
+    def __init__(
+        self,
+        *,
+        depth_break: float = 0.04,
+        crease_deg: float = 25.0,
+        colour_delta_e: float = 9.0,
+        min_area_frac: float = 0.0005,
+        max_masks: int = 200,
+        depth_span_px: int = 2,
+        normal_span_px: int = 2,
+    ) -> None:
+        """depth_break: relative depth jump that separates surfaces; crease_deg: normal change across a
+        pixel pair that marks a crease; colour_delta_e: CIELAB difference of a colour edge; min_area_frac:
+        smallest mask as a share of the image; max_masks: most masks returned (largest kept)."""
+        if not (0 < depth_break < 1):
+            raise ValueError("depth_break must be in (0, 1)")
+        if not (0 < crease_deg < 90):
+            raise ValueError("crease_deg must be in (0, 90)")
+        if colour_delta_e <= 0:
+            raise ValueError("colour_delta_e must be positive")
+        if not (0 <= min_area_frac < 0.5):
+            raise ValueError("min_area_frac must be in [0, 0.5)")
+        if max_masks < 1:
+            raise ValueError("max_masks must be at least 1")
+        self.depth_break = float(depth_break)
+        self.crease_deg = float(crease_deg)
+        self.colour_delta_e = float(colour_delta_e)
+        self.min_area_frac = float(min_area_frac)
+        self.max_masks = int(max_masks)
+        self.depth_span = int(depth_span_px)
+        self.normal_span = int(normal_span_px)
+
+    # ------------------------------------------------------------------ public
+
+    def segment(self, view: View) -> Segmentation:
+        """Non-overlapping masks (M, H, W) over valid pixels, largest first, with scores (M,) in 0..1."""
+        labels, scores = self.label_map(view)
+        m = int(labels.max())
+        if m == 0:
+            return Segmentation(np.zeros((0, view.height, view.width), bool), np.zeros(0, np.float32))
+        masks = labels[None, :, :] == np.arange(1, m + 1, dtype=np.int32)[:, None, None]
+        return Segmentation(masks, scores)
+
+    def label_map(self, view: View) -> tuple[np.ndarray, np.ndarray]:
+        """Label map (H, W) int32 (0 = no mask, 1..M by decreasing area) and scores (M,) float32."""
+        f = _Features.build(view, self.depth_span, self.normal_span)
+        pairs = [self._pair_evidence(f, axis) for axis in (1, 0)]
+        cut = [self._cuts(e) for e in pairs]
+        h, w = f.valid.shape
+        min_area = max(16, int(round(self.min_area_frac * h * w)))
+
+        labels = self._seeds(f.valid, cut)
+        labels = self._grow(f, labels, strict=True)
+        labels = self._band_regions(f, labels, min_area)
+        labels = self._grow(f, labels, strict=False)
+        for _ in range(2):
+            labels = self._merge(f, labels, pairs)
+        labels = self._absorb_tiny(f, labels, pairs, min_area)
+        labels = _relabel_by_area(labels, self.max_masks)
+        scores = self._scores(f, labels, pairs)
+        return labels, scores
+
+    # ----------------------------------------------------------- edge evidence
+
+    def _pair_evidence(self, f: "_Features", axis: int) -> dict[str, np.ndarray]:
+        """Per pixel pair along `axis` (pairs (p, p+1)): depth break (relative), crease (deg), colour dE,
+        signed log-depth step q-side minus p-side, and whether both pixels are valid."""
+        n = f.valid.shape[axis] - 1
+        vp, vq = _pair(f.valid, axis, 0, 1, n)
+        both = vp & vq
+        out: dict[str, np.ndarray] = {"both": both}
+        if f.w is not None:
+            s = self.depth_span
+            wa, wb, wc, wd = (_shift(f.w_pad, axis, off, n, f.pad) for off in (-3 * s, -s, 1 + s, 1 + 3 * s))
+            va, vb, vc, vd = (_shift(f.v_pad, axis, off, n, f.pad) for off in (-3 * s, -s, 1 + s, 1 + 3 * s))
+            step = wc - wb
+            left = (wb - wa) / (2 * s)
+            right = (wd - wc) / (2 * s)
+            span = 2 * s + 1
+            resid = np.minimum(np.abs(step - span * left), np.abs(step - span * right))
+            full = va & vb & vc & vd
+            near_ok = vb & vc
+            wp, wq = _pair(f.w, axis, 0, 1, n)
+            plain = np.abs(wq - wp) / np.maximum(np.maximum(wp, wq), _EPS)
+            rel = np.where(full, resid, np.abs(step)) / np.maximum(np.maximum(wb, wc), _EPS)
+            rel = np.where(near_ok, rel, plain)
+            out["depth"] = np.where(both, rel, np.inf).astype(np.float32)
+            lz_b = np.log(np.maximum(np.where(near_ok, wb, wp), _EPS))
+            lz_c = np.log(np.maximum(np.where(near_ok, wc, wq), _EPS))
+            out["step"] = np.where(both, lz_b - lz_c, 0.0).astype(np.float32)
+        if f.n is not None:
+            out["crease"] = self._creases(f, axis, n, both)
+        la, lb = _pair(f.lab, axis, -1, 2, n)
+        out["colour"] = np.sqrt(((la - lb) ** 2).sum(-1)).astype(np.float32)
+        return out
+
+    def _creases(self, f: "_Features", axis: int, n: int, both: np.ndarray) -> np.ndarray:
+        """Concave crease strength (degrees) per pair: the normal turn between p - s and q + s in excess
+        of the turn on either side; 0 for convex edges (a box's own edges), which do not part objects."""
+        s = self.normal_span
+        nb = _shift(f.n_pad, axis, -s, n, f.pad)
+        nc = _shift(f.n_pad, axis, 1 + s, n, f.pad)
+        cos_mid = np.einsum("hwc,hwc->hw", nb, nc)
+        vb = _shift(f.v_pad, axis, -s, n, f.pad)
+        vc = _shift(f.v_pad, axis, 1 + s, n, f.pad)
+        cand = both & vb & vc & (cos_mid < np.cos(np.radians(self.crease_deg)))
+        crease = np.zeros(cand.shape, np.float32)
+        rows, cols = np.nonzero(cand)
+        if rows.size == 0:
+            return crease
+        size = f.valid.shape[axis]
+        p, other = (cols, rows) if axis == 1 else (rows, cols)
+
+        def at(arr: np.ndarray, off: int) -> np.ndarray:
+            q = np.clip(p + off, 0, size - 1)
+            return arr[other, q] if axis == 1 else arr[q, other]
+
+        na, nd = at(f.n, -3 * s), at(f.n, 1 + 3 * s)
+        va, vd = at(f.valid, -3 * s), at(f.valid, 1 + 3 * s)
+        n_b, n_c = at(f.n, -s), at(f.n, 1 + s)
+        mid = np.degrees(np.arccos(np.clip(cos_mid[rows, cols], -1.0, 1.0)))
+        side = np.maximum(np.where(va, _angle(na, n_b), 0.0), np.where(vd, _angle(n_c, nd), 0.0))
+        strength = mid - side
+        if f.points is not None:
+            gap = at(f.points, 1 + s) - at(f.points, -s)
+            concave = np.einsum("kc,kc->k", gap, n_b - n_c) > 0
+            strength = np.where(concave, strength, 0.0)
+        crease[rows, cols] = strength
+        return crease
+
+    def _cuts(self, e: dict[str, np.ndarray]) -> np.ndarray:
+        cut = ~e["both"] | (e["colour"] > self.colour_delta_e)
+        if "depth" in e:
+            cut |= e["depth"] > self.depth_break
+        if "crease" in e:
+            cut |= e["crease"] > self.crease_deg
+        return cut
+
+    def _strong(self, e: dict[str, np.ndarray]) -> np.ndarray:
+        """Pairs whose evidence is a strong boundary (for scoring); invalid neighbours count as strong."""
+        return self._cuts(e)
+
+    # --------------------------------------------------------------- regions
+
+    def _seeds(self, valid: np.ndarray, cut: list[np.ndarray]) -> np.ndarray:
+        boundary = np.zeros_like(valid)
+        boundary[:, :-1] |= cut[0]
+        boundary[:, 1:] |= cut[0]
+        boundary[:-1, :] |= cut[1]
+        boundary[1:, :] |= cut[1]
+        interior = (valid & ~boundary).astype(np.uint8)
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(interior, connectivity=4, ltype=cv2.CV_32S)
+        keep = stats[:, cv2.CC_STAT_AREA] >= 6
+        keep[0] = False
+        remap = np.zeros(count, np.int32)
+        remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+        return remap[labels]
+
+    def _grow(self, f: "_Features", labels: np.ndarray, *, strict: bool) -> np.ndarray:
+        """Give unlabelled valid pixels the label of their most similar labelled 4-neighbour, in passes."""
+        h, w = labels.shape
+        flat = labels.reshape(-1).copy()
+        todo = np.flatnonzero(f.valid.reshape(-1) & (flat == 0))
+        if todo.size == 0:
+            return labels
+        rows, cols = np.divmod(todo, w)
+        nbr = np.stack([todo - 1, todo + 1, todo - w, todo + w], 1)
+        inside = np.stack([cols > 0, cols < w - 1, rows > 0, rows < h - 1], 1)
+        nbr = np.where(inside, nbr, todo[:, None])
+        cost = self._pixel_cost(f, todo, nbr)
+        cost = np.where(inside, cost, np.inf)
+        limit = 1.0 if strict else np.inf
+        for _ in range(64 if not strict else 12):
+            nl = flat[nbr]
+            c = np.where(nl > 0, cost, np.inf)
+            best = c.argmin(1)
+            bc = c[np.arange(todo.size), best]
+            pending = flat[todo] == 0
+            take = pending & (bc < limit) if strict else pending & np.isfinite(bc)
+            if not take.any():
+                break
+            flat[todo[take]] = nl[np.arange(todo.size), best][take]
+        return flat.reshape(h, w)
+
+    def _pixel_cost(self, f: "_Features", idx: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+        """Dissimilarity (N, 4) of pixels `idx` to their neighbours, in units of the cut thresholds."""
+        lab = f.lab.reshape(-1, 3)
+        cost = np.sqrt(((lab[nbr] - lab[idx][:, None]) ** 2).sum(-1)) / self.colour_delta_e
+        valid = f.valid.reshape(-1)
+        if f.w is not None:
+            wf = f.w.reshape(-1)
+            a, b = wf[idx][:, None], wf[nbr]
+            cost = cost + np.abs(a - b) / np.maximum(np.maximum(a, b), _EPS) / self.depth_break
+        if f.n is not None:
+            nf = f.n.reshape(-1, 3)
+            cos = np.clip((nf[nbr] * nf[idx][:, None]).sum(-1), -1.0, 1.0)
+            cost = cost + np.degrees(np.arccos(cos)) / self.crease_deg
+        return np.where(valid[nbr], cost, np.inf)
+
+    def _band_regions(self, f: "_Features", labels: np.ndarray, min_area: int) -> np.ndarray:
+        """Leftovers of the strict growth that are at least 3 px thick and big enough seed regions of their
+        own (thin objects eaten by cut bands); thinner leftovers are left to the relaxed growth."""
+        rest = (f.valid & (labels == 0)).astype(np.uint8)
+        core = cv2.erode(rest, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        count, comp, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4, ltype=cv2.CV_32S)
+        if count <= 1:
+            return labels
+        keep = stats[:, cv2.CC_STAT_AREA] >= max(4, min_area // 4)
+        keep[0] = False
+        if not keep.any():
+            return labels
+        base = int(labels.max())
+        remap = np.zeros(count, np.int32)
+        remap[keep] = base + np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+        new = remap[comp]
+        return np.where(new > 0, new, labels)
+
+    def _merge(self, f: "_Features", labels: np.ndarray, pairs: list[dict[str, np.ndarray]]) -> np.ndarray:
+        """Merge neighbours with weak shared boundaries and coplanar look-alikes split by a nearer occluder."""
+        r = int(labels.max())
+        if r < 2:
+            return labels
+        rag = _Rag.build(labels, pairs, self)
+        stats = _RegionStats.build(f, labels, r)
+        parent = np.arange(r + 1)
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        colour_ok = lambda a, b: np.linalg.norm(stats.lab[a] - stats.lab[b]) < 1.5 * self.colour_delta_e  # noqa: E731
+        order = np.argsort(rag.strong_frac)
+        for k in order:
+            a, b = int(rag.a[k]), int(rag.b[k])
+            weak = rag.strong_frac[k] < 0.25 and rag.mean_colour[k] < 0.8 * self.colour_delta_e
+            if weak and colour_ok(a, b):
+                parent[find(a)] = find(b)
+        if f.w is not None and stats.planar is not None:
+            front = rag.front_of()
+            for c, behind in front.items():
+                behind = [x for x in behind if stats.planar[x]]
+                for i in range(len(behind)):
+                    for j in range(i + 1, len(behind)):
+                        a, b = behind[i], behind[j]
+                        if find(a) != find(b) and colour_ok(a, b) and stats.coplanar(a, b, self.depth_break):
+                            parent[find(a)] = find(b)
+        roots = np.array([find(i) for i in range(r + 1)])
+        roots[0] = 0
+        return roots[labels].astype(np.int32)
+
+    def _absorb_tiny(self, f: "_Features", labels: np.ndarray, pairs: list[dict[str, np.ndarray]], min_area: int) -> np.ndarray:
+        """Regions under min_area: dropped when a depth break surrounds them, else absorbed by neighbours."""
+        r = int(labels.max())
+        area = np.bincount(labels.reshape(-1), minlength=r + 1)
+        tiny = (area < min_area) & (area > 0)
+        tiny[0] = False
+        if not tiny.any():
+            return labels
+        isolated = np.zeros(r + 1, bool)
+        if f.w is not None:
+            tot = np.zeros(r + 1)
+            brk = np.zeros(r + 1)
+            for axis, e in zip((1, 0), pairs):
+                n = labels.shape[axis] - 1
+                la, lb = _pair(labels, axis, 0, 1, n)
+                diff = la != lb
+                deep = e["depth"] > self.depth_break
+                for side in (la, lb):
+                    tot += np.bincount(side[diff], minlength=r + 1)
+                    brk += np.bincount(side[diff & deep], minlength=r + 1)
+            isolated = brk > 0.6 * np.maximum(tot, 1)
+        cleared = tiny[labels]
+        dropped = (tiny & isolated)[labels]
+        out = np.where(cleared, 0, labels)
+        grown = self._grow(f.without(dropped), out, strict=False)
+        return np.where(dropped, 0, grown)
+
+    # ----------------------------------------------------------------- scores
+
+    def _scores(self, f: "_Features", labels: np.ndarray, pairs: list[dict[str, np.ndarray]]) -> np.ndarray:
+        m = int(labels.max())
+        if m == 0:
+            return np.zeros(0, np.float32)
+        total = np.zeros(m + 1)
+        strong = np.zeros(m + 1)
+        for axis, e in zip((1, 0), pairs):
+            n = labels.shape[axis] - 1
+            la, lb = _pair(labels, axis, 0, 1, n)
+            diff = la != lb
+            s = self._strong(e) | ~e["both"]
+            for side in (la, lb):
+                total += np.bincount(side[diff], minlength=m + 1)
+                strong += np.bincount(side[diff & s], minlength=m + 1)
+        evidence = np.where(total > 0, strong / np.maximum(total, 1), 0.5)[1:]
+        solidity = _solidity(f, labels, m, self.depth_break)
+        return np.clip(0.6 * evidence + 0.4 * solidity, 0.0, 1.0).astype(np.float32)
+
+
+# ====================================================================== helpers
+
+
+class _Features:
+    """Per-pixel inputs: valid (H, W), inverse depth w (H, W) 1/m or None, normals n (H, W, 3) or None,
+    lab (H, W, 3) CIELAB of the median-filtered image, points (H, W, 3) camera-frame metres or None,
+    and edge-padded copies for shifted reads."""
+
+    def __init__(self, valid, w, n, lab, pad, depth, points):
+        self.valid, self.w, self.n, self.lab, self.pad, self.depth = valid, w, n, lab, pad, depth
+        self.points = points
+        self.v_pad = np.pad(valid, pad, mode="edge")
+        self.w_pad = None if w is None else np.pad(w, pad, mode="edge")
+        self.n_pad = None if n is None else np.pad(n, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
+
+    @classmethod
+    def build(cls, view: View, depth_span: int, normal_span: int) -> "_Features":
+        valid = view.valid
+        lab8 = cv2.cvtColor(cv2.medianBlur(view.rgb, 3), cv2.COLOR_RGB2LAB)
+        lab = lab8.astype(np.float32) - np.array([0.0, 128.0, 128.0], np.float32)
+        lab[..., 0] *= 100.0 / 255.0
+        w = None
+        if view.depth_m is not None:
+            w = np.where(valid, 1.0 / np.where(valid, view.depth_m, 1.0), 0.0).astype(np.float32)
+        n = None
+        if view.normals is not None:
+            n = np.where(valid[..., None], view.normals, 0.0).astype(np.float32)
+        pad = 3 * max(depth_span, normal_span) + 2
+        points = None
+        if view.depth_m is not None and n is not None:
+            h, wd = valid.shape
+            K = view.K if view.K is not None else _nominal_K(wd, h)
+            z = np.where(valid, view.depth_m, 0.0).astype(np.float32)
+            points = np.empty((h, wd, 3), np.float32)
+            points[..., 0] = z * ((np.arange(wd, dtype=np.float32) - K[0, 2]) / K[0, 0])[None, :]
+            points[..., 1] = z * ((np.arange(h, dtype=np.float32) - K[1, 2]) / K[1, 1])[:, None]
+            points[..., 2] = z
+        return cls(valid, w, n, lab, pad, view.depth_m, points)
+
+    def without(self, mask: np.ndarray) -> "_Features":
+        """The same features with `mask` pixels made invalid (for growth only; padded copies kept)."""
+        g = _Features.__new__(_Features)
+        g.__dict__.update(self.__dict__)
+        g.valid = self.valid & ~mask
+        return g
+
+
+class _Rag:
+    """Region adjacency from labelled pixel pairs: pair (a, b) with a < b, boundary length, share of strong
+    pairs, mean colour difference, and mean log-depth step ln z_b - ln z_a (positive: a is nearer than b)."""
+
+    def __init__(self, a, b, length, strong_frac, mean_colour, mean_step):
+        self.a, self.b, self.length = a, b, length
+        self.strong_frac, self.mean_colour, self.mean_step = strong_frac, mean_colour, mean_step
+        self.depth_break = 0.0
+
+    @classmethod
+    def build(cls, labels: np.ndarray, pairs: list[dict[str, np.ndarray]], seg: ClassicalSegmenter) -> "_Rag":
+        r1 = int(labels.max()) + 1
+        keys, strong, colour, step = [], [], [], []
+        for axis, e in zip((1, 0), pairs):
+            n = labels.shape[axis] - 1
+            la, lb = _pair(labels, axis, 0, 1, n)
+            sel = (la != lb) & (la > 0) & (lb > 0)
+            a, b = la[sel].astype(np.int64), lb[sel].astype(np.int64)
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            keys.append(lo * r1 + hi)
+            strong.append(seg._strong(e)[sel])
+            colour.append(e["colour"][sel])
+            st = e["step"][sel] if "step" in e else np.zeros(a.size, np.float32)
+            step.append(np.where(a == lo, st, -st))
+        k = np.concatenate(keys)
+        uniq, inv = np.unique(k, return_inverse=True)
+        cnt = np.bincount(inv).astype(np.float64)
+        rag = cls(
+            (uniq // r1).astype(np.int64),
+            (uniq % r1).astype(np.int64),
+            cnt,
+            np.bincount(inv, weights=np.concatenate(strong).astype(np.float64)) / cnt,
+            np.bincount(inv, weights=np.concatenate(colour).astype(np.float64)) / cnt,
+            np.bincount(inv, weights=np.concatenate(step).astype(np.float64)) / cnt,
+        )
+        rag.depth_break = seg.depth_break
+        return rag
+
+    def front_of(self) -> dict[int, list[int]]:
+        """Occluder → regions it stands in front of (mean step across their boundary over the depth break)."""
+        out: dict[int, list[int]] = {}
+        t = np.log1p(self.depth_break)
+        for a, b, s, n in zip(self.a, self.b, self.mean_step, self.length):
+            if n < 3:
+                continue
+            if s > t:
+                out.setdefault(int(a), []).append(int(b))
+            elif s < -t:
+                out.setdefault(int(b), []).append(int(a))
+        return out
+
+
+class _RegionStats:
+    """Per-region mean colour (R+1, 3) and least-squares planes of the back-projected points."""
+
+    def __init__(self, lab, centroid, normal, planar, depth):
+        self.lab, self.centroid, self.normal, self.planar, self.depth = lab, centroid, normal, planar, depth
+
+    @classmethod
+    def build(cls, f: _Features, labels: np.ndarray, r: int) -> "_RegionStats":
+        flat = labels.reshape(-1)
+        cnt = np.maximum(np.bincount(flat, minlength=r + 1), 1).astype(np.float64)
+        lab = np.stack([np.bincount(flat, weights=f.lab.reshape(-1, 3)[:, c], minlength=r + 1) for c in range(3)], 1)
+        lab /= cnt[:, None]
+        if f.w is None or f.depth is None:
+            return cls(lab, None, None, None, None)
+        h, w = labels.shape
+        sel = (flat > 0) & f.valid.reshape(-1)
+        z = f.depth.reshape(-1)[sel].astype(np.float64)
+        v, u = np.divmod(np.flatnonzero(sel), w)
+        pts = np.stack([u * z, v * z, z], 1)  # pixel-scaled camera coordinates; planes stay planes
+        pts[:, 0] /= max(h, w)
+        pts[:, 1] /= max(h, w)
+        lbl = flat[sel]
+        n = np.maximum(np.bincount(lbl, minlength=r + 1), 1).astype(np.float64)
+        mean = np.stack([np.bincount(lbl, weights=pts[:, i], minlength=r + 1) for i in range(3)], 1) / n[:, None]
+        d = pts - mean[lbl]
+        cov = np.empty((r + 1, 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                cov[:, i, j] = cov[:, j, i] = np.bincount(lbl, weights=d[:, i] * d[:, j], minlength=r + 1) / n
+        evals, evecs = np.linalg.eigh(cov)
+        normal = evecs[:, :, 0]
+        planar = (evals[:, 0] <= 1e-4 * np.maximum(evals[:, 2], _EPS) + 1e-8) & (n >= 30)
+        return cls(lab, mean, normal, planar, mean[:, 2])
+
+    def coplanar(self, a: int, b: int, rel: float) -> bool:
+        """Both centroids lie on the other's plane within `rel` of their depth, normals within ~8 degrees."""
+        na, nb = self.normal[a], self.normal[b]
+        if abs(float(na @ nb)) < np.cos(np.radians(8.0)):
+            return False
+        gap = self.centroid[b] - self.centroid[a]
+        tol = rel * max(self.depth[a], self.depth[b])
+        return abs(float(gap @ na)) < tol and abs(float(gap @ nb)) < tol
+
+
+def _nominal_K(width: int, height: int) -> np.ndarray:
+    """A 70-degree pinhole, used only for the sign of crease convexity when a view comes without a camera."""
+    f = 0.5 * width / np.tan(np.radians(35.0))
+    return np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]])
+
+
+def _pair(x: np.ndarray, axis: int, off_p: int, off_q: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Values at p + off_p and p + off_q for each pair (p, p+1) along `axis`, offsets clamped to the image."""
+    size = x.shape[axis]
+    idx = np.arange(n)
+    ip = np.clip(idx + off_p, 0, size - 1)
+    iq = np.clip(idx + off_q, 0, size - 1)
+    return np.take(x, ip, axis=axis), np.take(x, iq, axis=axis)
+
+
+def _shift(xp: np.ndarray, axis: int, off: int, n: int, pad: int) -> np.ndarray:
+    """Values of the padded array at p + off for pairs p = 0..n-1 along `axis`, other axis unpadded."""
+    other = 1 - axis
+    sl = [slice(None)] * xp.ndim
+    sl[axis] = slice(pad + off, pad + off + n)
+    sl[other] = slice(pad, xp.shape[other] - pad)
+    return xp[tuple(sl)]
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle in degrees between unit vectors a, b (..., 3)."""
+    return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0)))
+
+
+def _relabel_by_area(labels: np.ndarray, max_masks: int) -> np.ndarray:
+    """Relabel 1..M by decreasing area, keeping at most max_masks (the rest become 0)."""
+    r = int(labels.max())
+    area = np.bincount(labels.reshape(-1), minlength=r + 1)
+    area[0] = 0
+    order = np.argsort(-area, kind="stable")
+    order = order[area[order] > 0][:max_masks]
+    remap = np.zeros(r + 1, np.int32)
+    remap[order] = np.arange(1, order.size + 1, dtype=np.int32)
+    return remap[labels]
+
+
+def _solidity(f: _Features, labels: np.ndarray, m: int, depth_break: float) -> np.ndarray:
+    """(M,) area over convex-hull area per mask; hull pixels nearer than the mask's inverse-depth plane
+    (least squares w = αu + βv + γ over the mask) count as covered by an occluder."""
+    h, w = labels.shape
+    flat = labels.reshape(-1)
+    coef = None
+    if f.w is not None:
+        v, u = np.divmod(np.arange(h * w), w)
+        u = u.astype(np.float64) / w
+        v = v.astype(np.float64) / h
+        wf = f.w.reshape(-1).astype(np.float64)
+        sel = (flat > 0) & f.valid.reshape(-1)
+        lbl, uu, vv, ww = flat[sel], u[sel], v[sel], wf[sel]
+        terms = [uu * uu, uu * vv, uu, vv * vv, vv, np.ones_like(uu), uu * ww, vv * ww, ww]
+        s = np.stack([np.bincount(lbl, weights=t, minlength=m + 1) for t in terms], 1)
+        A = np.empty((m + 1, 3, 3))
+        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2] = s[:, 0], s[:, 1], s[:, 2]
+        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2] = s[:, 1], s[:, 3], s[:, 4]
+        A[:, 2, 0], A[:, 2, 1], A[:, 2, 2] = s[:, 2], s[:, 4], s[:, 5]
+        rhs = s[:, 6:9]
+        A += np.eye(3)[None] * 1e-9
+        coef = np.linalg.solve(A, rhs[..., None])[..., 0]
+    out = np.zeros(m, np.float32)
+    boxes = _boxes(labels, m)
+    for i in range(1, m + 1):
+        y0, y1, x0, x1 = boxes[i]
+        crop = labels[y0:y1, x0:x1] == i
+        area = int(crop.sum())
+        contours, _ = cv2.findContours(crop.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        hull = cv2.convexHull(np.concatenate(contours))
+        hull_mask = np.zeros(crop.shape, np.uint8)
+        cv2.fillConvexPoly(hull_mask, hull, 1)
+        hull_mask = hull_mask.astype(bool) | crop
+        missing = hull_mask & ~crop
+        covered = 0
+        if coef is not None and missing.any():
+            yy, xx = np.nonzero(missing)
+            wpix = f.w[y0:y1, x0:x1][yy, xx]
+            okp = f.valid[y0:y1, x0:x1][yy, xx]
+            plane = coef[i, 0] * (xx + x0) / w + coef[i, 1] * (yy + y0) / h + coef[i, 2]
+            covered = int((okp & (wpix > plane * (1.0 + depth_break))).sum())
+        out[i - 1] = min(1.0, (area + covered) / max(int(hull_mask.sum()), 1))
+    return out
+
+
+def _boxes(labels: np.ndarray, m: int) -> np.ndarray:
+    """(M+1, 4) bounding boxes y0, y1, x0, x1 (exclusive ends) of labels 1..M."""
+    out = np.zeros((m + 1, 4), int)
+    for i, sl in enumerate(ndimage.find_objects(labels, max_label=m), start=1):
+        if sl is not None:
+            out[i] = (sl[0].start, sl[0].stop, sl[1].start, sl[1].stop)
+    return out
