@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Union
 
 import numpy as np
+from scipy import ndimage
 from scipy.optimize import least_squares
 from scipy.spatial import ConvexHull, QhullError
 
@@ -266,21 +267,26 @@ def fit_plane(
         raise InputError("plane fit: no plane holds three points within the inlier distance")
     n = _unit(n)
     n = n if abs(n[2]) > 0.9 and n[2] > 0 else (-n if abs(n[2]) > 0.9 else canonical_sign(n))
-    inliers = pts[inl]
-    c, _, axes = _pca(inliers)
-    d = float(n @ c)
+    c, _, axes = _pca(pts[inl])
     u0 = _unit(axes[0] - (axes[0] @ n) * n)
     v0 = np.cross(n, u0)
+    keep = np.flatnonzero(inl)
+    keep = keep[_largest_patch((pts[keep] - c) @ np.stack([u0, v0]).T)]
+    inl = np.zeros(len(pts), dtype=bool)
+    inl[keep] = True
+    inliers = pts[inl]
+    c = inliers.mean(axis=0)
+    d = float(n @ c)
     angle = _min_area_angle((inliers - c) @ np.stack([u0, v0]).T)
     u = canonical_sign(_unit(np.cos(angle) * u0 + np.sin(angle) * v0))
     v = np.cross(n, u)
     uv = (inliers - c) @ np.stack([u, v]).T
-    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    lo, hi = _trimmed_range(uv)
     if hi[1] - lo[1] > hi[0] - lo[0]:
         u = canonical_sign(v)
         v = np.cross(n, u)
         uv = (inliers - c) @ np.stack([u, v]).T
-        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        lo, hi = _trimmed_range(uv)
     center = c + ((lo + hi) / 2) @ np.stack([u, v])
     center = center - (center @ n - d) * n
     residual = inliers @ n - d
@@ -295,6 +301,33 @@ def fit_plane(
         coverage=_grid_coverage(uv, lo, hi),
         n_points=len(pts),
     )
+
+
+def _trimmed_range(uv: np.ndarray, trim: float = 0.0025) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis range of (N, k) coordinates without the outermost `trim` share on each side (stray points)."""
+    if len(uv) < 400:
+        return uv.min(axis=0), uv.max(axis=0)
+    return np.quantile(uv, trim, axis=0), np.quantile(uv, 1 - trim, axis=0)
+
+
+def _largest_patch(uv: np.ndarray, per_cell: float = 3.0) -> np.ndarray:
+    """Boolean (N,) mask of the in-plane points (N, 2) in the largest 8-connected patch of occupied grid cells,
+    the grid sized for ~`per_cell` points a cell; drops stray coplanar points away from the main patch."""
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    span = np.maximum(hi - lo, 1e-9)
+    cell = float(np.sqrt(np.prod(span) * per_cell / max(len(uv), 1)))
+    cell = max(cell, float(span.max()) / 2000)
+    shape = np.maximum(1, np.ceil(span / cell).astype(int))
+    idx = np.minimum(((uv - lo) / cell).astype(int), shape - 1)
+    grid = np.zeros(tuple(shape), dtype=bool)
+    grid[idx[:, 0], idx[:, 1]] = True
+    labels, count = ndimage.label(grid, structure=np.ones((3, 3), dtype=int))
+    if count <= 1:
+        return np.ones(len(uv), dtype=bool)
+    point_labels = labels[idx[:, 0], idx[:, 1]]
+    sizes = np.bincount(point_labels, minlength=count + 1)
+    sizes[0] = 0
+    return point_labels == int(np.argmax(sizes))
 
 
 def _min_area_angle(xy: np.ndarray) -> float:
@@ -312,6 +345,44 @@ def _min_area_angle(xy: np.ndarray) -> float:
         area = float(np.prod(q.max(axis=0) - q.min(axis=0)))
         if area < best_area:
             best, best_area = float(a), area
+    return best
+
+
+def _near_principal_line(pts: np.ndarray, inlier_m: float, rounds: int = 3) -> np.ndarray:
+    """Boolean (N,) mask of points near the principal line, trimming far outliers (distance > 3 x median)."""
+    mask = np.ones(len(pts), dtype=bool)
+    for _ in range(rounds):
+        c, _, axes = _pca(pts[mask])
+        q = pts - c
+        d = np.linalg.norm(q - np.outer(q @ axes[0], axes[0]), axis=1)
+        new = d <= 3 * float(np.median(d[mask])) + inlier_m
+        if new.sum() < 6 or (new == mask).all():
+            break
+        mask = new
+    return mask
+
+
+def _ransac_circle(xy: np.ndarray, inlier_m: float, iterations: int = 96, seed: int = 0) -> tuple[np.ndarray, float]:
+    """Circle (centre (2,), radius) through the most of the (N, 2) points within 2 x inlier_m, refined
+    algebraically on them; plain algebraic fit when RANSAC finds nothing better."""
+    rng = np.random.default_rng(seed)
+    best, best_count = _circle_fit(xy), -1
+    idx = rng.integers(0, len(xy), size=(iterations, 3))
+    for i, j, k in idx:
+        if len({i, j, k}) < 3:
+            continue
+        try:
+            centre, r = _circle_fit(xy[[i, j, k]])
+        except np.linalg.LinAlgError:
+            continue
+        count = int((np.abs(np.linalg.norm(xy - centre, axis=1) - r) <= 2 * inlier_m).sum())
+        if count > best_count:
+            best, best_count = (centre, r), count
+    if best_count >= 3:
+        centre, r = best
+        near = np.abs(np.linalg.norm(xy - centre, axis=1) - r) <= 2 * inlier_m
+        if near.sum() >= 3:
+            best = _circle_fit(xy[near])
     return best
 
 
@@ -341,12 +412,12 @@ def _fit_cylinder_from(pts: np.ndarray, a0: np.ndarray, inlier_m: float) -> tupl
     e1 = _unit(np.cross(a0, helper))
     e2 = np.cross(a0, e1)
     xy = (pts - c) @ np.stack([e1, e2]).T
-    centre, r0 = _circle_fit(xy)
+    centre, r0 = _ransac_circle(xy, inlier_m)
     extent = float(np.ptp(pts @ a0)) + 1e-9
     r0 = min(r0, 10 * extent)
     x0 = np.array([0.0, 0.0, centre[0], centre[1], r0])
     sol = least_squares(
-        _cylinder_residuals, x0, args=(pts, c, a0, e1, e2), loss="soft_l1", f_scale=inlier_m, method="trf", max_nfev=200
+        _cylinder_residuals, x0, args=(pts, c, a0, e1, e2), loss="cauchy", f_scale=inlier_m, method="trf", max_nfev=200
     )
     alpha, beta, x, y, r = sol.x
     a = _unit(a0 + alpha * e1 + beta * e2)
@@ -364,6 +435,8 @@ def fit_cylinder(points: np.ndarray, *, inlier_m: float = 0.01, max_points: int 
     _, var, axes = _pca(sample)
     if var[1] <= 1e-12:
         raise InputError("cylinder fit: points are collinear")
+    sample = sample[_near_principal_line(sample, inlier_m)]
+    _, _, axes = _pca(sample)
     candidates = []
     for k in range(3):
         a, p, r, cost = _fit_cylinder_from(sample, axes[k], inlier_m)
