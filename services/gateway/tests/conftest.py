@@ -45,7 +45,8 @@ class Proc:
 
     def output(self) -> str:
         """Everything the process wrote so far."""
-        self.log.flush()
+        if not self.log.closed:
+            self.log.flush()
         return self.log_path.read_text(errors="replace")
 
 
@@ -120,3 +121,48 @@ def start_proc(zenoh_router: str, tmp_path: Path) -> Iterator:  # noqa: F811
     yield _start
     for p in procs:
         p.stop()
+
+
+def start_router(tmp: Path) -> tuple[Proc, str]:
+    """A zenoh router process on a free port (for module-scoped stacks; per-test code uses `zenoh_router`)."""
+    from asbuilt.core.testing import wait_port
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    proc = Proc([sys.executable, "-m", "asbuilt.core.router", "--listen", endpoint], dict(os.environ), tmp / "router.log")
+    wait_port(port)
+    return proc, endpoint
+
+
+def orchestrator_double_args(state: Path, steps: int = 3, step_s: float = 0.2, flagged: int = 1) -> list[str]:
+    """Command line of the orchestrator test double."""
+    return [sys.executable, str(HERE / "orchestrator_double.py"), "--state", str(state), "--steps", str(steps),
+            "--step-s", str(step_s), "--flagged", str(flagged)]
+
+
+class Stack:
+    """Router + gateway + orchestrator test double, for one test module."""
+
+    def __init__(self, tmp: Path, steps: int = 3, step_s: float = 0.2, **extra_env: str) -> None:
+        self.tmp = tmp
+        self.router, self.endpoint = start_router(tmp)
+        env = {**os.environ, "ASBUILT_ZENOH_CONNECT": self.endpoint}
+        self.orchestrator = Proc(orchestrator_double_args(tmp / "orch", steps, step_s), env, tmp / "orch.log")
+        self.port = free_port()
+        self.gateway = GatewayProc(gateway_env(self.endpoint, tmp / "data", self.port, **extra_env), tmp / "gateway.log", self.port)
+        self.gateway.wait_live()
+        self.url = self.gateway.url
+        self.client = httpx.Client(base_url=self.url, timeout=10)
+
+    def close(self) -> None:
+        self.client.close()
+        for p in (self.gateway, self.orchestrator, self.router):
+            p.stop()
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    """One router, gateway and orchestrator double shared by a test module."""
+    s = Stack(tmp_path_factory.mktemp("stack"))
+    yield s
+    s.close()

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 from fastapi import FastAPI
 from fastapi.responses import JSONResponse
 
-from . import problems
+from . import metrics, problems
 
 if TYPE_CHECKING:
     from .runtime import Gateway
@@ -24,6 +24,7 @@ def create_app(gw: "Gateway") -> FastAPI:
     app = FastAPI(title="asbuilt gateway", version="0.1.0", description=DESCRIPTION)
     app.state.gw = gw
     problems.install(app)
+    metrics.install(app, gw.db.counts_by_status)
 
     @app.get("/livez", tags=["operations"], summary="The process answers")
     async def livez() -> dict:
