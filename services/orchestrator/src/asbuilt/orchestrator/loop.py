@@ -230,8 +230,6 @@ class SegmentJob:
 
     # ---- plan ----------------------------------------------------------------------------------------
     def _step_plan(self) -> None:
-        from asbuilt.core import cameras
-
         xyz = self.scene.xyz
         finite = np.isfinite(xyz).all(axis=1)
         if self.inputs.target_block is not None:
@@ -246,17 +244,18 @@ class SegmentJob:
         self.doc["n_points"] = int(len(xyz))
         z = xyz[in_block, 2]
         self.doc["site"] = {"floor_z": float(np.percentile(z, 1)), "ceiling_z": float(np.percentile(z, 99))}
-        corners = np.array([[x, y, zz] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for zz in (lo[2], hi[2])])
-        cs = self.sim.to_splat(corners)
+        from .planning import initial_looks
+
         L = self.loop
-        up_s = self.sim.rotation.T @ np.array([0.0, 0.0, 1.0])
-        looks = cameras.initial_looks(cs.min(axis=0), cs.max(axis=0), L.image_width, L.image_height, L.fov_deg,
-                                      L.initial_looks, up=up_s)
+        looks, stations = initial_looks(xyz[in_block], lo, hi, self.doc["site"]["floor_z"], self.doc["site"]["ceiling_z"],
+                                        self.sim, width=L.image_width, height=L.image_height, fov_deg=L.fov_deg,
+                                        around=L.looks_around, up_looks=L.looks_up, max_stations=L.max_stations)
         self.doc["site"]["walls"] = site_walls(xyz[in_block])
+        self.doc["site"]["stations"] = stations
         for cam in looks:
             self._enqueue("initial", cam, reason="initial look covering the target block")
         self.imap = InstanceMap(len(xyz))
-        self.trace("plan", f"{len(looks)} initial looks cover the block {np.round(lo, 2).tolist()}..{np.round(hi, 2).tolist()} "
+        self.trace("plan", f"{len(looks)} initial looks from {len(stations)} stations cover the block {np.round(lo, 2).tolist()}..{np.round(hi, 2).tolist()} "
                    f"({int(in_block.sum())} scan points)", block=self.doc["block"], site=self.doc["site"],
                    cameras=[self._cam_cloud(c) for c in looks])
         self.doc["phase"] = "views"

@@ -27,8 +27,10 @@ class LoopSettings(BaseModel):
     label_prob_min: float = Field(0.9, ge=0.0, le=1.0)
     image_width: int = Field(320, ge=16, le=4096)
     image_height: int = Field(240, ge=16, le=4096)
-    fov_deg: float = Field(70.0, gt=5.0, lt=170.0)
-    initial_looks: int = Field(6, ge=1, le=64)
+    fov_deg: float = Field(90.0, gt=5.0, lt=170.0)
+    looks_around: int = Field(4, ge=1, le=16, description="initial looks per station around the horizon")
+    looks_up: int = Field(2, ge=0, le=8, description="initial looks per station tilted toward the ceiling")
+    max_stations: int = Field(4, ge=1, le=32, description="most camera stations for the initial looks")
     max_views: int = Field(60, ge=1, le=1000, description="hard cap on rendered views per job")
     max_rounds: int = Field(8, ge=1, le=100, description="most reasoning rounds")
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
@@ -102,8 +104,10 @@ class OrchestratorSettings(ServiceSettings):
     resume_on_start: bool = True
     image_width: int = Field(320, ge=16, le=4096)
     image_height: int = Field(240, ge=16, le=4096)
-    fov_deg: float = Field(70.0, gt=5.0, lt=170.0)
-    initial_looks: int = Field(6, ge=1, le=64)
+    fov_deg: float = Field(90.0, gt=5.0, lt=170.0)
+    looks_around: int = Field(4, ge=1, le=16)
+    looks_up: int = Field(2, ge=0, le=8)
+    max_stations: int = Field(4, ge=1, le=32)
     max_views: int = Field(60, ge=1, le=1000)
     n_max: int = Field(5, ge=0, le=50)
     coverage_threshold: float = Field(0.95, ge=0.0, le=1.0)
@@ -114,7 +118,9 @@ class OrchestratorSettings(ServiceSettings):
             image_width=self.image_width,
             image_height=self.image_height,
             fov_deg=self.fov_deg,
-            initial_looks=self.initial_looks,
+            looks_around=self.looks_around,
+            looks_up=self.looks_up,
+            max_stations=self.max_stations,
             max_views=self.max_views,
             n_max=self.n_max,
             coverage_threshold=self.coverage_threshold,

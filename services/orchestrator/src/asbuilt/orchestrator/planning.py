@@ -1,0 +1,91 @@
+"""Initial looks: camera stations in the free space of the target block (one per room-sized open area), each
+looking around and up, so the first pass covers walls, fixtures and ceiling items of every room."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from asbuilt.core import cameras
+from asbuilt.core.messages import Camera
+
+from .lifting import Similarity
+
+
+def free_stations(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, eye_z: float, *, cell_m: float = 0.1,
+                  slab_m: float = 0.6, min_clearance_m: float = 0.35, max_stations: int = 6) -> list[tuple[np.ndarray, float]]:
+    """Camera stations (x, y, eye_z) with their clearance (m): greedy maxima of the 2D distance to the nearest
+    scan point in the horizontal slab eye_z ± slab_m (the block border counts as occupied).
+
+    xyz (N, 3) cloud-frame metres; lo, hi (3,) block corners. Largest clearance first."""
+    shape = np.maximum(1, np.ceil((hi[:2] - lo[:2]) / cell_m).astype(int))
+    occ = np.zeros(shape, bool)
+    sl = xyz[np.abs(xyz[:, 2] - eye_z) <= slab_m]
+    if len(sl):
+        ij = np.clip(((sl[:, :2] - lo[:2]) / cell_m).astype(int), 0, shape - 1)
+        occ[ij[:, 0], ij[:, 1]] = True
+    occ = ndimage.binary_dilation(occ, iterations=1)
+    padded = np.pad(~occ, 1, constant_values=False)
+    dist = ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * cell_m
+    stations = []
+    taken = np.zeros(shape, bool)
+    ii, jj = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    for _ in range(max_stations):
+        d = np.where(taken, 0.0, dist)
+        k = int(np.argmax(d))
+        i, j = np.unravel_index(k, shape)
+        clearance = float(d[i, j])
+        if clearance < min_clearance_m:
+            break
+        xy = lo[:2] + (np.array([i, j]) + 0.5) * cell_m
+        stations.append((np.array([xy[0], xy[1], eye_z]), clearance))
+        r = max(1.0, 1.8 * clearance) / cell_m
+        taken |= (ii - i) ** 2 + (jj - j) ** 2 <= r * r
+    return stations
+
+
+def station_looks(eye_cloud: np.ndarray, sim: Similarity, width: int, height: int, fov_deg: float,
+                  around: int, up_looks: int, *, pitch_deg: float = -8.0, up_pitch_deg: float = 55.0,
+                  phase_deg: float = 0.0) -> list[Camera]:
+    """Splat-frame cameras at one station: `around` looks at evenly spaced azimuths (slightly down) and
+    `up_looks` tilted toward the ceiling, all from `eye_cloud` (cloud frame)."""
+    up_s = sim.rotation.T @ np.array([0.0, 0.0, 1.0])
+    eye_s = sim.to_splat(eye_cloud[None])[0]
+    out = []
+
+    def _dir(az: float, pitch: float) -> np.ndarray:
+        a, p = math.radians(az), math.radians(pitch)
+        return np.array([math.cos(a) * math.cos(p), math.sin(a) * math.cos(p), math.sin(p)])
+
+    for k in range(around):
+        d = sim.rotation.T @ _dir(phase_deg + 360.0 * k / around, pitch_deg)
+        out.append(cameras.look_at(eye_s, eye_s + d, up=up_s, width=width, height=height, fov_deg=fov_deg))
+    for k in range(up_looks):
+        d = sim.rotation.T @ _dir(phase_deg + 45.0 + 360.0 * k / max(1, up_looks), up_pitch_deg)
+        out.append(cameras.look_at(eye_s, eye_s + d, up=up_s, width=width, height=height, fov_deg=fov_deg))
+    return out
+
+
+def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z: float, ceiling_z: float,
+                  sim: Similarity, *, width: int, height: int, fov_deg: float, around: int, up_looks: int,
+                  max_stations: int) -> tuple[list[Camera], list[dict]]:
+    """The initial looks of a job and the stations they come from; falls back to `cameras.initial_looks`
+    around the block when it has no free interior space (a scan of an object from outside)."""
+    eye_z = floor_z + 0.55 * (ceiling_z - floor_z)
+    stations = free_stations(xyz_block, lo, hi, eye_z, max_stations=max_stations)
+    looks: list[Camera] = []
+    info = []
+    for s, (eye, clearance) in enumerate(stations):
+        cams = station_looks(eye, sim, width, height, fov_deg, around, up_looks, phase_deg=30.0 * s)
+        looks.extend(cams)
+        info.append({"eye": eye.tolist(), "clearance_m": clearance, "looks": len(cams)})
+    if not looks:
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        cs = sim.to_splat(corners)
+        up_s = sim.rotation.T @ np.array([0.0, 0.0, 1.0])
+        looks = cameras.initial_looks(cs.min(axis=0), cs.max(axis=0), width, height, fov_deg, max(1, around),
+                                      up=up_s, mode="exterior")
+        info.append({"mode": "exterior", "looks": len(looks)})
+    return looks, info
