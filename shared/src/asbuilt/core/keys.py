@@ -62,3 +62,8 @@ from .messages.reasoner import ReasonRequest, ReasonResult  # noqa: E402
 
 REASON = Endpoint("asbuilt/reasoner/reason", ReasonRequest, ReasonResult)
 """Scene graph, plausibility chain, verify questions, hypotheses and operations for the current instances."""
+
+from .messages.vlm import VlmBrokerStats  # noqa: E402
+
+VLM_BROKER_STATS = Endpoint("asbuilt/vlm_broker/stats", Empty, VlmBrokerStats)
+"""Queue length, live workers with their tasks in flight, and counters of the broker (any instance)."""

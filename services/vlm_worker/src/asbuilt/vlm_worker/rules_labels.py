@@ -1,0 +1,192 @@
+"""Rule-based segment labelling from the 3D features of `asbuilt.core.features.segment_features`.
+
+Each category has a fuzzy score in 0..1, a product of trapezoid memberships over site dimensions
+(metres) and appearance; the label is the best-scoring category of the task's vocabulary and its
+probability is calibrated so that a clear case (one category near 1, the rest near 0) gets >= 0.9
+while overlapping categories (a 1.9 m plate: door or partition?) land below 0.9 and trigger a
+closer look. Too weak a best score gives 'unknown'.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+CATEGORIES = ("door", "window", "vent", "light", "urinal", "partition", "basin", "wall", "floor", "ceiling", "pipe", "valve", "sprinkler")
+
+SYNONYMS = {
+    "door": ("door", "doors", "doorway", "door leaf"),
+    "window": ("window", "windows", "glazing"),
+    "vent": ("vent", "vents", "grille", "diffuser", "air vent", "air outlet", "duct outlet"),
+    "light": ("light", "lights", "lamp", "luminaire", "light fixture", "ceiling light", "light panel"),
+    "urinal": ("urinal", "urinals"),
+    "partition": ("partition", "partitions", "cubicle wall", "toilet partition", "divider"),
+    "basin": ("basin", "basins", "sink", "washbasin", "wash basin", "lavatory"),
+    "wall": ("wall", "walls", "concrete wall", "masonry wall"),
+    "floor": ("floor", "floors", "slab", "floor slab"),
+    "ceiling": ("ceiling", "ceilings", "soffit"),
+    "pipe": ("pipe", "pipes", "water pipe", "pipework", "piping"),
+    "valve": ("valve", "valves", "gate valve", "ball valve"),
+    "sprinkler": ("sprinkler", "sprinklers", "sprinkler head", "fire sprinkler"),
+}
+
+MIN_SCORE = 0.25
+"""Below this best score the segment is 'unknown'."""
+MAX_PROBABILITY = 0.97
+
+
+def trap(x: float | None, a: float, b: float, c: float, d: float) -> float:
+    """Trapezoid membership: 0 below a, 1 on [b, c], 0 above d, linear between."""
+    if x is None or not math.isfinite(x):
+        return 0.0
+    if x < a or x > d:
+        return 0.0
+    if b <= x <= c:
+        return 1.0
+    if x < b:
+        return (x - a) / (b - a) if b > a else 1.0
+    return (d - x) / (d - c) if d > c else 1.0
+
+
+def ramp(x: float | None, a: float, b: float) -> float:
+    """0 below a, 1 above b, linear between."""
+    return trap(x, a, b, math.inf, math.inf)
+
+
+def low(x: float | None, b: float, a: float) -> float:
+    """1 below b, 0 above a, linear between (a 'near zero' membership)."""
+    return trap(x, -math.inf, -math.inf, b, a)
+
+
+def canonical(word: str) -> str | None:
+    """The category a vocabulary word names (exact synonym, then head noun), or None."""
+    w = " ".join(word.strip().lower().replace("_", " ").replace("-", " ").split())
+    for cat, names in SYNONYMS.items():
+        if w in names:
+            return cat
+    head = w.split()[-1] if w else ""
+    for cat, names in SYNONYMS.items():
+        if head in names:
+            return cat
+    return None
+
+
+def _get(f: dict[str, Any], key: str) -> float | None:
+    v = f.get(key)
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+
+def _wall_factor(f: dict[str, Any], on: float, off: float, unknown: float) -> float:
+    """`on` when the segment touches a wall, `off` when walls are known and it does not, else `unknown`."""
+    if "touches_wall" not in f:
+        return unknown
+    return on if f.get("touches_wall") else off
+
+
+def _pipe_factor(f: dict[str, Any], on: float, off: float, unknown: float) -> float:
+    if "touches_pipe" not in f:
+        return unknown
+    return on if f.get("touches_pipe") else off
+
+
+def category_scores(f: dict[str, Any]) -> dict[str, float]:
+    """Fuzzy score in 0..1 of every category for one feature dict."""
+    e = list(f.get("extent") or [0.0, 0.0, 0.0]) + [0.0, 0.0, 0.0]
+    e1 = float(e[0])
+    normal = f.get("normal") or [0.0, 0.0, 1.0]
+    nz = abs(float(normal[2]))
+    is_h = ramp(nz, 0.8, 0.95)
+    is_v = low(nz, 0.2, 0.4)
+    flat = ramp(_get(f, "planarity"), 0.6, 0.85)
+    vs = _get(f, "vertical_span_m")
+    hs = _get(f, "horizontal_span_m")
+    hf = _get(f, "height_above_floor_m")
+    top = _get(f, "top_above_floor_m")
+    bc = _get(f, "below_ceiling_m")
+    room_h = (top + bc) if top is not None and bc is not None else None
+    ceil_gap = (room_h - hf) if room_h is not None and hf is not None else None
+    hsv = f.get("color_hsv")
+    sat = float(hsv[1]) if hsv else None
+    val = float(hsv[2]) if hsv else None
+    bright = ramp(val, 0.6, 0.8) * low(sat, 0.25, 0.45) if hsv else 0.5
+    dark_or_grey = low(val, 0.65, 0.85) if hsv else 0.6
+    white = ramp(val, 0.6, 0.8) * low(sat, 0.2, 0.4) if hsv else 0.7
+    reaches_ceiling = low(bc, 0.1, 0.25)
+    cyl = ramp(_get(f, "cylindricity"), 0.6, 0.8)
+    radius = _get(f, "cylinder_radius_m")
+    length = _get(f, "length_m")
+    span_ratio = (vs / room_h) if vs is not None and room_h else None
+
+    s: dict[str, float] = {}
+    s["floor"] = is_h * flat * low(top, 0.1, 0.3) * ramp(e1, 0.8, 1.5)
+    s["ceiling"] = is_h * flat * low(ceil_gap, 0.1, 0.3) * ramp(e1, 1.5, 2.5)
+    s["light"] = is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.3, 1.8) * bright
+    vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey
+    vent_wall = is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8) * dark_or_grey
+    s["vent"] = max(vent_ceiling, vent_wall)
+    s["wall"] = is_v * flat * ramp(e1, 1.5, 2.5) * ramp(span_ratio, 0.7, 0.9) * ramp(vs, 1.8, 2.3)
+    s["door"] = (
+        is_v * flat * trap(vs, 1.8, 1.95, 2.25, 2.45) * trap(hs, 0.6, 0.75, 1.1, 1.3)
+        * low(hf, 0.08, 0.2) * (1.0 - reaches_ceiling)
+    )
+    s["window"] = (
+        is_v * flat * trap(hf, 0.3, 0.6, 1.5, 1.9) * trap(vs, 0.3, 0.5, 1.8, 2.2)
+        * trap(hs, 0.3, 0.5, 2.5, 4.0) * _wall_factor(f, 1.0, 0.3, 0.8)
+    )
+    on_wall = bool(f.get("on_wall_plane"))
+    s["partition"] = (
+        is_v * flat * trap(vs, 1.2, 1.5, 1.95, 2.05) * trap(hs, 0.3, 0.6, 3.0, 5.0)
+        * low(hf, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (0.2 if on_wall else 1.0)
+    )
+    not_plate = low(_get(f, "planarity"), 0.85, 0.95)
+    s["urinal"] = (
+        _wall_factor(f, 1.0, 0.3, 0.7) * trap(hf, 0.2, 0.35, 0.7, 0.85) * trap(vs, 0.35, 0.45, 0.8, 0.95)
+        * trap(e1, 0.35, 0.45, 0.85, 1.0) * not_plate * white
+    )
+    s["basin"] = (
+        _wall_factor(f, 1.0, 0.3, 0.7) * trap(top, 0.7, 0.78, 0.95, 1.05) * trap(vs, 0.05, 0.12, 0.35, 0.45)
+        * trap(e1, 0.3, 0.4, 0.7, 0.9) * not_plate * white
+    )
+    s["pipe"] = cyl * trap(radius, 0.008, 0.015, 0.06, 0.12) * ramp(length, 0.25, 0.5)
+    end_d = _get(f, "pipe_end_distance_m")
+    along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
+    at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
+    not_pipe = low(_get(f, "cylindricity"), 0.7, 0.9)
+    s["valve"] = trap(e1, 0.04, 0.06, 0.3, 0.45) * _pipe_factor(f, 1.0, 0.15, 0.5) * along_run * not_pipe
+    s["sprinkler"] = (
+        trap(e1, 0.02, 0.04, 0.15, 0.25) * low(bc, 0.6, 1.0) * _pipe_factor(f, 1.0, 0.2, 0.6) * at_end * not_pipe
+    )
+    return {k: float(min(1.0, max(0.0, v))) for k, v in s.items()}
+
+
+def choose(scores: dict[str, float]) -> tuple[str | None, float]:
+    """Best category and its calibrated probability; (None, p) when the best score is below MIN_SCORE."""
+    ranked = sorted(scores.items(), key=lambda kv: kv[1], reverse=True)
+    if not ranked or ranked[0][1] < MIN_SCORE:
+        best = ranked[0][1] if ranked else 0.0
+        return None, round(min(0.6, 1.0 - best), 3)
+    s1 = ranked[0][1]
+    s2 = ranked[1][1] if len(ranked) > 1 else 0.0
+    p = s1 * s1 / (s1 + s2 + 1e-9)
+    return ranked[0][0], round(min(MAX_PROBABILITY, p), 3)
+
+
+def label_segment(
+    features: dict[str, Any], vocabulary: list[str], resolve: Callable[[str], str | None] = canonical
+) -> tuple[str, float, dict[str, float]]:
+    """(label, probability, scores) for one segment; label is a word of `vocabulary` or 'unknown'.
+
+    `resolve` maps a vocabulary word to a category (default: synonyms); words it cannot map are never chosen."""
+    if not features:
+        return "unknown", 0.0, {}
+    by_cat: dict[str, str] = {}
+    for word in vocabulary:
+        cat = resolve(word)
+        if cat is not None and cat not in by_cat:
+            by_cat[cat] = word.strip().lower()
+    scores = category_scores(features)
+    allowed = {c: v for c, v in scores.items() if c in by_cat}
+    cat, p = choose(allowed)
+    if cat is None:
+        return "unknown", p, scores
+    return by_cat[cat], p, scores
