@@ -238,7 +238,8 @@ class InstanceMap:
         The observation joins the existing instance it overlaps most when the overlap is strong:
         IoU ≥ iou_merge, or (same label and the new points lie ≥ containment_merge inside it, or it
         lies that much inside the new points). Otherwise it starts a new instance. Contested points go
-        to the stronger observation, so no point ends in two instances."""
+        to the stronger observation, or to the new one when it is at most a third of the instance it cuts
+        into (a part seen in detail), so no point ends in two instances."""
         points = np.unique(np.asarray(points, np.int64))
         strength = float(evidence.score * evidence.probability)
         target, decision = None, "new"
@@ -255,7 +256,7 @@ class InstanceMap:
                     iou = c / union if union else 0.0
                     inside_new = c / len(points)
                     inside_old = c / sizes[i] if sizes[i] else 0.0
-                    same = inst.label == evidence.label or "unknown" in (inst.label, evidence.label)
+                    same = inst.label == evidence.label
                     if iou >= iou_merge or (same and max(inside_new, inside_old) >= containment_merge):
                         key = (iou, c)
                         if best is None or key > best[0]:
@@ -268,7 +269,12 @@ class InstanceMap:
             self.next_id += 1
             self.instances[target] = Instance(target)
         self.instances[target].evidence.append(evidence)
-        take = (self.owner[points] == target) | (self.owner[points] < 0) | (self.strength[points] < strength)
+        cur = self.owner[points]
+        take = (cur == target) | (cur < 0) | (self.strength[points] < strength)
+        for other in np.unique(cur[(cur >= 0) & ~take]).tolist():
+            # A much smaller observation inside another instance is a distinct part seen in detail: it wins.
+            if len(points) * 3 <= int((self.owner == other).sum()):
+                take |= cur == other
         chosen = points[take]
         self.owner[chosen] = target
         self.strength[chosen] = np.maximum(self.strength[chosen], strength)

@@ -1,0 +1,140 @@
+"""The loop's decisions on constructed state: stop criteria, operations chosen and the cameras they produce, N_max."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from asbuilt.core import cameras
+from asbuilt.core.messages import SceneRef
+from asbuilt.core.messages.graph import SceneGraph
+from asbuilt.core.messages.reasoner import Operation, PipeEnd, ReasonResult
+from asbuilt.core.scene.cloud import PointCloud
+from asbuilt.orchestrator.lifting import Evidence, InstanceMap, project_points
+from asbuilt.orchestrator.loop import SceneCache, SegmentJob, camera_dict
+from asbuilt.orchestrator.settings import LoopSettings
+
+
+def _job(tmp_path, *, n_max=5, coverage=0.95):
+    rng = np.random.default_rng(0)
+    box = rng.uniform([0, 0, 0], [4, 4, 2.5], (2000, 3))
+    scene = SceneRef(scan_id="s", splat_path=str(tmp_path / "splat.ply"), cloud_path=str(tmp_path / "cloud.ply"))
+    doc = SegmentJob.new_doc("job-1", "segment", {"n_max": n_max, "coverage_threshold": coverage}, scene,
+                             str(tmp_path / "out"), LoopSettings())
+    doc["alignment"] = {"scale": 1.0, "rotation": np.eye(3).tolist(), "translation": [0, 0, 0]}
+    doc["block"] = {"min": [0, 0, 0], "max": [4, 4, 2.5], "points": len(box)}
+    doc["site"] = {"floor_z": 0.0, "ceiling_z": 2.5}
+    cam = cameras.look_at([0.3, 0.3, 1.2], [2, 2, 1.2], width=96, height=72, fov_deg=80)
+    doc["views"] = [{"id": 0, "kind": "initial", "camera": camera_dict(cam), "camera_cloud": camera_dict(cam),
+                     "masks": [{"mask": 0, "bbox": [10, 10, 30, 30], "touches_border": False, "pixels": 400},
+                               {"mask": 1, "bbox": [0, 20, 40, 40], "touches_border": True, "pixels": 800}],
+                     "rgb": "views/000_rgb.png"}]
+    events: list[dict] = []
+    job = SegmentJob(doc, None, ports=None, emit=events.append,
+                     scene_cache=SceneCache(cloud=PointCloud(xyz=box, rgb=np.full((len(box), 3), 200, np.uint8))))
+    job.imap = InstanceMap(len(box))
+    return job, box, cam, events
+
+
+def _result(ends=(), ops=()):
+    return ReasonResult(graph=SceneGraph(), ends=list(ends), operations=list(ops), consistent=not ends, confident=True)
+
+
+def _near(box, centre, r):
+    return np.nonzero(np.linalg.norm(box - centre, axis=1) < r)[0]
+
+
+def test_stop_criteria_confidence_dangling_and_coverage(tmp_path):
+    job, box, _, _ = _job(tmp_path)
+    everything = np.arange(len(box))
+    job.imap.add_observation(everything, Evidence(0, 0, 0.9, "wall", 0.95, len(box)))
+    crit = job._criteria(_result())
+    assert crit["confident"] and crit["dangling"] == 0 and crit["coverage"] == pytest.approx(1.0)
+    end = PipeEnd(instance_id=0, end=1, point=(1, 1, 1), direction=(1, 0, 0), status="unexplained")
+    assert job._criteria(_result([end]))["dangling"] == 1
+    job.imap.add_observation(_near(box, [2, 2, 1], 0.8), Evidence(0, 1, 0.6, "unknown", 0.99, 0))
+    crit = job._criteria(_result())
+    assert not crit["confident"]
+    assert crit["coverage"] < 1.0
+
+
+def test_ambiguous_instance_gets_focus_with_optical_axis_through_it(tmp_path):
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    idx = _near(box, [2.0, 2.2, 1.0], 0.3)
+    inst, _ = job.imap.add_observation(idx, Evidence(0, 0, 0.9, "vent", 0.6, len(idx)))
+    n = job._plan_operations(_result(), job._criteria(_result()))
+    assert n == 1
+    spec = job.doc["pending"][0]
+    assert spec["kind"] == "focus" and spec["target_key"] == f"instance:{inst}"
+    from asbuilt.orchestrator.loop import camera_from
+
+    new = camera_from(spec["camera"])
+    c = box[idx].mean(axis=0)
+    assert np.linalg.norm(new.position - c) < np.linalg.norm(cam.position - c)
+    uv, z = project_points(new.K_array, new.world_to_camera_array, c[None])
+    assert z[0] > 0
+    assert uv[0] == pytest.approx([new.width / 2, new.height / 2], abs=1e-6)
+    assert any(e["data"].get("step") == "operation" for e in events)
+
+
+def test_truncated_instance_is_panned_along_its_axis(tmp_path):
+    job, box, cam, _ = _job(tmp_path, coverage=0.0)
+    idx = np.nonzero((np.abs(box[:, 1] - 2.0) < 0.1) & (np.abs(box[:, 2] - 2.2) < 0.1))[0]
+    job.imap.add_observation(idx, Evidence(0, 1, 0.5, "pipe", 0.95, len(idx), truncated=True))
+    job._plan_operations(_result(), job._criteria(_result()))
+    spec = job.doc["pending"][0]
+    assert spec["kind"] == "pan"
+    from asbuilt.orchestrator.loop import camera_from
+
+    new = camera_from(spec["camera"])
+    np.testing.assert_allclose(new.world_to_camera_array[:3, :3], cam.world_to_camera_array[:3, :3], atol=1e-9)
+    moved = new.position - cam.position
+    assert abs(moved[0]) > 0.5 and abs(moved[1]) < 0.2 * abs(moved[0]), "pan follows the pipe's x axis"
+
+
+def test_reasoner_orbit_keeps_distance_and_rotates_about_up(tmp_path):
+    job, box, cam, _ = _job(tmp_path, coverage=0.0)
+    target = np.array([2.0, 2.0, 1.2])
+    op = Operation(id="op1", kind="orbit", target_key="end:3:1", instance_id=3, target=tuple(target), radius_m=0.4,
+                   angle_deg=40.0, direction=(0, 0, 1), view_id=0, reason="look behind the column")
+    job._plan_operations(_result(ops=[op]), {**job._criteria(_result()), "ambiguous": [], "coverage": 1.0})
+    from asbuilt.orchestrator.loop import camera_from
+
+    new = camera_from(job.doc["pending"][0]["camera"])
+    focused = cameras.focus(cam, target, 0.4, 0.35 * min(cam.width, cam.height))
+    d_old = np.linalg.norm(focused.position - target)
+    assert np.linalg.norm(new.position - target) == pytest.approx(d_old, rel=1e-6)
+    a = (focused.position - target)[:2]
+    b = (new.position - target)[:2]
+    ang = np.degrees(np.arctan2(a[0] * b[1] - a[1] * b[0], a @ b))
+    assert ang == pytest.approx(40.0, abs=1e-4)
+
+
+def test_n_max_caps_operations_per_target(tmp_path):
+    job, box, _, events = _job(tmp_path, n_max=3, coverage=0.0)
+    idx = _near(box, [2.0, 2.2, 1.0], 0.3)
+    job.imap.add_observation(idx, Evidence(0, 0, 0.9, "light", 0.5, len(idx)))
+    kinds = []
+    for _ in range(5):
+        n = job._plan_operations(_result(), job._criteria(_result()))
+        kinds += [p["kind"] for p in job.doc["pending"]]
+        job.doc["pending"] = []
+        if n == 0:
+            break
+    assert len(kinds) == 3
+    assert kinds[0] == "focus" and "orbit" in kinds
+    assert job.doc["targets"]["instance:0"]["ops"] == 3
+    assert any(e["data"].get("step") == "n_max" for e in events)
+
+
+def test_uncovered_points_become_a_focus_on_the_gap(tmp_path):
+    job, box, _, _ = _job(tmp_path, coverage=0.95)
+    far = np.linalg.norm(box - [3.2, 3.2, 1.0], axis=1) > 0.9
+    job.imap.add_observation(np.nonzero(far)[0], Evidence(0, 0, 0.9, "wall", 0.95, int(far.sum())))
+    crit = job._criteria(_result())
+    assert crit["coverage"] < 0.95
+    job._plan_operations(_result(), crit)
+    gaps = [p for p in job.doc["pending"] if p["target_key"].startswith("gap:")]
+    assert gaps
+    tgt = np.asarray(gaps[0]["operation"]["target"])
+    assert np.linalg.norm(tgt - [3.2, 3.2, 1.0]) < 0.6
