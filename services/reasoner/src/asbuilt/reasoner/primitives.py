@@ -271,7 +271,7 @@ def fit_plane(
     u0 = _unit(axes[0] - (axes[0] @ n) * n)
     v0 = np.cross(n, u0)
     keep = np.flatnonzero(inl)
-    keep = keep[_largest_patch((pts[keep] - c) @ np.stack([u0, v0]).T)]
+    keep = keep[_main_patches((pts[keep] - c) @ np.stack([u0, v0]).T)]
     inl = np.zeros(len(pts), dtype=bool)
     inl[keep] = True
     inliers = pts[inl]
@@ -310,9 +310,10 @@ def _trimmed_range(uv: np.ndarray, trim: float = 0.0025) -> tuple[np.ndarray, np
     return np.quantile(uv, trim, axis=0), np.quantile(uv, 1 - trim, axis=0)
 
 
-def _largest_patch(uv: np.ndarray, per_cell: float = 3.0) -> np.ndarray:
-    """Boolean (N,) mask of the in-plane points (N, 2) in the largest 8-connected patch of occupied grid cells,
-    the grid sized for ~`per_cell` points a cell; drops stray coplanar points away from the main patch."""
+def _main_patches(uv: np.ndarray, per_cell: float = 3.0, share: float = 0.02, min_points: int = 5) -> np.ndarray:
+    """Boolean (N,) mask of the in-plane points (N, 2) in 8-connected patches of occupied grid cells (grid sized
+    for ~`per_cell` points a cell) holding at least `share` of the points: drops stray coplanar points, keeps
+    the parts of a surface split by an occluder."""
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     span = np.maximum(hi - lo, 1e-9)
     cell = float(np.sqrt(np.prod(span) * per_cell / max(len(uv), 1)))
@@ -326,8 +327,7 @@ def _largest_patch(uv: np.ndarray, per_cell: float = 3.0) -> np.ndarray:
         return np.ones(len(uv), dtype=bool)
     point_labels = labels[idx[:, 0], idx[:, 1]]
     sizes = np.bincount(point_labels, minlength=count + 1)
-    sizes[0] = 0
-    return point_labels == int(np.argmax(sizes))
+    return sizes[point_labels] >= max(min_points, share * len(uv))
 
 
 def _min_area_angle(xy: np.ndarray) -> float:
