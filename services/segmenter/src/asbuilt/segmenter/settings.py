@@ -1,0 +1,47 @@
+"""Settings of the segmenter service (env prefix ASBUILT_SEGMENTER_)."""
+
+from __future__ import annotations
+
+from pydantic import Field, field_validator
+from pydantic_settings import SettingsConfigDict
+
+from asbuilt.core.settings import ServiceSettings
+
+from .registry import BACKENDS
+
+
+class SegmenterSettings(ServiceSettings):
+    """Backend choice and its thresholds; SAM needs a local checkpoint (weights are never downloaded)."""
+
+    model_config = SettingsConfigDict(env_prefix="ASBUILT_SEGMENTER_", extra="ignore")
+
+    backend: str = "classical"
+    max_masks: int = Field(200, ge=1, le=10000)
+    min_score: float = Field(0.0, ge=0.0, le=1.0)
+    """Masks scoring below this are not returned (0 keeps all; the agent's own ambiguity threshold is 0.7)."""
+
+    depth_break: float = Field(0.04, gt=0.0, lt=1.0)
+    """classical: relative depth jump that separates two surfaces."""
+    crease_deg: float = Field(25.0, gt=0.0, lt=90.0)
+    """classical: concave normal change (degrees) that separates two surfaces, e.g. wall and ceiling."""
+    colour_delta_e: float = Field(9.0, gt=0.0)
+    """classical: CIELAB colour difference of an edge between objects."""
+    min_area_frac: float = Field(0.0005, ge=0.0, lt=0.5)
+    """classical: smallest mask as a share of the image."""
+
+    sam_checkpoint: str = ""
+    """sam: path of a segment-anything checkpoint (.pth state dict)."""
+    sam_model_type: str = "vit_h"
+    """sam: vit_h, vit_l or vit_b (must match the checkpoint)."""
+    sam_device: str = "cpu"
+    sam_points_per_side: int = Field(32, ge=1, le=128)
+    sam_pred_iou_thresh: float = Field(0.88, ge=0.0, le=1.0)
+    sam_stability_score_thresh: float = Field(0.95, ge=0.0, le=1.0)
+    sam_min_mask_region_area: int = Field(0, ge=0)
+
+    @field_validator("backend")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in BACKENDS.names():
+            raise ValueError(f"ASBUILT_SEGMENTER_BACKEND must be one of {', '.join(BACKENDS.names())}, got {v!r}")
+        return v
