@@ -16,6 +16,8 @@ import pytest
 from asbuilt.core.testing import free_port, zenoh_router  # noqa: F401
 
 HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))  # test helpers (gateway_testkit) import by name under --import-mode=importlib
 
 
 class Proc:

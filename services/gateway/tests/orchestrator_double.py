@@ -2,7 +2,7 @@
 publishes job events and writes small result files, checkpointing each step so a restarted double resumes.
 
 Run: python orchestrator_double.py --state DIR [--steps N] [--step-s S] [--flagged K]
-A job whose inputs hold "fail": true ends failed; JOB_SUBMIT is idempotent per job_id.
+A job with inputs seed == 13 ends failed; JOB_SUBMIT is idempotent per job_id.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ class Double:
             self._event(job, "trace", message=f"rendered view {job['step']}", data={"step": "view", "view": job["step"]})
             self._event(job, "progress", progress=job["progress"], message=job["message"])
             self._ckpt(job)
-        if sub["inputs"].get("fail"):
+        if sub["inputs"].get("seed") == 13:
             job.update(status="failed", message="test double was told to fail")
             self._event(job, "status", status="failed", message=job["message"])
         else:
