@@ -154,6 +154,12 @@ def _openings(sb: SceneBuilder, rng, room: Room, rooms: list[Room], door_w: floa
         else:
             a0 = _u(rng, 1.1, max(1.15, room.depth - fx["cub_d"] - 0.4 - door_w))
         c.build_door(sb, wall, a0, door_w, door_h, sb.new("door", room.id, wall=wall.id))
+    if len(rooms) == 1:
+        south = room.walls["south"]
+        lo = fx["basins"] * fx["bas_pitch"] + 1.6
+        if south.length - 0.3 - door_w > lo:
+            a0 = _u(rng, lo, south.length - 0.3 - door_w)
+            c.build_door(sb, south, a0, door_w, door_h, sb.new("door", room.id, wall=south.id, role="service"))
     if room.kind == "washroom":
         side = "east" if room.mirrored else "west"
         wall = room.walls[side]
@@ -280,8 +286,8 @@ def _pipes(sb: SceneBuilder, rng, rooms: list[Room], fixtures) -> None:
             sb.relate(pid, south.id, "attached_to", (0.5 * (xa + xb), 0.0, zm))
             main_ids.append(pid)
         sb.relate(main_ids[0], west.id, "terminates_at", (room.x0, ym, zm))
-        sb.relate(main_ids[0], valve, "ends_with", (valve_x, ym, zm))
-        sb.relate(main_ids[1], valve, "ends_with", (valve_x, ym, zm))
+        sb.relate(main_ids[0], valve, "ends_with", (valve_x - r_main * 2.7, ym, zm))
+        sb.relate(main_ids[1], valve, "ends_with", (valve_x + r_main * 2.7, ym, zm))
         for k in range(1, len(main_ids) - 1):
             sb.relate(main_ids[k], main_ids[k + 1], "connects", (points[k + 1], ym, zm))
         if ends_in_ceiling:

@@ -13,7 +13,7 @@ from .materials import Material, Texture
 from .mesh import Mesh
 
 SPLAT_DENSITY = {
-    "wall": 700.0, "floor": 600.0, "ceiling": 600.0, "door": 1200.0, "window": 1500.0, "partition": 1000.0,
+    "wall": 600.0, "floor": 520.0, "ceiling": 520.0, "door": 1200.0, "window": 1500.0, "partition": 1000.0,
     "light": 2500.0, "vent": 4000.0, "urinal": 3000.0, "basin": 3000.0, "pipe": 2500.0, "valve": 8000.0,
     "sprinkler": 60000.0,
 }
