@@ -130,6 +130,18 @@ def test_end_leaving_the_view_is_explained_and_followed_by_a_pan(rng, geo):
     assert ("boundary", "negative") in chain_steps(res, 1, near.end)
 
 
+def test_end_seen_inside_another_view_is_not_a_boundary(rng, geo):
+    pts = geo.pipe(rng, [0.5, 0, 2.5], [4.0, 0, 2.5], R)
+    near_cam = geo.look_at([1.0, -3.0, 2.5], [1.0, 0, 2.5])
+    far_cam = geo.look_at([3.5, -3.0, 2.5], [3.5, 0, 2.5])
+    views = [geo.view_of(near_cam, 0, pts), geo.view_of(far_cam, 1, pts)]
+    res = reason([geo.instance(1, "pipe", pts, views=views)], cameras=[near_cam, far_cam])
+    far = end_of(res, 1, [4.0, 0, 2.5])
+    assert far.status == "unexplained"
+    [step] = [s for s in res.steps if s.check == "boundary" and s.subject == f"pipe 1 end {far.end}"]
+    assert step.result == "negative" and "inside view(s) [1]" in step.reason
+
+
 def test_end_at_the_target_block_face_is_explained(rng, geo):
     inst = geo.instance(1, "pipe", geo.pipe(rng, [0.5, 0, 2.5], [2.0, 0, 2.5], R))
     site = SiteContext(floor_z=0.0, ceiling_z=3.0, block_min=(0, -1, 0), block_max=(2.0, 1, 3))

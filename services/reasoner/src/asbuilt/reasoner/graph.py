@@ -301,17 +301,26 @@ def _attach_device(e: Element, plane: Plane, s: ReasonerSettings) -> dict[str, A
 
 
 def build_edges(elements: list[Element], site: SiteContext, s: ReasonerSettings) -> list[GraphEdge]:
-    """All geometric relations between fitted elements (see module docstring); site floor/ceiling as target -1."""
+    """All geometric relations between fitted elements; the site floor/ceiling appear as target -1.
+
+    connects: pipe ends within `connect_tolerance` of each other (or of the corner their axes meet at: elbow),
+    or a pipe end within the other pipe's radius plus tolerance of its axis (tee); terminates_at: an end within
+    `terminate_abs_m` + radius of a surface, inside its extent, the axis at least `terminate_min_angle_deg` off
+    the surface; ends_with: an end within `ends_with_abs_m` + radius of a terminal device; attached_to: a pipe
+    parallel to a surface (within `attach_max_angle_deg`) at a gap up to `attach_max_gap_m` over at least half
+    its length, or a device within that gap of its nearest surface; adjacent: any other pair whose points come
+    within `adjacent_gap_m` (kind "in" for a door or window in a wall)."""
     fitted = [e for e in elements if e.primitive is not None]
     pipes = [e for e in fitted if e.role == "pipe" and isinstance(e.primitive, Cylinder)]
     surfaces = [e for e in fitted if e.role == "surface" and isinstance(e.primitive, Plane)]
     terminals = [e for e in fitted if e.role == "terminal"]
     devices = [e for e in fitted if e.role in ("terminal", "device", "other")]
     edges: list[GraphEdge] = []
+    radius = {p.id: p.primitive.radius for p in pipes if isinstance(p.primitive, Cylinder)}
     for i, a in enumerate(pipes):
         for b in pipes[i + 1:]:
-            if a.aabb_gap(b) <= connect_tolerance(a.primitive.radius, b.primitive.radius, s) + 2 * (  # type: ignore[union-attr]
-                    a.primitive.radius + b.primitive.radius):  # type: ignore[union-attr]
+            ra, rb = radius[a.id], radius[b.id]
+            if a.aabb_gap(b) <= connect_tolerance(ra, rb, s) + 2 * (ra + rb):
                 edges.extend(_pipe_pipe(a, b, s))
     planes = site_planes(site)
     for p in pipes:

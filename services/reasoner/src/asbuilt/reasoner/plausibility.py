@@ -329,16 +329,22 @@ def _boundary(chain: Chain, e: Element, end: int) -> tuple[str, str] | None:
         cam = chain.cameras[view.view_id]
         u, v, z = project(cam, p)
         inside = in_frame(cam, u, v, z, s.border_px)
-        looked.append({"view": view.view_id, "u": r4(u), "v": r4(v), "depth_m": r4(z), "inside": inside,
-                       "mask_touches_border": view.touches_border})
-        if view.touches_border and not inside:
-            where = "behind the camera" if z <= 0 else f"at pixel ({u:.0f}, {v:.0f}), outside or on the border"
-            chain.step("boundary", subject, "positive",
-                       f"the end projects {where} of view {view.view_id} ({cam.width}x{cam.height}) where the pipe mask "
-                       "touches the frame edge: the pipe leaves the view", projections=looked)
-            _pan(chain, e, f"end:{e.id}:{end}", p, out, view.view_id, priority=1,
-                 reason=f"pipe {e.id} leaves view {view.view_id} at end {end}; follow it")
-            return "explained", f"leaves view {view.view_id}"
+        looked.append({"view": view.view_id, "u": None if z <= 0 else r4(u), "v": None if z <= 0 else r4(v),
+                       "depth_m": r4(z), "inside": inside, "mask_touches_border": view.touches_border})
+    seen_inside = [x["view"] for x in looked if x["inside"]]
+    leaving = [x for x in looked if x["mask_touches_border"] and not x["inside"]]
+    if leaving and not seen_inside:
+        first = leaving[0]
+        cam = chain.cameras[first["view"]]
+        where = ("behind the camera" if first["depth_m"] <= 0
+                 else f"at pixel ({first['u']:.0f}, {first['v']:.0f}), outside or on the border")
+        chain.step("boundary", subject, "positive",
+                   f"the end projects {where} of view {first['view']} ({cam.width}x{cam.height}) where the pipe mask "
+                   "touches the frame edge, and no view shows it inside the frame: the pipe leaves the view",
+                   projections=looked)
+        _pan(chain, e, f"end:{e.id}:{end}", p, out, first["view"], priority=1,
+             reason=f"pipe {e.id} leaves view {first['view']} at end {end}; follow it")
+        return "explained", f"leaves view {first['view']}"
     if chain.site.block_min is not None:
         lo, hi = np.asarray(chain.site.block_min), np.asarray(chain.site.block_max)
         m = s.block_margin_m + c.radius
@@ -349,9 +355,13 @@ def _boundary(chain: Chain, e: Element, end: int) -> tuple[str, str] | None:
                        "heading outward: the pipe leaves the target block", block_min=v4(lo), block_max=v4(hi),
                        projections=looked)
             return "explained", "leaves the target block"
-    chain.step("boundary", subject, "negative",
-               "the end projects inside every view in which the pipe was segmented" if looked else
-               "no view of this pipe records a truncated mask", projections=looked)
+    if seen_inside:
+        why = f"the end projects inside view(s) {seen_inside}: it was observed, not cut off by the frame"
+    elif looked:
+        why = "no view in which the end falls outside the frame has a mask touching the frame edge"
+    else:
+        why = "no view of this pipe is recorded"
+    chain.step("boundary", subject, "negative", why, projections=looked)
     return None
 
 

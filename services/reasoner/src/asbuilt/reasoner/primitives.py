@@ -13,6 +13,10 @@ from scipy.spatial import ConvexHull, QhullError
 from asbuilt.core.errors import InputError
 
 
+LM_POINTS = 1500
+"""Most points one robust cylinder refinement uses (a spread subsample)."""
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v / n if n > 0 else v
@@ -362,27 +366,28 @@ def _near_principal_line(pts: np.ndarray, inlier_m: float, rounds: int = 3) -> n
     return mask
 
 
-def _ransac_circle(xy: np.ndarray, inlier_m: float, iterations: int = 96, seed: int = 0) -> tuple[np.ndarray, float]:
+def _ransac_circle(xy: np.ndarray, inlier_m: float, iterations: int = 128, seed: int = 0,
+                   score_points: int = 1000) -> tuple[np.ndarray, float]:
     """Circle (centre (2,), radius) through the most of the (N, 2) points within 2 x inlier_m, refined
-    algebraically on them; plain algebraic fit when RANSAC finds nothing better."""
+    algebraically on them; the plain algebraic fit when no sampled triple does better."""
     rng = np.random.default_rng(seed)
-    best, best_count = _circle_fit(xy), -1
-    idx = rng.integers(0, len(xy), size=(iterations, 3))
-    for i, j, k in idx:
-        if len({i, j, k}) < 3:
-            continue
-        try:
-            centre, r = _circle_fit(xy[[i, j, k]])
-        except np.linalg.LinAlgError:
-            continue
-        count = int((np.abs(np.linalg.norm(xy - centre, axis=1) - r) <= 2 * inlier_m).sum())
-        if count > best_count:
-            best, best_count = (centre, r), count
-    if best_count >= 3:
-        centre, r = best
-        near = np.abs(np.linalg.norm(xy - centre, axis=1) - r) <= 2 * inlier_m
-        if near.sum() >= 3:
-            best = _circle_fit(xy[near])
+    tri = xy[rng.integers(0, len(xy), size=(iterations, 3))]
+    A = np.concatenate([2 * tri, np.ones((iterations, 3, 1))], axis=2)
+    b = (tri**2).sum(axis=2)
+    ok = np.abs(np.linalg.det(A)) > 1e-12
+    best = _circle_fit(xy)
+    if not ok.any():
+        return best
+    sol = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    centres = sol[:, :2]
+    radii = np.sqrt(np.maximum(sol[:, 2] + (centres**2).sum(axis=1), 0.0))
+    probe = _subsample(xy, score_points, rng)
+    dist = np.linalg.norm(probe[None, :, :] - centres[:, None, :], axis=2)
+    counts = (np.abs(dist - radii[:, None]) <= 2 * inlier_m).sum(axis=1)
+    k = int(np.argmax(counts))
+    near = np.abs(np.linalg.norm(xy - centres[k], axis=1) - radii[k]) <= 2 * inlier_m
+    if near.sum() >= 3:
+        best = _circle_fit(xy[near])
     return best
 
 
@@ -416,8 +421,9 @@ def _fit_cylinder_from(pts: np.ndarray, a0: np.ndarray, inlier_m: float) -> tupl
     extent = float(np.ptp(pts @ a0)) + 1e-9
     r0 = min(r0, 10 * extent)
     x0 = np.array([0.0, 0.0, centre[0], centre[1], r0])
+    lm = pts if len(pts) <= LM_POINTS else pts[np.linspace(0, len(pts) - 1, LM_POINTS).astype(int)]
     sol = least_squares(
-        _cylinder_residuals, x0, args=(pts, c, a0, e1, e2), loss="cauchy", f_scale=inlier_m, method="trf", max_nfev=200
+        _cylinder_residuals, x0, args=(lm, c, a0, e1, e2), loss="cauchy", f_scale=inlier_m, method="trf", max_nfev=200
     )
     alpha, beta, x, y, r = sol.x
     a = _unit(a0 + alpha * e1 + beta * e2)
