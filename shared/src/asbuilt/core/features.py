@@ -26,7 +26,9 @@ World frame: metres, z up. Keys (units in brackets):
 - `wall_distance_m` [m] (only with `walls`) smallest distance from the points to any wall plane (5th percentile);
   `touches_wall` [bool] within `contact_tol_m`; `on_wall_plane` [bool] planar, parallel to a wall (normals within 15°)
   and all its points within `contact_tol_m` of that wall.
-- `pipe_distance_m` [m] (only with `pipes`) smallest gap from the points to any pipe surface; `touches_pipe` [bool].
+- `pipe_distance_m` [m] (only with `pipes`) smallest gap from the points to any pipe surface; `touches_pipe` [bool];
+  `pipe_end_distance_m` [m] distance from the centroid to the nearest pipe end point (a sprinkler sits at an end,
+  a valve along the run).
 - `color_rgb` [0..255, (3,)] mean colour; `color_hsv` [(3,)] hue in degrees 0..360, saturation and value 0..1 (of the mean).
 - `brightness` [0..1] mean of per-point HSV value.
 - `mask_area_px` [px], `mask_bbox` [px, (x0, y0, x1, y1)] when given.
@@ -99,8 +101,10 @@ def _walls_array(walls: Any) -> np.ndarray:
     return w / norms[:, None]
 
 
-def _pipe_gap(points: np.ndarray, pipes: Sequence[dict[str, Any]]) -> float:
+def _pipe_gap(points: np.ndarray, pipes: Sequence[dict[str, Any]]) -> tuple[float, float]:
     best = float("inf")
+    end = float("inf")
+    c = points.mean(axis=0)
     for p in pipes:
         try:
             a = np.asarray(p["start"], dtype=np.float64)
@@ -113,7 +117,8 @@ def _pipe_gap(points: np.ndarray, pipes: Sequence[dict[str, Any]]) -> float:
         t = np.zeros(len(points)) if L2 < 1e-12 else np.clip((points - a) @ ab / L2, 0.0, 1.0)
         d = np.linalg.norm(points - (a + t[:, None] * ab), axis=1) - r
         best = min(best, float(np.percentile(d, 5.0)))
-    return max(best, 0.0)
+        end = min(end, float(np.linalg.norm(c - a)), float(np.linalg.norm(c - b)))
+    return max(best, 0.0), end
 
 
 def segment_features(
@@ -194,8 +199,9 @@ def segment_features(
             parallel = np.abs(w[:, :3] @ normal) >= np.cos(np.deg2rad(15.0))
             out["on_wall_plane"] = bool(out["planarity"] > 0.3 and np.any(parallel & (far <= contact_tol_m)))
     if pipes:
-        gap = _pipe_gap(pts, pipes)
+        gap, end = _pipe_gap(pts, pipes)
         out["pipe_distance_m"] = gap
+        out["pipe_end_distance_m"] = end
         out["touches_pipe"] = bool(gap <= contact_tol_m)
     if colors is not None:
         col = np.asarray(colors)

@@ -144,7 +144,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         * trap(e1, 0.35, 0.45, 0.85, 1.0) * not_plate * white
     )
     s["basin"] = (
-        _wall_factor(f, 1.0, 0.3, 0.7) * trap(top, 0.7, 0.78, 0.95, 1.05) * trap(vs, 0.05, 0.12, 0.35, 0.45)
+        _wall_factor(f, 1.0, 0.3, 0.7) * trap(top, 0.7, 0.78, 0.95, 1.05) * trap(vs, 0.04, 0.08, 0.35, 0.45)
         * trap(e1, 0.3, 0.4, 0.7, 0.9) * not_plate * white
     )
     s["pipe"] = cyl * trap(radius, 0.008, 0.015, 0.06, 0.12) * ramp(length, 0.25, 0.5)
@@ -152,9 +152,9 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
     not_pipe = low(_get(f, "cylindricity"), 0.7, 0.9)
-    s["valve"] = trap(e1, 0.04, 0.06, 0.3, 0.45) * _pipe_factor(f, 1.0, 0.15, 0.5) * along_run * not_pipe
+    s["valve"] = trap(e1, 0.04, 0.06, 0.3, 0.45) * _pipe_factor(f, 1.0, 0.15, 0.5) * along_run * not_pipe * not_plate
     s["sprinkler"] = (
-        trap(e1, 0.02, 0.04, 0.15, 0.25) * low(bc, 0.6, 1.0) * _pipe_factor(f, 1.0, 0.2, 0.6) * at_end * not_pipe
+        trap(e1, 0.02, 0.04, 0.15, 0.25) * low(bc, 0.6, 1.0) * _pipe_factor(f, 1.0, 0.2, 0.6) * at_end * not_pipe * not_plate
     )
     return {k: float(min(1.0, max(0.0, v))) for k, v in s.items()}
 

@@ -287,7 +287,8 @@ def infer_targets(objects: list[dict[str, Any]], instruction: str, fuzzy: Simila
     classes = [_object_class(o) for o in objects]
     sims = None
     if fuzzy is not None and classes:
-        sims = fuzzy.similarity([t], [c or "object" for c in classes])[0]
+        wanted = sorted(named | implied) or [t]
+        sims = fuzzy.similarity([c or "object" for c in classes], wanted).max(axis=1)
     for k, obj in enumerate(objects):
         cls = classes[k]
         head = cls.split()[-1] if cls else ""

@@ -1,0 +1,138 @@
+"""Heuristic labelling on features that segment_features computes from constructed point sets of site elements."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from asbuilt.core.errors import InputError
+from asbuilt.core.features import segment_features
+from asbuilt.core.messages.vlm import DEFAULT_VOCABULARY, LabelMasksTask, check_answer
+from asbuilt.vlm_worker.heuristic import MODEL, HeuristicBackend
+
+FLOOR, CEILING = 0.0, 3.0
+WALLS = [[0.0, 1.0, 0.0, -2.0], [1.0, 0.0, 0.0, -4.0]]
+"""Walls y = 2 m and x = 4 m (planes n·x + d = 0)."""
+PIPE = {"start": [0.0, 0.0, 2.6], "end": [3.0, 0.0, 2.6], "radius": 0.025}
+
+
+def plane(rng, centre, u, v, su, sv, n=1500, noise=0.002):
+    """Points on a su x sv metre rectangle spanned by unit vectors u, v around centre."""
+    c, u, v = (np.asarray(x, float) for x in (centre, u, v))
+    a, b = rng.uniform(-su / 2, su / 2, n), rng.uniform(-sv / 2, sv / 2, n)
+    return c + a[:, None] * u + b[:, None] * v + rng.normal(0, noise, n)[:, None] * np.cross(u, v)
+
+
+def cylinder(rng, start, end, r, n=1500, arc=np.pi, noise=0.0005):
+    """Points on the visible arc of a cylinder surface from start to end, radius r metres."""
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    d = (b - a) / np.linalg.norm(b - a)
+    t = np.cross(d, [0, 0, 1.0]) if abs(d[2]) < 0.9 else np.cross(d, [1.0, 0, 0])
+    t /= np.linalg.norm(t)
+    s = np.cross(d, t)
+    h, th = rng.uniform(0, np.linalg.norm(b - a), n), rng.uniform(0, arc, n)
+    rr = r + rng.normal(0, noise, n)
+    return a + h[:, None] * d + rr[:, None] * (np.cos(th)[:, None] * t + np.sin(th)[:, None] * s)
+
+
+def ellipsoid(rng, centre, radii, n=1500, lower_half=False):
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1)[:, None]
+    if lower_half:
+        p[:, 2] = -np.abs(p[:, 2])
+    return np.asarray(centre) + p * np.asarray(radii)
+
+
+def colour(n, rgb):
+    return np.tile(np.asarray(rgb, np.uint8), (n, 1))
+
+
+GREY, WHITE = (128, 128, 132), (238, 238, 232)
+
+
+def scene(rng):
+    """name -> (points, colours, expected label, extra segment_features kwargs)."""
+    return {
+        "door": (plane(rng, [1.0, 2.0, 1.05], [1, 0, 0], [0, 0, 1], 0.9, 2.1), GREY, "door", {}),
+        "window": (plane(rng, [4.0, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.2, 1.0), GREY, "window", {}),
+        "wall": (plane(rng, [0.0, 2.0, 1.5], [1, 0, 0], [0, 0, 1], 4.0, 3.0), GREY, "wall", {}),
+        "floor": (plane(rng, [1.5, 0.0, 0.0], [1, 0, 0], [0, 1, 0], 3.0, 3.0), GREY, "floor", {}),
+        "ceiling": (plane(rng, [1.5, 0.0, 3.0], [1, 0, 0], [0, 1, 0], 3.0, 3.0), GREY, "ceiling", {}),
+        "light": (plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.6, 0.6), WHITE, "light", {}),
+        "vent": (plane(rng, [2.0, -1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.4, 0.4), (90, 90, 95), "vent", {}),
+        "partition": (plane(rng, [2.0, 0.5, 1.05], [0, 1, 0], [0, 0, 1], 1.5, 1.8), GREY, "partition", {}),
+        "pipe": (cylinder(rng, [0.0, 0.0, 2.6], [3.0, 0.0, 2.6], 0.025), GREY, "pipe", {}),
+        "valve": (cylinder(rng, [1.0, 0.0, 2.6], [1.12, 0.0, 2.6], 0.06, arc=2 * np.pi), (180, 30, 30), "valve", {"pipes": [PIPE]}),
+        "sprinkler": (cylinder(rng, [3.0, 0.0, 2.57], [3.0, 0.0, 2.47], 0.015, arc=2 * np.pi), (200, 60, 40), "sprinkler", {"pipes": [PIPE]}),
+        "basin": (ellipsoid(rng, [3.78, 0.0, 0.86], [0.22, 0.27, 0.1], lower_half=True), WHITE, "basin", {}),
+        "urinal": (ellipsoid(rng, [3.85, -1.0, 0.9], [0.16, 0.19, 0.33]), WHITE, "urinal", {}),
+    }
+
+
+def _features(pts, rgb, **kw):
+    return segment_features(pts, colour(len(pts), rgb), floor_z=FLOOR, ceiling_z=CEILING, walls=WALLS, **kw)
+
+
+@pytest.fixture(scope="module")
+def backend():
+    return HeuristicBackend(embeddings="off")
+
+
+@pytest.mark.parametrize("seed", [3, 11, 29])
+def test_clear_site_elements_get_their_label_above_the_agent_threshold(backend, seed):
+    items = scene(np.random.default_rng(seed))
+    features = {i: _features(p, rgb, **kw) for i, (p, rgb, _, kw) in enumerate(items.values())}
+    task = LabelMasksTask(image=np.zeros((4, 4, 3), np.uint8), mask_ids=list(features), vocabulary=list(DEFAULT_VOCABULARY), features=features)
+    answer = backend.answer(task)
+    check_answer(task, answer)
+    got = {lab.mask_id: (lab.label, lab.probability) for lab in answer.labels}
+    for i, (name, (_, _, expected, _)) in enumerate(items.items()):
+        assert got[i][0] == expected, f"{name}: {got[i]}"
+        assert got[i][1] >= 0.9, f"{name}: {got[i]}"
+    assert answer.model == MODEL
+
+
+def test_geometry_keys_describe_the_shapes():
+    rng = np.random.default_rng(4)
+    door = _features(plane(rng, [1.0, 2.0, 1.05], [1, 0, 0], [0, 0, 1], 0.9, 2.1), GREY)
+    assert door["orientation"] == "vertical" and door["touches_floor"] and not door["touches_ceiling"]
+    assert door["on_wall_plane"] and door["wall_distance_m"] < 0.01
+    assert door["extent"][0] == pytest.approx(2.1, abs=0.08) and door["extent"][1] == pytest.approx(0.9, abs=0.05)
+    assert door["planarity"] > 0.9 and door["cylindricity"] < 0.3
+    pipe = _features(cylinder(rng, [0.0, 0.0, 2.6], [3.0, 0.0, 2.6], 0.025), GREY)
+    assert pipe["cylinder_radius_m"] == pytest.approx(0.025, abs=0.003) and pipe["cylindricity"] > 0.8
+    assert pipe["axis_orientation"] == "horizontal" and abs(pipe["axis"][0]) > 0.99
+    light = _features(plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.6, 0.6), WHITE)
+    assert light["orientation"] == "horizontal" and light["touches_ceiling"] and light["color_hsv"][2] > 0.9
+
+
+def test_ambiguous_plate_stays_below_the_threshold(backend):
+    rng = np.random.default_rng(5)
+    plate = _features(plane(rng, [2.0, 0.5, 0.97], [0, 1, 0], [0, 0, 1], 0.9, 1.94), GREY)
+    task = LabelMasksTask(image=np.zeros((4, 4, 3), np.uint8), mask_ids=[7], vocabulary=list(DEFAULT_VOCABULARY), features={7: plate})
+    lab = backend.answer(task).labels[0]
+    assert lab.label in ("door", "partition") and lab.probability < 0.9
+
+
+def test_labels_are_restricted_to_the_task_vocabulary(backend):
+    rng = np.random.default_rng(6)
+    pts = cylinder(rng, [0.0, 0.0, 2.6], [3.0, 0.0, 2.6], 0.025)
+    f = {1: _features(pts, GREY)}
+    img = np.zeros((4, 4, 3), np.uint8)
+    only_doors = backend.answer(LabelMasksTask(image=img, mask_ids=[1], vocabulary=["door", "window"], features=f)).labels[0]
+    assert only_doors.label == "unknown" and only_doors.probability < 0.9
+    synonym = backend.answer(LabelMasksTask(image=img, mask_ids=[1], vocabulary=["Water Pipe", "wall"], features=f)).labels[0]
+    assert synonym.label == "water pipe" and synonym.probability >= 0.9
+    nothing = backend.answer(LabelMasksTask(image=img, mask_ids=[1, 2], vocabulary=["pipe"], features=f)).labels
+    assert nothing[1].label == "unknown" and nothing[1].probability == 0.0
+
+
+def test_bad_point_sets_are_input_errors():
+    with pytest.raises(InputError, match=r"\(M, 3\)"):
+        segment_features(np.zeros((5, 2)), None, floor_z=0, ceiling_z=3)
+    with pytest.raises(InputError, match="at least 3"):
+        segment_features(np.full((5, 3), np.nan), None, floor_z=0, ceiling_z=3)
+    with pytest.raises(InputError, match="floor_z < ceiling_z"):
+        segment_features(np.random.default_rng(0).normal(size=(9, 3)), None, floor_z=3, ceiling_z=0)
+    with pytest.raises(InputError, match="walls"):
+        segment_features(np.random.default_rng(0).normal(size=(9, 3)), None, floor_z=0, ceiling_z=3, walls=[[0, 0, 0, 1]])
