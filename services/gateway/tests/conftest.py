@@ -162,9 +162,9 @@ class Stack:
             p.stop()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    """One router, gateway and orchestrator double shared by a test module."""
+    """One router, gateway and orchestrator double shared by the API test modules."""
     s = Stack(tmp_path_factory.mktemp("stack"))
     yield s
     s.close()
