@@ -229,11 +229,21 @@ def bin_tiles(proj: Projected, width: int, height: int) -> Bins:
 
 @dataclass
 class _TileState:
+    """Per-tile compositing state over T tiles of 256 pixels (row-major inside a tile).
+
+    trans (T, 256) transmittance carried into the next chunk, 0 once a pixel is done;
+    final (T, 256) the transmittance a done pixel stopped at (1 elsewhere until the end);
+    acc (T, 256, F) sum of w_i feats_i; best_w / best_id (T, 256) largest weight so far and its Gaussian id."""
+
     trans: torch.Tensor
-    done: torch.Tensor
+    final: torch.Tensor
     acc: torch.Tensor
     best_w: torch.Tensor
     best_id: torch.Tensor
+
+    def final_transmittance(self) -> torch.Tensor:
+        """(T, 256) transmittance at the end of compositing."""
+        return torch.where(self.trans > 0, self.trans, self.final)
 
 
 def composite(
@@ -243,22 +253,24 @@ def composite(
     *,
     want_ids: bool,
     chunk: int = 64,
-    max_elements: int = 1 << 23,
+    max_elements: int = 1 << 18,
 ) -> _TileState:
     """Front-to-back composite of every tile in batched form.
 
     feats (M, F) per-projected-Gaussian values composited with the weights w_i = alpha_i T_i.
-    Returns per-tile state over tiles_x * tiles_y tiles of 256 pixels: trans (T, 256) final transmittance,
-    acc (T, 256, F) sum of w_i feats_i, best_id (T, 256) input id of the largest w_i (-1 where none)."""
+    Tiles are taken in groups small enough that one (chunk, tiles, 256) working tensor holds about
+    `max_elements` floats (cache-sized); each group walks its tiles' lists `chunk` Gaussians at a time and a
+    tile leaves the group when its list ends or all its pixels are done."""
     dev = feats.device
     n_tiles = bins.tiles_x * bins.tiles_y
+    P = TILE * TILE
     F = feats.shape[1]
     state = _TileState(
-        trans=torch.ones(n_tiles, TILE * TILE, device=dev),
-        done=torch.zeros(n_tiles, TILE * TILE, dtype=torch.bool, device=dev),
-        acc=torch.zeros(n_tiles, TILE * TILE, F, device=dev),
-        best_w=torch.zeros(n_tiles, TILE * TILE, device=dev),
-        best_id=torch.full((n_tiles, TILE * TILE), -1, dtype=torch.int64, device=dev),
+        trans=torch.ones(n_tiles, P, device=dev),
+        final=torch.ones(n_tiles, P, device=dev),
+        acc=torch.zeros(n_tiles, P, F, device=dev),
+        best_w=torch.zeros(n_tiles, P, device=dev),
+        best_id=torch.full((n_tiles, P), -1, dtype=torch.int64, device=dev),
     )
     if bins.gauss.numel() == 0:
         return state
@@ -267,14 +279,21 @@ def composite(
     tile_oy = (torch.arange(n_tiles, device=dev) // bins.tiles_x).float() * TILE
     ar = torch.arange(chunk, device=dev)
     last = bins.gauss.shape[0] - 1
-    group = max(1, max_elements // (TILE * TILE * chunk))
-    # Padded Gaussian slots get zero opacity and contribute nothing.
-    mean2d = torch.cat([proj.mean2d, torch.zeros(1, 2, device=dev)])
-    conic = torch.cat([proj.conic, torch.ones(1, 3, device=dev)])
-    opac = torch.cat([proj.opacity, torch.zeros(1, device=dev)])
+    group = max(1, max_elements // (P * chunk))
+    # Per-Gaussian terms of log(alpha) = log(o) - 0.5 a dx^2 - b dx dy - 0.5 c dy^2; one padded slot at the end
+    # has log(o) = -inf and contributes nothing.
+    cn = proj.conic
+    params = torch.cat(
+        [
+            torch.stack([proj.mean2d[:, 0], proj.mean2d[:, 1], -0.5 * cn[:, 0], -cn[:, 1], -0.5 * cn[:, 2],
+                         torch.log(proj.opacity)], dim=1),
+            torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, -math.inf]], device=dev),
+        ]
+    )
     feats = torch.cat([feats, torch.zeros(1, F, device=dev)])
     ids = torch.cat([proj.ids, torch.full((1,), -1, dtype=torch.int64, device=dev)])
-    pad = opac.shape[0] - 1
+    pad = params.shape[0] - 1
+    end = bins.start + bins.count
 
     order = torch.argsort(bins.count, descending=True)
     order = order[bins.count[order] > 0]
@@ -283,11 +302,10 @@ def composite(
         offset = 0
         while active.numel():
             pos = bins.start[active, None] + offset + ar
-            inside = pos < (bins.start + bins.count)[active, None]
-            gi = torch.where(inside, bins.gauss[pos.clamp(max=last)], pad)
-            _composite_chunk(state, active, gi, mean2d, conic, opac, feats, ids, tile_ox, tile_oy, pix, want_ids)
+            gi = torch.where(pos < end[active, None], bins.gauss[pos.clamp(max=last)], pad).T.contiguous()
+            _composite_chunk(state, active, gi, params, feats, ids, tile_ox, tile_oy, pix, want_ids)
             offset += chunk
-            alive = (bins.count[active] > offset) & ~state.done[active].all(dim=1)
+            alive = (bins.count[active] > offset) & (state.trans[active] > 0).any(dim=1)
             active = active[alive]
     return state
 
@@ -296,9 +314,7 @@ def _composite_chunk(
     state: _TileState,
     active: torch.Tensor,
     gi: torch.Tensor,
-    mean2d: torch.Tensor,
-    conic: torch.Tensor,
-    opac: torch.Tensor,
+    params: torch.Tensor,
     feats: torch.Tensor,
     ids: torch.Tensor,
     tile_ox: torch.Tensor,
@@ -306,36 +322,38 @@ def _composite_chunk(
     pix: torch.Tensor,
     want_ids: bool,
 ) -> None:
-    """Composite one chunk (A tiles x B Gaussians) into `state` in place; pixel order in a tile is row-major."""
-    A, B = gi.shape
-    m = mean2d[gi]
-    cn = conic[gi]
-    dx = tile_ox[active, None, None] + pix[None, :, None] - m[:, None, :, 0]  # (A, 16x, B)
-    dy = tile_oy[active, None, None] + pix[None, :, None] - m[:, None, :, 1]  # (A, 16y, B)
-    qa = 0.5 * cn[:, None, :, 0] * dx * dx  # (A, 16x, B)
-    qc = 0.5 * cn[:, None, :, 2] * dy * dy  # (A, 16y, B)
-    bdy = cn[:, None, :, 1] * dy
-    sigma = (qc[:, :, None, :] + qa[:, None, :, :]) + bdy[:, :, None, :] * dx[:, None, :, :]  # (A, 16y, 16x, B)
-    sigma = sigma.reshape(A, TILE * TILE, B)
-    alpha = torch.clamp_max(opac[gi][:, None, :] * torch.exp(-sigma), ALPHA_MAX)
-    done = state.done[active]
-    alpha = torch.where((alpha >= ALPHA_MIN) & (sigma >= 0) & ~done[:, :, None], alpha, 0.0)
-    t0 = state.trans[active]
-    one_minus = 1.0 - alpha
-    t_after = torch.cumprod(one_minus, dim=2) * t0[:, :, None]
+    """Composite one chunk, gi (B, A) Gaussians for A tiles, into `state` in place.
+
+    Working layout (B, A, 256): Gaussian-major, so the transmittance cumulative product runs over contiguous rows."""
+    B, A = gi.shape
+    P = TILE * TILE
+    mx, my, qa, qb, qc, logo = params[gi].unbind(-1)  # each (B, A)
+    dx = tile_ox[active][None, :, None] + pix - mx[:, :, None]  # (B, A, 16) over pixel columns
+    dy = tile_oy[active][None, :, None] + pix - my[:, :, None]  # (B, A, 16) over pixel rows
+    row = (qc[:, :, None] * dy * dy).add_(logo[:, :, None])
+    col = qa[:, :, None] * dx * dx
+    cross = qb[:, :, None] * dy
+    alpha = torch.addcmul(row[:, :, :, None] + col[:, :, None, :], cross[:, :, :, None], dx[:, :, None, :])
+    alpha = alpha.exp_().clamp_max_(ALPHA_MAX).reshape(B, A, P)
+    alpha.masked_fill_(alpha < ALPHA_MIN, 0.0)
+    t0 = state.trans[active]  # (A, P); 0 for pixels that are already done
+    t_after = torch.cumprod(alpha.neg_().add_(1.0), dim=0).mul_(t0)
     ok = t_after >= T_MIN
-    alpha = alpha * ok
-    t_before = torch.cat([t0[:, :, None], t_after[:, :, :-1]], dim=2)
-    w = alpha * t_before
-    state.acc[active] += torch.bmm(w, feats[gi])
-    state.trans[active] = t0 * torch.prod(1.0 - alpha, dim=2)
-    state.done[active] = done | ~ok[:, :, -1]
+    w = torch.empty_like(t_after)
+    torch.sub(t0, t_after[0], out=w[0])
+    torch.sub(t_after[:-1], t_after[1:], out=w[1:])
+    w.mul_(ok)
+    t_new = torch.where(ok[-1], t_after[-1], t0 - w.sum(dim=0))
+    finished = ~ok[-1] & (t0 > 0)
+    state.acc[active] += torch.einsum("bap,baf->apf", w, feats[gi])
+    state.final[active] = torch.where(finished, t_new, state.final[active])
+    state.trans[active] = torch.where(finished, 0.0, t_new)
     if want_ids:
-        wmax, arg = w.max(dim=2)
+        wmax, arg = w.max(dim=0)
         best = state.best_w[active]
         better = wmax > best
         state.best_w[active] = torch.where(better, wmax, best)
-        cand = ids[gi.gather(1, arg)]
+        cand = ids[gi.T.gather(1, arg)]
         state.best_id[active] = torch.where(better, cand, state.best_id[active])
 
 
@@ -364,7 +382,7 @@ def render(
     bins = bin_tiles(proj, camera.width, camera.height)
     st = composite(proj, bins, feats, want_ids=want_ids, chunk=chunk)
     W, H = camera.width, camera.height
-    trans = _untile(st.trans, bins.tiles_x, bins.tiles_y, W, H)
+    trans = _untile(st.final_transmittance(), bins.tiles_x, bins.tiles_y, W, H)
     acc = _untile(st.acc, bins.tiles_x, bins.tiles_y, W, H)
     alpha = 1.0 - trans
     bg = torch.tensor(camera.background, dtype=torch.float32, device=acc.device)
