@@ -22,7 +22,8 @@ def edges_of(result, relation):
 
 
 def end_status(result, pipe, end=None):
-    return {(e.instance_id, e.end): e.status for e in result.ends if e.instance_id == pipe and (end is None or e.end == end)}
+    return {(e.instance_id, e.end): e.status for e in result.ends
+            if e.instance_id == pipe and (end is None or e.end == end)}
 
 
 def test_t_branch_connects_at_the_joint_on_the_run_axis(rng, geo):

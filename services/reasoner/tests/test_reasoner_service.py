@@ -20,7 +20,8 @@ from asbuilt.core.settings import BusSettings
 
 @pytest.fixture
 def reasoner_process(zenoh_router):
-    proc = subprocess.Popen([sys.executable, "-m", "asbuilt.reasoner"], env={**os.environ, "ASBUILT_LOG_LEVEL": "WARNING"},
+    proc = subprocess.Popen([sys.executable, "-m", "asbuilt.reasoner"],
+                            env={**os.environ, "ASBUILT_LOG_LEVEL": "WARNING"},
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     bus = Bus("test-client", BusSettings())
     try:

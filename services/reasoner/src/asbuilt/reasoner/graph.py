@@ -1,5 +1,4 @@
-"""Topological scene graph: elements with fitted primitives and relations (connects, attached_to, terminates_at,
-ends_with, adjacent), each edge with its geometric evidence (metres, degrees, joint points)."""
+"""Topological scene graph: fitted elements and their relations, each edge with its geometric evidence."""
 
 from __future__ import annotations
 
@@ -135,7 +134,8 @@ def build_elements(instances: list[InstanceInput], s: ReasonerSettings, steps: l
             prim = fit_box(pts)
             note = f"{exc.message}; fell back to an oriented box"
         d = prim.to_dict()
-        summary = {k: d[k] for k in ("kind", "radius", "length", "rmse", "normal", "half_extents", "coverage") if k in d}
+        summary = {k: (v4(d[k]) if isinstance(d[k], list) else r4(d[k]) if isinstance(d[k], float) else d[k])
+                   for k in ("kind", "radius", "length", "rmse", "normal", "half_extents", "coverage") if k in d}
         steps.append(CheckStep(check="primitive_fit", subject=subject, inputs={"points": int(len(pts)), "role": role},
                                result="info", reason=(note or f"fitted a {prim.kind}") + f": {summary}"))
         sample = pts if len(pts) <= PROXIMITY_POINTS else pts[rng.choice(len(pts), PROXIMITY_POINTS, replace=False)]
@@ -191,7 +191,9 @@ def end_edges(edges: list[GraphEdge], pipe: int, end: int, relations: tuple[str,
     return out
 
 
-def _closest_between_lines(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray) -> tuple[float, float] | None:
+def _closest_between_lines(
+    p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray
+) -> tuple[float, float] | None:
     """Parameters (s, t) of the closest points p1 + s d1 and p2 + t d2 of two infinite lines; None if parallel."""
     b = float(d1 @ d2)
     den = 1.0 - b * b
@@ -354,7 +356,8 @@ def build_edges(elements: list[Element], site: SiteContext, s: ReasonerSettings)
         for w in surfaces:
             ev = _attach_pipe(c, w.primitive, s)  # type: ignore[arg-type]
             if ev is not None:
-                edges.append(GraphEdge(source=p.id, target=w.id, relation="attached_to", evidence={**ev, "surface": w.label}))
+                edges.append(GraphEdge(source=p.id, target=w.id, relation="attached_to",
+                                       evidence={**ev, "surface": w.label}))
     for d in devices:
         best: tuple[float, Element, dict[str, Any]] | None = None
         for w in surfaces:

@@ -1,5 +1,4 @@
-"""Plausibility analysis: ambiguous instances, dangling pipe ends and their verification chain (continuity,
-boundary, structural, missing-terminal hypothesis), truncation, and the operations that resolve each doubt."""
+"""Plausibility analysis: ambiguity, dangling-end verification chain, truncation, and the operations they need."""
 
 from __future__ import annotations
 
@@ -90,7 +89,9 @@ class Chain:
 
     def step(self, check: str, subject: str, result: str, reason: str, **inputs: Any) -> None:
         """Record one human-readable check."""
-        self.steps.append(CheckStep(check=check, subject=subject, inputs=inputs, result=result, reason=reason))  # type: ignore[arg-type]
+        self.steps.append(
+            CheckStep(check=check, subject=subject, inputs=inputs, result=result, reason=reason)  # type: ignore[arg-type]
+        )
 
     def add_operation(self, op: Operation) -> None:
         """Add an operation unless one with the same id exists."""
@@ -102,7 +103,9 @@ class Chain:
         if all(x.id != q.id for x in self.questions):
             self.questions.append(q)
 
-    def best_view(self, point: np.ndarray, radius: float, e: Element | None) -> tuple[int | None, tuple[int, int, int, int] | None]:
+    def best_view(
+        self, point: np.ndarray, radius: float, e: Element | None
+    ) -> tuple[int | None, tuple[int, int, int, int] | None]:
         """The view (preferring those where `e` was segmented) in which `point` projects nearest the image centre,
         and a square pixel region covering a sphere of `radius` m around it."""
         seen = {v.view_id for v in e.inst.views} if e is not None else set()
@@ -152,7 +155,8 @@ def _ambiguity(chain: Chain, e: Element) -> None:
     size = prim.size if prim is not None else 0.0
     action = "orbit" if occluded else "focus"
     if occluded:
-        why = f"point coverage {coverage:.2f} of its {prim.kind} is below {s.occlusion_coverage_max:.2f}: suspected occlusion"  # type: ignore[union-attr]
+        kind = prim.kind  # type: ignore[union-attr]
+        why = f"point coverage {coverage:.2f} of its {kind} is below {s.occlusion_coverage_max:.2f}: suspected occlusion"
     elif size and size < s.small_object_m:
         why = f"small object ({size:.2f} m < {s.small_object_m:.2f} m): look closer"
     else:
@@ -208,7 +212,9 @@ def _pipe_end(chain: Chain, e: Element, end: int) -> None:
         chain.ends.append(PipeEnd(**common, status=verdict[0], explanation=verdict[1]))  # type: ignore[arg-type]
         return
     status, explanation, review = _missing_terminal(chain, e, end)
-    chain.ends.append(PipeEnd(**common, status=status, explanation=explanation, review=review))  # type: ignore[arg-type]
+    chain.ends.append(
+        PipeEnd(**common, status=status, explanation=explanation, review=review)  # type: ignore[arg-type]
+    )
 
 
 def continuity_candidates(chain: Chain, e: Element, end: int) -> list[dict[str, Any]]:
@@ -385,7 +391,8 @@ def _structural(chain: Chain, e: Element, end: int) -> tuple[str, str] | None:
                 cands.append((-1, sp.name, ev))
     if not cands:
         chain.step("structural", subject, "negative",
-                   f"no wall, ceiling or floor surface within {tol:.2f} m of the end at {fmt(p)} that the pipe runs into",
+                   f"no wall, ceiling or floor surface within {tol:.2f} m of the end at {fmt(p)} "
+                   "that the pipe runs into",
                    tolerance_m=r4(tol))
         return None
     cands.sort(key=lambda t: t[2]["distance_m"])
@@ -432,8 +439,9 @@ def _missing_terminal(chain: Chain, e: Element, end: int) -> tuple[str, str, boo
                 "checks": ["continuity", "boundary", "structural"]}
     answer = chain.verified.get(qid)
     status = "open" if answer is None else ("confirmed" if answer else "rejected")
-    chain.hypotheses.append(Hypothesis(id=hid, kind="missing_terminal", instance_id=e.id, end=end, point=tuple(v4(p)),
-                                       text=text, status=status, question_id=qid, evidence=evidence))  # type: ignore[arg-type]
+    chain.hypotheses.append(Hypothesis(  # type: ignore[arg-type]
+        id=hid, kind="missing_terminal", instance_id=e.id, end=end, point=tuple(v4(p)), text=text, status=status,
+        question_id=qid, evidence=evidence))
     if answer is True:
         chain.step("hypothesis", subject, "positive", f"{text}: the VLM confirmed a terminal device there",
                    question_id=qid)
@@ -524,4 +532,5 @@ def _truncation(chain: Chain, e: Element) -> None:
     else:
         anchor = c + direction * prim.size / 2
     _pan(chain, e, f"instance:{e.id}", anchor, direction, view.view_id, priority=1,
-         reason=f"{subject} is truncated by the {', '.join(sides) or 'frame'} edge of view {view.view_id}; pan to see the rest")
+         reason=f"{subject} is truncated by the {', '.join(sides) or 'frame'} edge of view {view.view_id}; "
+         "pan to see the rest")

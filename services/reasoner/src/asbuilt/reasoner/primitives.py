@@ -401,7 +401,10 @@ def _circle_fit(xy: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(np.sqrt(max(r2, 1e-12)))
 
 
-def _cylinder_residuals(params: np.ndarray, pts: np.ndarray, c: np.ndarray, a0: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+def _cylinder_residuals(
+    params: np.ndarray, pts: np.ndarray, c: np.ndarray, a0: np.ndarray, e1: np.ndarray, e2: np.ndarray
+) -> np.ndarray:
+    """Radial residuals (N,) m of points to the cylinder (axis tilt alpha, beta; centre x, y; radius r)."""
     alpha, beta, x, y, r = params
     a = _unit(a0 + alpha * e1 + beta * e2)
     p = c + x * e1 + y * e2

@@ -63,7 +63,9 @@ class ReasonerSettings(ServiceSettings):
     opening_labels: Words = Field(default_factory=lambda: ["door", "window"])
     terminal_labels: Words = Field(default_factory=lambda: ["sprinkler", "valve", "cap", "basin", "urinal"])
 
-    @field_validator("pipe_labels", "plane_labels", "surface_labels", "opening_labels", "terminal_labels", mode="before")
+    @field_validator(
+        "pipe_labels", "plane_labels", "surface_labels", "opening_labels", "terminal_labels", mode="before"
+    )
     @classmethod
     def _split_words(cls, v: object) -> object:
         if isinstance(v, str):
