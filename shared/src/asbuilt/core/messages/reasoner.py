@@ -186,7 +186,8 @@ class Hypothesis(Message):
 class Operation(Message):
     """A camera operation for the Operation Module.
 
-    focus: move toward `target` with the optical axis through it until a sphere of `radius_m` fills the view;
+    focus: move toward `target` with the optical axis through it until a sphere of `radius_m` fills the view
+    (`direction`, when set, is the pipe's outward direction at the end: a hint for the approach side);
     orbit: rotate around `target` (the centroid) about `direction` (world up) by `angle_deg` steps, keeping
     `radius_m` in view; pan: translate the camera by `distance_m` along `direction` (unit, world) and look at
     `target`. `target_key` names what it resolves (e.g. "end:3:1", "instance:3") so the caller can cap the
