@@ -1,10 +1,10 @@
 """Classical segmenter: object regions from depth breaks, normal creases and colour edges, merged and scored.
 
 Pipeline for one (H, W) view:
-1. Edge evidence on every 4-neighbour pixel pair (p, q): a relative depth break (inverse depth is affine
-   on a plane, so its break is the residual of extrapolating either side across the pair), a crease
-   (normal angle across the pair in excess of the curvature on either side, degrees), and a colour
-   difference (CIELAB delta E of the median-filtered image).
+1. Edge evidence on every 4-neighbour pixel pair (p, q), each the change across the pair beyond what the
+   slopes on its two sides predict (so planes, gradients and curved surfaces carry none): a relative
+   depth break (inverse depth, affine on a plane), a concave crease (normal turn, degrees) and a colour
+   edge (CIELAB delta E of the median-filtered image).
 2. Pairs over a threshold cut the pixel grid; 4-connected components of uncut pixels seed regions.
 3. Seeds grow into the cut bands pixel by pixel, preferring the most similar neighbour (depth, normal,
    colour); band pixels no seed accepts become regions of their own (thin objects).
@@ -95,6 +95,15 @@ class ClassicalSegmenter:
         scores = self._scores(f, labels, pairs)
         return labels, scores
 
+    def score_labels(self, view: View, labels: np.ndarray) -> np.ndarray:
+        """Scores (M,) of the masks of any label map (H, W) int (0 = none, 1..M) on `view`, as segment() does."""
+        labels = np.asarray(labels, dtype=np.int32)
+        if labels.shape != (view.height, view.width):
+            raise ValueError(f"labels must be {(view.height, view.width)}, got {labels.shape}")
+        f = _Features.build(view, self.depth_span, self.normal_span)
+        pairs = [self._pair_evidence(f, axis) for axis in (1, 0)]
+        return self._scores(f, np.where(view.valid, labels, 0), pairs)
+
     # ----------------------------------------------------------- edge evidence
 
     def _pair_evidence(self, f: "_Features", axis: int) -> dict[str, np.ndarray]:
@@ -112,7 +121,7 @@ class ClassicalSegmenter:
             left = (wb - wa) / (2 * s)
             right = (wd - wc) / (2 * s)
             span = 2 * s + 1
-            resid = np.minimum(np.abs(step - span * left), np.abs(step - span * right))
+            resid = _outside(step, span * left, span * right)
             full = va & vb & vc & vd
             near_ok = vb & vc
             wp, wq = _pair(f.w, axis, 0, 1, n)
@@ -125,8 +134,9 @@ class ClassicalSegmenter:
             out["step"] = np.where(both, lz_b - lz_c, 0.0).astype(np.float32)
         if f.n is not None:
             out["crease"] = self._creases(f, axis, n, both)
-        la, lb = _pair(f.lab, axis, -1, 2, n)
-        out["colour"] = np.sqrt(((la - lb) ** 2).sum(-1)).astype(np.float32)
+        ca, cb, cc, cd = (_shift(f.lab_pad, axis, off, n, f.pad) for off in (-3, -1, 2, 4))
+        colour = _outside(cc - cb, 1.5 * (cb - ca), 1.5 * (cd - cc))
+        out["colour"] = np.sqrt((colour**2).sum(-1)).astype(np.float32)
         return out
 
     def _creases(self, f: "_Features", axis: int, n: int, both: np.ndarray) -> np.ndarray:
@@ -256,7 +266,7 @@ class ClassicalSegmenter:
         if r < 2:
             return labels
         rag = _Rag.build(labels, pairs, self)
-        stats = _RegionStats.build(f, labels, r)
+        stats = _RegionStats.build(f, labels, r, self.depth_break)
         parent = np.arange(r + 1)
 
         def find(i: int) -> int:
@@ -269,7 +279,7 @@ class ClassicalSegmenter:
         order = np.argsort(rag.strong_frac)
         for k in order:
             a, b = int(rag.a[k]), int(rag.b[k])
-            weak = rag.strong_frac[k] < 0.25 and rag.mean_colour[k] < 0.8 * self.colour_delta_e
+            weak = rag.strong_frac[k] < 0.5 and rag.mean_colour[k] < 0.8 * self.colour_delta_e
             if weak and colour_ok(a, b):
                 parent[find(a)] = find(b)
         if f.w is not None and stats.planar is not None:
@@ -347,6 +357,7 @@ class _Features:
         self.v_pad = np.pad(valid, pad, mode="edge")
         self.w_pad = None if w is None else np.pad(w, pad, mode="edge")
         self.n_pad = None if n is None else np.pad(n, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
+        self.lab_pad = np.pad(lab, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
 
     @classmethod
     def build(cls, view: View, depth_span: int, normal_span: int) -> "_Features":
@@ -382,12 +393,13 @@ class _Features:
 
 class _Rag:
     """Region adjacency from labelled pixel pairs: pair (a, b) with a < b, boundary length, share of strong
-    pairs, mean colour difference, and mean log-depth step ln z_b - ln z_a (positive: a is nearer than b)."""
+    pairs, mean colour edge strength, and the shares of the boundary where a (b) is nearer than the other
+    by more than the depth break."""
 
-    def __init__(self, a, b, length, strong_frac, mean_colour, mean_step):
+    def __init__(self, a, b, length, strong_frac, mean_colour, a_front, b_front):
         self.a, self.b, self.length = a, b, length
-        self.strong_frac, self.mean_colour, self.mean_step = strong_frac, mean_colour, mean_step
-        self.depth_break = 0.0
+        self.strong_frac, self.mean_colour = strong_frac, mean_colour
+        self.a_front, self.b_front = a_front, b_front
 
     @classmethod
     def build(cls, labels: np.ndarray, pairs: list[dict[str, np.ndarray]], seg: ClassicalSegmenter) -> "_Rag":
@@ -402,32 +414,35 @@ class _Rag:
             keys.append(lo * r1 + hi)
             strong.append(seg._strong(e)[sel])
             colour.append(e["colour"][sel])
-            st = e["step"][sel] if "step" in e else np.zeros(a.size, np.float32)
+            if "step" in e:
+                st = np.where(e["depth"][sel] > seg.depth_break, np.sign(e["step"][sel]), 0.0)
+            else:
+                st = np.zeros(a.size, np.float32)
             step.append(np.where(a == lo, st, -st))
         k = np.concatenate(keys)
         uniq, inv = np.unique(k, return_inverse=True)
         cnt = np.bincount(inv).astype(np.float64)
-        rag = cls(
+        st = np.concatenate(step)
+        return cls(
             (uniq // r1).astype(np.int64),
             (uniq % r1).astype(np.int64),
             cnt,
             np.bincount(inv, weights=np.concatenate(strong).astype(np.float64)) / cnt,
             np.bincount(inv, weights=np.concatenate(colour).astype(np.float64)) / cnt,
-            np.bincount(inv, weights=np.concatenate(step).astype(np.float64)) / cnt,
+            np.bincount(inv, weights=(st > 0).astype(np.float64)) / cnt,
+            np.bincount(inv, weights=(st < 0).astype(np.float64)) / cnt,
         )
-        rag.depth_break = seg.depth_break
-        return rag
 
     def front_of(self) -> dict[int, list[int]]:
-        """Occluder → regions it stands in front of (mean step across their boundary over the depth break)."""
+        """Occluder → regions it stands in front of: a quarter of their shared boundary or more steps
+        nearer to the occluder by over the depth break, and almost none steps the other way."""
         out: dict[int, list[int]] = {}
-        t = np.log1p(self.depth_break)
-        for a, b, s, n in zip(self.a, self.b, self.mean_step, self.length):
+        for a, b, fa, fb, n in zip(self.a, self.b, self.a_front, self.b_front, self.length):
             if n < 3:
                 continue
-            if s > t:
+            if fa >= 0.25 and fb < 0.05:
                 out.setdefault(int(a), []).append(int(b))
-            elif s < -t:
+            elif fb >= 0.25 and fa < 0.05:
                 out.setdefault(int(b), []).append(int(a))
         return out
 
@@ -439,20 +454,25 @@ class _RegionStats:
         self.lab, self.centroid, self.normal, self.planar, self.depth = lab, centroid, normal, planar, depth
 
     @classmethod
-    def build(cls, f: _Features, labels: np.ndarray, r: int) -> "_RegionStats":
-        flat = labels.reshape(-1)
+    def build(cls, f: _Features, labels: np.ndarray, r: int, rel: float, step: int = 2) -> "_RegionStats":
+        """Statistics over every `step`-th pixel in each direction; `rel` bounds a plane's thickness
+        (standard deviation off the plane) as a share of its depth."""
+        sub = labels[::step, ::step]
+        flat = sub.reshape(-1)
+        lab_s = f.lab[::step, ::step].reshape(-1, 3)
         cnt = np.maximum(np.bincount(flat, minlength=r + 1), 1).astype(np.float64)
-        lab = np.stack([np.bincount(flat, weights=f.lab.reshape(-1, 3)[:, c], minlength=r + 1) for c in range(3)], 1)
+        lab = np.stack([np.bincount(flat, weights=lab_s[:, c], minlength=r + 1) for c in range(3)], 1)
         lab /= cnt[:, None]
         if f.w is None or f.depth is None:
             return cls(lab, None, None, None, None)
         h, w = labels.shape
-        sel = (flat > 0) & f.valid.reshape(-1)
-        z = f.depth.reshape(-1)[sel].astype(np.float64)
-        v, u = np.divmod(np.flatnonzero(sel), w)
-        pts = np.stack([u * z, v * z, z], 1)  # pixel-scaled camera coordinates; planes stay planes
-        pts[:, 0] /= max(h, w)
-        pts[:, 1] /= max(h, w)
+        sel = (flat > 0) & f.valid[::step, ::step].reshape(-1)
+        if f.points is not None:
+            pts = f.points[::step, ::step].reshape(-1, 3)[sel].astype(np.float64)
+        else:  # pixel-scaled camera coordinates: a linear map of metric ones, so planes stay planes
+            z = f.depth[::step, ::step].reshape(-1)[sel].astype(np.float64)
+            v, u = np.divmod(np.flatnonzero(sel), sub.shape[1])
+            pts = np.stack([u * step * z / max(h, w), v * step * z / max(h, w), z], 1)
         lbl = flat[sel]
         n = np.maximum(np.bincount(lbl, minlength=r + 1), 1).astype(np.float64)
         mean = np.stack([np.bincount(lbl, weights=pts[:, i], minlength=r + 1) for i in range(3)], 1) / n[:, None]
@@ -463,7 +483,8 @@ class _RegionStats:
                 cov[:, i, j] = cov[:, j, i] = np.bincount(lbl, weights=d[:, i] * d[:, j], minlength=r + 1) / n
         evals, evecs = np.linalg.eigh(cov)
         normal = evecs[:, :, 0]
-        planar = (evals[:, 0] <= 1e-4 * np.maximum(evals[:, 2], _EPS) + 1e-8) & (n >= 30)
+        thickness = np.sqrt(np.maximum(evals[:, 0], 0.0))
+        planar = (thickness <= 0.5 * rel * np.maximum(mean[:, 2], _EPS)) & (n >= 8)
         return cls(lab, mean, normal, planar, mean[:, 2])
 
     def coplanar(self, a: int, b: int, rel: float) -> bool:
@@ -474,6 +495,14 @@ class _RegionStats:
         gap = self.centroid[b] - self.centroid[a]
         tol = rel * max(self.depth[a], self.depth[b])
         return abs(float(gap @ na)) < tol and abs(float(gap @ nb)) < tol
+
+
+def _outside(step: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """How far `step` lies outside the interval between a and b (elementwise, >= 0): zero when the change
+    across a pair is what the slopes on its two sides predict (plane, crease, curvature, gradient)."""
+    lo = np.minimum(a, b)
+    hi = np.maximum(a, b)
+    return np.maximum(lo - step, 0.0) + np.maximum(step - hi, 0.0)
 
 
 def _nominal_K(width: int, height: int) -> np.ndarray:
@@ -521,15 +550,16 @@ def _solidity(f: _Features, labels: np.ndarray, m: int, depth_break: float) -> n
     """(M,) area over convex-hull area per mask; hull pixels nearer than the mask's inverse-depth plane
     (least squares w = αu + βv + γ over the mask) count as covered by an occluder."""
     h, w = labels.shape
-    flat = labels.reshape(-1)
     coef = None
     if f.w is not None:
-        v, u = np.divmod(np.arange(h * w), w)
-        u = u.astype(np.float64) / w
-        v = v.astype(np.float64) / h
-        wf = f.w.reshape(-1).astype(np.float64)
-        sel = (flat > 0) & f.valid.reshape(-1)
-        lbl, uu, vv, ww = flat[sel], u[sel], v[sel], wf[sel]
+        step = 2
+        sub = labels[::step, ::step].reshape(-1)
+        v, u = np.divmod(np.arange(sub.size), labels[::step, ::step].shape[1])
+        u = u.astype(np.float64) * step / w
+        v = v.astype(np.float64) * step / h
+        wf = f.w[::step, ::step].reshape(-1).astype(np.float64)
+        sel = (sub > 0) & f.valid[::step, ::step].reshape(-1)
+        lbl, uu, vv, ww = sub[sel], u[sel], v[sel], wf[sel]
         terms = [uu * uu, uu * vv, uu, vv * vv, vv, np.ones_like(uu), uu * ww, vv * ww, ww]
         s = np.stack([np.bincount(lbl, weights=t, minlength=m + 1) for t in terms], 1)
         A = np.empty((m + 1, 3, 3))

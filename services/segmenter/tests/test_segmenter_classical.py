@@ -1,0 +1,150 @@
+"""The classical backend on ray-cast views: depth, crease and colour separation, scores, validity, no overlaps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from asbuilt.segmenter.backends.classical import ClassicalSegmenter
+from asbuilt.segmenter.evaluate import best_match_ious
+from asbuilt.segmenter.testing import Box, Cylinder, Rect, render, room
+from asbuilt.segmenter.views import View, normals_from_depth
+
+W, H = 240, 180
+GREY = (185, 180, 172)
+
+
+def _view(v, *, normals: str = "depth", with_depth: bool = True) -> View:
+    valid = v.depth_m > 0
+    if not with_depth:
+        return View(v.rgb, None, None, np.ones(valid.shape, bool), None)
+    n = v.normals if normals == "exact" else normals_from_depth(v.depth_m, v.K, valid)
+    return View(v.rgb, v.depth_m, n, valid & np.isfinite(n[..., 0]), v.K)
+
+
+def _segment(v, **kw):
+    out = ClassicalSegmenter().segment(_view(v, **kw))
+    return out.masks, out.scores
+
+
+def _assert_partition(masks: np.ndarray, valid: np.ndarray) -> None:
+    cover = masks.sum(0)
+    assert cover.max() <= 1, "a pixel is in two masks"
+    assert not cover[~valid].any(), "a mask covers an invalid pixel"
+
+
+def test_same_colour_surfaces_at_different_depths_are_separated():
+    shapes = [
+        Rect((0, 0, 6.0), (1, 0, 0), (0, 1, 0), colour=GREY),
+        Rect((-0.6, 0.0, 3.0), (1, 0, 0), (0, 1, 0), (0.7, 0.8), colour=GREY),
+        Rect((1.0, -0.3, 4.5), (1, 0, 0), (0, 1, 0), (0.5, 0.6), colour=GREY),
+    ]
+    v = render(shapes, W, H, seed=3)
+    masks, _ = _segment(v)
+    ious = best_match_ious(masks, v.instance)
+    assert set(ious) == {0, 1, 2}
+    assert min(ious.values()) > 0.9, ious
+
+
+def test_wall_ceiling_crease_splits_same_colour_planes():
+    v = render(room(wall=GREY, ceiling=GREY, floor=GREY), W, H, seed=4)
+    masks, _ = _segment(v)
+    ious = best_match_ious(masks, v.instance)
+    assert set(ious) == {0, 1, 2, 3, 4}
+    assert min(ious.values()) > 0.9, ious
+    _assert_partition(masks, v.depth_m > 0)
+
+
+def test_crease_from_given_normals_without_camera():
+    v = render(room(wall=GREY, ceiling=GREY, floor=GREY), W, H, seed=5)
+    valid = v.depth_m > 0
+    out = ClassicalSegmenter().segment(View(v.rgb, v.depth_m, v.normals, valid, None))
+    ious = best_match_ious(out.masks, v.instance)
+    assert min(ious.values()) > 0.9, ious
+
+
+def test_box_faces_stay_one_object_and_pipe_is_found():
+    shapes = room() + [
+        Box((-0.7, 1.0, 3.2), (0.4, 0.4, 0.4), rotation=((0.8, 0, 0.6), (0, 1, 0), (-0.6, 0, 0.8)), colour=(200, 80, 60)),
+        Cylinder((0.2, -0.95, 3.0), (1, 0, 0.3), 0.1, 1.6, colour=(60, 90, 200)),
+    ]
+    v = render(shapes, W, H, seed=6)
+    masks, scores = _segment(v)
+    ious = best_match_ious(masks, v.instance)
+    assert ious[5] > 0.9 and ious[6] > 0.85, ious
+    _assert_partition(masks, v.depth_m > 0)
+    assert ((scores >= 0) & (scores <= 1)).all()
+
+
+def test_colour_only_view_splits_colour_patches():
+    shapes = [
+        Rect((0, 0, 4.0), (1, 0, 0), (0, 1, 0), colour=GREY),
+        Rect((-0.5, 0.0, 3.99), (1, 0, 0), (0, 1, 0), (0.5, 0.6), colour=(90, 120, 180)),
+        Rect((0.9, 0.2, 3.99), (1, 0, 0), (0, 1, 0), (0.3, 0.4), colour=(150, 110, 70)),
+    ]
+    v = render(shapes, W, H, seed=7)
+    masks, _ = _segment(v, with_depth=False)
+    ious = best_match_ious(masks, v.instance)
+    assert min(ious.values()) > 0.9, ious
+    assert masks.sum(0).max() <= 1
+
+
+def test_invalid_depth_is_left_out_and_masks_never_overlap():
+    shapes = [
+        Rect((0, 0.9, 0), (1, 0, 0), (0, 0, 1), colour=(120, 110, 100)),
+        Box((0.0, 0.5, 3.0), (0.5, 0.4, 0.4), colour=(60, 160, 90)),
+    ]
+    v = render(shapes, W, H, seed=8)
+    depth = v.depth_m.copy()
+    depth[40:60, 100:140] = np.nan
+    depth[0:5] = -1.0
+    valid = np.isfinite(depth) & (depth > 0)
+    n = normals_from_depth(depth, v.K, valid)
+    view = View(v.rgb, depth, n, valid & np.isfinite(n[..., 0]), v.K)
+    out = ClassicalSegmenter().segment(view)
+    assert (v.depth_m == 0).any() and len(out.masks) >= 2
+    _assert_partition(out.masks, valid)
+    assert out.masks.sum(0)[valid].mean() > 0.95
+    ious = best_match_ious(out.masks, np.where(valid, v.instance, -1))
+    assert min(ious.values()) > 0.9, ious
+
+
+def test_clean_objects_score_higher_than_ragged_ambiguous_regions():
+    shapes = room() + [
+        Box((-0.6, 1.0, 3.0), (0.4, 0.4, 0.4), colour=(200, 80, 60)),
+        Rect((0.8, 0.1, 4.99), (1, 0, 0), (0, 1, 0), (0.4, 0.9), colour=(140, 100, 60)),
+    ]
+    v = render(shapes, W, H, seed=9)
+    view = _view(v)
+    seg = ClassicalSegmenter()
+    labels = np.where(v.instance >= 0, v.instance + 1, 0).astype(np.int32)
+    rng = np.random.default_rng(0)
+    wall = v.instance == 2
+    blob = np.zeros(wall.shape)
+    blob[rng.integers(0, H, 60), rng.integers(0, W, 60)] = 1
+    import cv2
+
+    blob = cv2.GaussianBlur(blob, (0, 0), 6) > 0.004
+    stain = blob & wall
+    assert stain.sum() > 400
+    labels[stain] = labels.max() + 1
+    scores = seg.score_labels(view, labels)
+    assert scores.shape == (8,)
+    clean = np.delete(scores[:-1], 2)  # every object but the back wall, whose contour now runs along the stain
+    assert clean.min() >= 0.7, scores
+    assert scores[-1] < 0.7 and scores[-1] < clean.min() - 0.15, scores
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_segment_scores_in_range_and_clean_room_objects_scored_high(seed):
+    rng = np.random.default_rng(seed)
+    shapes = room(wall=tuple(int(c) for c in rng.integers(150, 220, 3))) + [
+        Box((float(rng.uniform(-1, 1)), 1.0, float(rng.uniform(2.5, 4))), (0.35, 0.4, 0.3), colour=(200, 70, 60)),
+    ]
+    v = render(shapes, W, H, seed=seed)
+    masks, scores = _segment(v)
+    ious = best_match_ious(masks, v.instance)
+    for gt_id, iou in ious.items():
+        assert iou > 0.9, (gt_id, ious)
+    best = [int(np.argmax([(m & (v.instance == g)).sum() for m in masks])) for g in ious]
+    assert (scores[best] >= 0.7).all(), scores
