@@ -26,7 +26,7 @@ class HttpServer:
     def __init__(self, gw: Gateway) -> None:
         s = gw.settings
         family = socket.AF_INET6 if ":" in s.host else socket.AF_INET
-        self.sock = socket.socket(family, socket.SOCK_STREAM)
+        self.sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)  # proto set so asyncio enables TCP_NODELAY
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self.sock.bind((s.host, s.port))

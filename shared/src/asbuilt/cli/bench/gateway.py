@@ -1,0 +1,142 @@
+"""Gateway load: N clients polling job status and M submitting jobs for T seconds; requests/s, p50/p99, errors."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Command-line options."""
+    parser.add_argument("--gateway", help="gateway base URL; without it a local stack is started")
+    parser.add_argument("--token", default=os.environ.get("ASBUILT_TOKEN"), help="bearer token (or ASBUILT_TOKEN)")
+    parser.add_argument("--pollers", type=int, default=200, help="concurrent status-polling clients (N)")
+    parser.add_argument("--submitters", type=int, default=20, help="concurrent job-submitting clients (M)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="duration (T)")
+    parser.add_argument("--splat", type=Path, help="splat for the scan the jobs use (default: a small generated one)")
+    parser.add_argument("--cloud", type=Path, help="cloud for that scan (default: a small generated one)")
+
+
+def _pct(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    s = sorted(values)
+    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))]
+
+
+def _tiny_scan(folder: Path) -> tuple[Path, Path]:
+    """A 64-Gaussian splat and a 500-point cloud (binary PLY), enough for the gateway to accept."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
+             "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    g = np.zeros((64, len(names)), "<f4")
+    g[:, :3] = rng.uniform(0, 4, (64, 3))
+    g[:, 10:13] = -3.0
+    g[:, 13] = 1.0
+    head = "ply\nformat binary_little_endian 1.0\nelement vertex 64\n" + "".join(f"property float {n}\n" for n in names) + "end_header\n"
+    splat = folder / "splat.ply"
+    splat.write_bytes(head.encode() + g.tobytes())
+    pts = rng.uniform(0, 4, (500, 3)).astype("<f4")
+    cloud = folder / "cloud.ply"
+    cloud.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 500\nproperty float x\nproperty float y\n"
+                      b"property float z\nend_header\n" + pts.tobytes())
+    return splat, cloud
+
+
+async def _load(url: str, args: argparse.Namespace, scan_id: str, job_id: str) -> dict:
+    import httpx
+
+    headers = {"Authorization": f"Bearer {args.token}"} if args.token else {}
+    stats: dict[str, dict] = {k: {"lat": [], "codes": {}, "errors": 0} for k in ("status", "submit")}
+    deadline = time.perf_counter() + args.seconds
+    limits = httpx.Limits(max_connections=args.pollers + args.submitters + 10, max_keepalive_connections=args.pollers + args.submitters + 10)
+
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30, limits=limits) as client:
+
+        async def one(kind: str, method: str, path: str, **kw) -> None:
+            t0 = time.perf_counter()
+            try:
+                r = await client.request(method, path, **kw)
+                s = stats[kind]
+                s["lat"].append(time.perf_counter() - t0)
+                s["codes"][r.status_code] = s["codes"].get(r.status_code, 0) + 1
+            except httpx.HTTPError:
+                stats[kind]["errors"] += 1
+
+        async def poller() -> None:
+            while time.perf_counter() < deadline:
+                await one("status", "GET", f"/v1/jobs/{job_id}")
+
+        async def submitter() -> None:
+            while time.perf_counter() < deadline:
+                await one("submit", "POST", "/v1/processes/segment/execution", json={"inputs": {"scan": scan_id}})
+                await asyncio.sleep(0.5)
+
+        t0 = time.perf_counter()
+        await asyncio.gather(*(poller() for _ in range(args.pollers)), *(submitter() for _ in range(args.submitters)))
+        elapsed = time.perf_counter() - t0
+    return {"elapsed": elapsed, **stats}
+
+
+def bench(url: str, args: argparse.Namespace) -> dict:
+    """Upload one scan, start one job to poll, then run the load; returns the figures."""
+    import httpx
+
+    headers = {"Authorization": f"Bearer {args.token}"} if args.token else {}
+    with tempfile.TemporaryDirectory() as tmp, httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+        splat, cloud = (args.splat, args.cloud) if args.splat and args.cloud else _tiny_scan(Path(tmp))
+        with splat.open("rb") as s, cloud.open("rb") as cl:
+            r = c.post("/v1/scans", files={"splat": (splat.name, s), "cloud": (cloud.name, cl)})
+        r.raise_for_status()
+        scan_id = r.json()["id"]
+        r = c.post("/v1/processes/segment/execution", json={"inputs": {"scan": scan_id}})
+        if r.status_code != 201:
+            raise RuntimeError(f"cannot start the job to poll: {r.status_code} {r.text[:200]}")
+        job_id = r.json()["jobID"]
+    return asyncio.run(_load(url, args, scan_id, job_id))
+
+
+def report(res: dict, out=sys.stdout) -> bool:
+    """Print the table; True when no 5xx and status p99 < 100 ms."""
+    ok = True
+    out.write(f"{'kind':8} {'requests':>9} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'2xx':>7} {'4xx':>6} {'429':>6} {'5xx':>5} {'errors':>6}\n")
+    for kind in ("status", "submit"):
+        s = res[kind]
+        n = len(s["lat"])
+        codes = s["codes"]
+        c2 = sum(v for k, v in codes.items() if 200 <= k < 300)
+        c4 = sum(v for k, v in codes.items() if 400 <= k < 500)
+        c5 = sum(v for k, v in codes.items() if k >= 500)
+        p50, p99 = _pct(s["lat"], 0.5) * 1000, _pct(s["lat"], 0.99) * 1000
+        out.write(f"{kind:8} {n:9d} {n / res['elapsed']:8.1f} {p50:8.1f} {p99:8.1f} {c2:7d} {c4:6d} {codes.get(429, 0):6d} {c5:5d} {s['errors']:6d}\n")
+        ok &= c5 == 0 and s["errors"] == 0
+        if kind == "status":
+            ok &= p99 < 100
+    out.write(f"target (no 5xx, status p99 < 100 ms): {'met' if ok else 'NOT met'}\n")
+    return ok
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run against --gateway or a local stack it starts."""
+    if args.gateway:
+        res = bench(args.gateway.rstrip("/"), args)
+    else:
+        import socket
+
+        from asbuilt.cli.stack import Stack
+
+        def port() -> int:
+            with socket.socket() as s:
+                s.bind(("127.0.0.1", 0))
+                return s.getsockname()[1]
+
+        with Stack(vlm_workers=1, gateway_port=port(), router_port=port()) as stack:
+            res = bench(stack.gateway_url, args)
+    return 0 if report(res) else 1
