@@ -53,6 +53,15 @@ def test_elbow_joins_end_to_end_at_the_corner(rng, geo):
     assert edge.evidence["target_end"] in (0, 1) and edge.evidence["source_end"] in (0, 1)
 
 
+def test_elbow_with_an_unsegmented_fitting_joins_at_the_axes_corner(rng, geo):
+    a = geo.instance(1, "pipe", geo.pipe(rng, [0, 0, 2.5], [0.9, 0, 2.5], R))
+    b = geo.instance(2, "pipe", geo.pipe(rng, [1.0, 0.1, 2.5], [1.0, 1.0, 2.5], R))
+    [edge] = edges_of(reason([a, b]), "connects")
+    assert edge.evidence["kind"] == "elbow"
+    assert np.allclose(edge.evidence["joint"], [1.0, 0, 2.5], atol=0.02)
+    assert edge.evidence["distance_m"] <= edge.evidence["tolerance_m"]
+
+
 def test_pipes_far_apart_do_not_connect(rng, geo):
     a = geo.instance(1, "pipe", geo.pipe(rng, [0, 0, 2.5], [1.0, 0, 2.5], R))
     b = geo.instance(2, "pipe", geo.pipe(rng, [1.3, 0.3, 2.5], [1.3, 1.0, 2.5], R))
