@@ -20,7 +20,7 @@ SYMMETRIC = {"connects", "adjacent"}
 def load_gt(path: str | Path, n_points: int | None = None) -> dict:
     """Ground truth as {"instance": (N,) int32 per cloud point, "categories": {id: category}, "edges": [...]}.
 
-    Reads gt.json: per-point instance ids either inline (`point_instance` / `points_instance`) or in a file it
+    Reads gt.json: per-point instance ids as `cloud_instance` (the synth format, docs/formats/gt.md), inline (`point_instance` / `points_instance`) or in a file it
     names (`.npy` or `.ply` with an `instance` property), or per instance as `points` (indices into the cloud);
     instances carry `category` (or `label`); relations in `topology` / `edges` as {a|source, b|target, relation}."""
     path = Path(path)
@@ -38,7 +38,11 @@ def load_gt(path: str | Path, n_points: int | None = None) -> dict:
             raise DataError(path, "every ground-truth instance needs 'id' and 'category'")
         cats[int(d["id"])] = str(cat)
     per_point = None
-    for key in ("point_instance", "points_instance", "instance"):
+    if "cloud_instance" in gt:
+        from asbuilt.synth.gtformat import decode_ids
+
+        per_point = decode_ids(gt["cloud_instance"], where=path).astype(np.int64)
+    for key in () if per_point is not None else ("point_instance", "points_instance", "instance"):
         v = gt.get(key)
         if isinstance(v, list):
             per_point = np.asarray(v, np.int64)

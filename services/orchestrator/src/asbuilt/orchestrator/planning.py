@@ -15,18 +15,21 @@ from .lifting import Similarity
 
 
 def free_stations(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, eye_z: float, *, cell_m: float = 0.1,
-                  slab_m: float = 0.6, min_clearance_m: float = 0.35, max_stations: int = 6) -> list[tuple[np.ndarray, float]]:
+                  slab_m: float = 0.6, min_clearance_m: float = 0.6, relative_clearance: float = 0.5,
+                  min_points_per_cell: int = 3, max_stations: int = 6) -> list[tuple[np.ndarray, float]]:
     """Camera stations (x, y, eye_z) with their clearance (m): greedy maxima of the 2D distance to the nearest
-    scan point in the horizontal slab eye_z ± slab_m (the block border counts as occupied).
+    scan point in the horizontal slab eye_z ± slab_m (cells with fewer than `min_points_per_cell` points are
+    stray returns, not obstacles; the block border counts as occupied). A station needs min_clearance_m and
+    at least `relative_clearance` of the best station's clearance.
 
     xyz (N, 3) cloud-frame metres; lo, hi (3,) block corners. Largest clearance first."""
     shape = np.maximum(1, np.ceil((hi[:2] - lo[:2]) / cell_m).astype(int))
-    occ = np.zeros(shape, bool)
+    counts = np.zeros(shape, np.int64)
     sl = xyz[np.abs(xyz[:, 2] - eye_z) <= slab_m]
     if len(sl):
         ij = np.clip(((sl[:, :2] - lo[:2]) / cell_m).astype(int), 0, shape - 1)
-        occ[ij[:, 0], ij[:, 1]] = True
-    occ = ndimage.binary_dilation(occ, iterations=1)
+        np.add.at(counts, (ij[:, 0], ij[:, 1]), 1)
+    occ = counts >= min_points_per_cell
     padded = np.pad(~occ, 1, constant_values=False)
     dist = ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * cell_m
     stations = []
@@ -37,7 +40,7 @@ def free_stations(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, eye_z: float,
         k = int(np.argmax(d))
         i, j = np.unravel_index(k, shape)
         clearance = float(d[i, j])
-        if clearance < min_clearance_m:
+        if clearance < min_clearance_m or (stations and clearance < relative_clearance * stations[0][1]):
             break
         xy = lo[:2] + (np.array([i, j]) + 0.5) * cell_m
         stations.append((np.array([xy[0], xy[1], eye_z]), clearance))
