@@ -1,5 +1,5 @@
 """Results of a segment job in out_dir: labelled.ply, segments.json, scene_graph.json, trace.json, alignment.json,
-report.html and one snapshot PNG per flagged instance."""
+report.html and one snapshot PNG per flagged instance (flag_NNNN.png)."""
 
 from __future__ import annotations
 
@@ -101,7 +101,7 @@ def write_results(job: "SegmentJob") -> list[str]:
             view = next(v for v in job.doc["views"] if v["id"] == cam["view"])
             rgb = overlay.read_png(job.ckpt.dir / view["rgb"])
             snap = _snapshot(rgb, view, pts)
-            name = f"snapshots/flag_{inst.id:04d}.png"
+            name = f"flag_{inst.id:04d}.png"
             atomic_write_bytes(out / name, overlay.png_bytes(snap))
             entry["snapshot"] = name
             files.append(name)

@@ -42,6 +42,10 @@ class LoopSettings(BaseModel):
     render_timeout_s: float = Field(120.0, gt=0.0)
 
 
+LOOP_ALIASES = {"max_operations": "n_max", "label_probability_min": "label_prob_min", "coverage_min": "coverage_threshold"}
+"""Names the gateway's execute body uses for loop settings."""
+
+
 class SegmentInputs(BaseModel):
     """The OGC inputs of a `segment` job, validated."""
 
@@ -49,8 +53,9 @@ class SegmentInputs(BaseModel):
 
     scan: str = ""
     vocabulary: list[str] = Field(default_factory=lambda: list(DEFAULT_VOCABULARY))
-    target_block: dict[str, list[float]] | None = None
+    target_block: dict[str, tuple[float, float, float]] | None = None
     anchors: str | None = None
+    seed: int | None = None
     loop: LoopSettings = Field(default_factory=LoopSettings)
 
     @model_validator(mode="before")
@@ -59,6 +64,11 @@ class SegmentInputs(BaseModel):
         if not isinstance(data, dict):
             return data
         data = dict(data)
+        if "anchors_path" in data:
+            data["anchors"] = data.pop("anchors_path")
+        for alias, name in LOOP_ALIASES.items():
+            if alias in data:
+                data[name] = data.pop(alias)
         loop = dict(data.pop("loop", None) or {})
         for name in LoopSettings.model_fields:
             if name in data:
@@ -80,6 +90,9 @@ class SegmentInputs(BaseModel):
 def parse_inputs(inputs: dict[str, Any], defaults: LoopSettings | None = None) -> SegmentInputs:
     """Validate a job's inputs; InputError naming the problem when they do not fit."""
     data = dict(inputs)
+    for alias, name in LOOP_ALIASES.items():
+        if alias in data:
+            data[name] = data.pop(alias)
     if defaults is not None:
         base = defaults.model_dump()
         loop = dict(data.pop("loop", None) or {})

@@ -1,0 +1,116 @@
+"""Active perception loop vs a single-pass baseline (initial looks only, no operations) on synthetic sites:
+per-category recall, dangling ends left, views rendered and wall time per stage."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+MODES = {"active": {}, "single_pass": {"max_operations": 0}}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `asbuilt bench agent`."""
+    parser.add_argument("--seeds", default="11,12", help="comma-separated synthetic site seeds (default 11,12)")
+    parser.add_argument("--size", choices=["small", "medium"], default="small")
+    parser.add_argument("--out", type=Path, default=Path("bench-agent"), help="working folder (default ./bench-agent)")
+    parser.add_argument("--max-views", type=int, default=None, help="view cap per job (default: the orchestrator's)")
+    parser.add_argument("--timeout", type=float, default=3600.0, help="per-job limit in seconds")
+
+
+def _run_job(client, scan_id: str, inputs: dict, out: Path, timeout_s: float) -> tuple[dict, float]:
+    from asbuilt.cli.commands.segment import _problem
+    from asbuilt.core.errors import AsbuiltError
+
+    t0 = time.perf_counter()
+    r = client.post("/v1/processes/segment/execution", json={"inputs": {"scan": scan_id, **inputs}})
+    if r.status_code != 201:
+        raise AsbuiltError(f"job refused: {_problem(r)}")
+    job_id = r.json()["jobID"]
+    last = -1.0
+    while True:
+        st = client.get(f"/v1/jobs/{job_id}").json()
+        if st["progress"] != last:
+            sys.stderr.write(f"  {job_id[:12]} {st['progress']:5.1f}% {st.get('message', '')[:70]}\n")
+            last = st["progress"]
+        if st["status"] in ("successful", "failed", "dismissed"):
+            break
+        if time.perf_counter() - t0 > timeout_s:
+            raise AsbuiltError(f"job {job_id} not done after {timeout_s:g} s")
+        time.sleep(1.0)
+    wall = time.perf_counter() - t0
+    if st["status"] != "successful":
+        raise AsbuiltError(f"job {job_id} ended {st['status']}: {st.get('message', '')}")
+    out.mkdir(parents=True, exist_ok=True)
+    for item in client.get(f"/v1/jobs/{job_id}/results").json()["results"]:
+        if item["name"] in ("labelled.ply", "segments.json", "scene_graph.json", "trace.json"):
+            (out / item["name"]).write_bytes(client.get(item["href"]).content)
+    return st, wall
+
+
+def run(args: argparse.Namespace) -> int:
+    """Generate the sites, start the stack, run both modes per site, print and write bench.json."""
+    import contextlib
+
+    import httpx
+
+    from asbuilt.cli.commands.segment import _free_port, _problem
+    from asbuilt.cli.stack import Stack
+    from asbuilt.core.errors import AsbuiltError
+    from asbuilt.orchestrator.evaluate import COUNTED, evaluate, load_gt, load_results
+    from asbuilt.orchestrator.state import atomic_write_json
+    from asbuilt.synth import generate_site, write_site
+
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    out = args.out.resolve()
+    extra = {"max_views": args.max_views} if args.max_views else {}
+    rows = []
+    with Stack(vlm_workers=1, gateway_port=_free_port(), router_port=_free_port(), data_dir=out / ".asbuilt") as stack:
+        with httpx.Client(base_url=stack.gateway_url, timeout=httpx.Timeout(30, write=600)) as client:
+            for seed in seeds:
+                site = out / f"site-{seed}"
+                write_site(generate_site(seed, args.size), site)
+                with contextlib.ExitStack() as files:
+                    parts = {n: (f"{n}", files.enter_context((site / f).open("rb")), "application/octet-stream")
+                             for n, f in (("splat", "splat.ply"), ("cloud", "cloud.ply"), ("anchors", "anchors.json"))}
+                    r = client.post("/v1/scans", files=parts)
+                if r.status_code != 201:
+                    raise AsbuiltError(f"upload refused: {_problem(r)}")
+                scan_id = r.json()["id"]
+                for mode, inputs in MODES.items():
+                    sys.stderr.write(f"site {seed}, {mode}\n")
+                    res_dir = out / f"site-{seed}" / mode
+                    _, wall = _run_job(client, scan_id, {**inputs, **extra}, res_dir, args.timeout)
+                    pred = load_results(res_dir)
+                    rep = evaluate(load_gt(site / "gt.json", n_points=len(pred["instance"])), pred)
+                    trace = json.loads((res_dir / "trace.json").read_text())
+                    stop = trace.get("stop", {})
+                    rows.append({"seed": seed, "mode": mode, "wall_s": wall, "views": trace.get("views"),
+                                 "rounds": trace.get("rounds"), "dangling_left": stop.get("dangling"),
+                                 "coverage": stop.get("coverage"), "stages_s": trace.get("timings_s", {}),
+                                 "recall": {c: rep["categories"][c]["recall"] for c in COUNTED},
+                                 "total": rep["total"], "topology": rep["topology"]["accuracy"]})
+    atomic_write_json(out / "bench.json", {"sites": seeds, "size": args.size, "rows": rows})
+    _print(rows, COUNTED)
+    return 0
+
+
+def _f(x) -> str:
+    return "  -  " if x is None else f"{x:5.2f}"
+
+
+def _print(rows: list[dict], counted: list[str]) -> None:
+    head = f"{'seed':>5} {'mode':<12}{'P':>6}{'R':>6}{'topo':>6}{'dangl':>6}{'views':>6}{'wall s':>8}  stages (s)"
+    print(head)
+    for r in rows:
+        stages = " ".join(f"{k}={v:.1f}" for k, v in sorted(r["stages_s"].items()))
+        print(f"{r['seed']:>5} {r['mode']:<12}{_f(r['total']['precision']):>6}{_f(r['total']['recall']):>6}"
+              f"{_f(r['topology']):>6}{r['dangling_left'] if r['dangling_left'] is not None else '-':>6}"
+              f"{r['views']:>6}{r['wall_s']:>8.1f}  {stages}")
+    print("per-category recall:")
+    print(f"{'seed':>5} {'mode':<12}" + "".join(f"{c[:6]:>7}" for c in counted))
+    for r in rows:
+        print(f"{r['seed']:>5} {r['mode']:<12}" + "".join(f"{_f(r['recall'][c]):>7}" for c in counted))
