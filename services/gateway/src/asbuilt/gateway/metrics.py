@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from fastapi import FastAPI, Request, Response
+from fastapi import FastAPI, Response
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Histogram, generate_latest
 from prometheus_client.core import GaugeMetricFamily
 
@@ -39,22 +39,39 @@ def install(app: FastAPI, counts: Callable[[], dict[str, int]]) -> CollectorRegi
     )
     registry.register(JobCollector(counts))
 
-    @app.middleware("http")
-    async def _measure(request: Request, call_next):
-        start = time.perf_counter()
-        status = 500
-        try:
-            response = await call_next(request)
-            status = response.status_code
-            return response
-        finally:
-            route = request.scope.get("route")
-            path = getattr(route, "path", None) or "unmatched"
-            requests.labels(request.method, path, str(status)).inc()
-            durations.labels(request.method, path).observe(time.perf_counter() - start)
+    app.add_middleware(_Measure, requests=requests, durations=durations)
 
     @app.get("/metrics", tags=["operations"], summary="Prometheus metrics", response_class=Response)
     async def metrics() -> Response:
         return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
 
     return registry
+
+
+class _Measure:
+    """Pure ASGI middleware counting requests by method, route template and status, and timing them."""
+
+    def __init__(self, app, requests: Counter, durations: Histogram) -> None:
+        self.app = app
+        self.requests = requests
+        self.durations = durations
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        start = time.perf_counter()
+        status = 500
+
+        async def _send(message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, _send)
+        finally:
+            path = getattr(scope.get("route"), "path", None) or "unmatched"
+            self.requests.labels(scope["method"], path, str(status)).inc()
+            self.durations.labels(scope["method"], path).observe(time.perf_counter() - start)

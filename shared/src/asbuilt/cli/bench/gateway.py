@@ -1,10 +1,14 @@
-"""Gateway load: N clients polling job status and M submitting jobs for T seconds; requests/s, p50/p99, errors."""
+"""Gateway load: N clients polling job status and M submitting jobs for T seconds; requests/s, p50/p99, errors.
+
+Each poller sends one status request every --poll-interval seconds (a polling client); with 0 the pollers run a
+closed loop and the latency then measures the queue (N / throughput), not the service time."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import os
+import ssl
 import sys
 import tempfile
 import time
@@ -18,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pollers", type=int, default=200, help="concurrent status-polling clients (N)")
     parser.add_argument("--submitters", type=int, default=20, help="concurrent job-submitting clients (M)")
     parser.add_argument("--seconds", type=float, default=60.0, help="duration (T)")
+    parser.add_argument("--poll-interval", type=float, default=1.0,
+                        help="seconds each poller waits between status requests (0: closed loop, as fast as answered)")
+    parser.add_argument("--submit-interval", type=float, default=1.0, help="seconds each submitter waits between jobs")
     parser.add_argument("--splat", type=Path, help="splat for the scan the jobs use (default: a small generated one)")
     parser.add_argument("--cloud", type=Path, help="cloud for that scan (default: a small generated one)")
 
@@ -56,32 +63,39 @@ async def _load(url: str, args: argparse.Namespace, scan_id: str, job_id: str) -
     headers = {"Authorization": f"Bearer {args.token}"} if args.token else {}
     stats: dict[str, dict] = {k: {"lat": [], "codes": {}, "errors": 0} for k in ("status", "submit")}
     deadline = time.perf_counter() + args.seconds
-    limits = httpx.Limits(max_connections=args.pollers + args.submitters + 10, max_keepalive_connections=args.pollers + args.submitters + 10)
 
-    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30, limits=limits) as client:
+    tls = ssl.create_default_context()
 
-        async def one(kind: str, method: str, path: str, **kw) -> None:
-            t0 = time.perf_counter()
-            try:
-                r = await client.request(method, path, **kw)
-                s = stats[kind]
-                s["lat"].append(time.perf_counter() - t0)
-                s["codes"][r.status_code] = s["codes"].get(r.status_code, 0) + 1
-            except httpx.HTTPError:
-                stats[kind]["errors"] += 1
+    def client() -> "httpx.AsyncClient":
+        """One connection per simulated client (a shared pool would serialise them on its own lock)."""
+        return httpx.AsyncClient(base_url=url, headers=headers, timeout=30, verify=tls, limits=httpx.Limits(max_connections=1))
 
-        async def poller() -> None:
-            while time.perf_counter() < deadline:
-                await one("status", "GET", f"/v1/jobs/{job_id}")
-
-        async def submitter() -> None:
-            while time.perf_counter() < deadline:
-                await one("submit", "POST", "/v1/processes/segment/execution", json={"inputs": {"scan": scan_id}})
-                await asyncio.sleep(0.5)
-
+    async def one(c, kind: str, method: str, path: str, **kw) -> None:
         t0 = time.perf_counter()
-        await asyncio.gather(*(poller() for _ in range(args.pollers)), *(submitter() for _ in range(args.submitters)))
-        elapsed = time.perf_counter() - t0
+        try:
+            r = await c.request(method, path, **kw)
+            s = stats[kind]
+            s["lat"].append(time.perf_counter() - t0)
+            s["codes"][r.status_code] = s["codes"].get(r.status_code, 0) + 1
+        except httpx.HTTPError:
+            stats[kind]["errors"] += 1
+
+    async def poller() -> None:
+        async with client() as c:
+            await asyncio.sleep(args.poll_interval * (id(c) % 997) / 997)
+            while time.perf_counter() < deadline:
+                await one(c, "status", "GET", f"/v1/jobs/{job_id}")
+                await asyncio.sleep(args.poll_interval)
+
+    async def submitter() -> None:
+        async with client() as c:
+            while time.perf_counter() < deadline:
+                await one(c, "submit", "POST", "/v1/processes/segment/execution", json={"inputs": {"scan": scan_id}})
+                await asyncio.sleep(args.submit_interval)
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(poller() for _ in range(args.pollers)), *(submitter() for _ in range(args.submitters)))
+    elapsed = time.perf_counter() - t0
     return {"elapsed": elapsed, **stats}
 
 
