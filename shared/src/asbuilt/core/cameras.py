@@ -98,7 +98,8 @@ def initial_looks(
     """Initial views covering the target box.
 
     mode "interior" (a room seen from inside): one overview from just inside an upper corner looking at the box
-    centre, then n - 1 looks from the centre at mid height toward evenly spaced horizontal azimuths (the walls).
+    centre, then n - 1 looks at mid height toward evenly spaced horizontal azimuths (the walls), each taken from
+    80 % of the way back toward the opposite wall so that one look spans most of its wall.
     mode "exterior" (an object): n looks from outside, evenly spaced azimuths 30 degrees above the horizon, at the
     distance where the box's bounding sphere fits the narrower field of view."""
     lo, hi = _vec3(box_min, "box_min"), _vec3(box_max, "box_max")
@@ -119,10 +120,15 @@ def initial_looks(
         # An upper corner inset by 10 % of the box on each axis (up, -a, -b signs pick which corner).
         corner = np.clip(centre + 0.4 * (hi - lo) * (u - a - b), lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo))
         cams.append(_camera(K, _aim(corner, centre, u), corner, width, height))
+        half = 0.5 * (hi - lo)
         for k in range(n - 1):
             phi = 2.0 * math.pi * k / max(n - 1, 1)
             d = math.cos(phi) * a + math.sin(phi) * b
-            cams.append(_camera(K, _aim(centre, centre + d, u), centre, width, height))
+            # Step back from the centre toward the opposite wall (to 80 % of the way) to see more of this one.
+            with np.errstate(divide="ignore"):
+                back = float(np.min(np.where(np.abs(d) > 1e-9, half / np.abs(d), np.inf)))
+            eye = centre - 0.8 * back * d
+            cams.append(_camera(K, _aim(eye, eye + d, u), eye, width, height))
     elif mode == "exterior":
         radius = 0.5 * float(np.linalg.norm(hi - lo))
         half_fov = min(math.atan(0.5 * width / K[0, 0]), math.atan(0.5 * height / K[1, 1]))
