@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import httpx
 
 from gateway_testkit import new_scan, wait_status
@@ -42,14 +39,15 @@ def test_tokens_isolate_projects(start_gateway, start_proc, tmp_path) -> None:
         assert same_files != scan
 
 
-def test_non_loopback_without_tokens_refuses_to_start(tmp_path) -> None:
-    env = {"ASBUILT_GATEWAY_HOST": "0.0.0.0", "ASBUILT_DATA_DIR": str(tmp_path), "PATH": "/usr/bin:/bin"}
-    r = subprocess.run([sys.executable, "-m", "asbuilt.gateway"], env=env, capture_output=True, text=True, timeout=30)
-    assert r.returncode == 2
-    assert "not a loopback address" in r.stderr and "ASBUILT_TOKENS" in r.stderr
+def test_non_loopback_without_tokens_refuses_to_start(tmp_path, monkeypatch, capsys) -> None:
+    from asbuilt.gateway.main import main
 
-
-def test_runs_without_auth_on_loopback_and_says_so(start_gateway) -> None:
-    gw = start_gateway()
-    assert httpx.get(gw.url + "/v1/jobs").status_code == 200
-    assert "running without authentication" in gw.output()
+    monkeypatch.setenv("ASBUILT_GATEWAY_HOST", "0.0.0.0")
+    monkeypatch.setenv("ASBUILT_DATA_DIR", str(tmp_path))
+    monkeypatch.delenv("ASBUILT_TOKENS", raising=False)
+    assert main() == 2
+    err = capsys.readouterr().err
+    assert "not a loopback address" in err and "ASBUILT_TOKENS" in err
+    monkeypatch.setenv("ASBUILT_TOKENS", "short=p")
+    assert main() == 2
+    assert "shorter than 8" in capsys.readouterr().err

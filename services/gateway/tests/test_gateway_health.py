@@ -1,4 +1,4 @@
-"""/livez and /readyz through real HTTP, with liveliness tokens of real service processes."""
+"""/livez and /readyz through real HTTP, with liveliness tokens of real processes."""
 
 from __future__ import annotations
 
@@ -9,6 +9,17 @@ import httpx
 
 from asbuilt.core.keys import SERVICES
 
+TOKEN_HOLDERS = """
+import sys, threading
+from asbuilt.core.bus import Bus
+buses = [Bus(name, instance=f"{name}-holder") for name in sys.argv[1:]]
+for b in buses:
+    b.declare_liveliness()
+print("tokens declared", flush=True)
+threading.Event().wait()
+"""
+"""A process holding one real liveliness token per named service (one zenoh session each)."""
+
 
 def _ready(url: str) -> httpx.Response:
     return httpx.get(url + "/readyz", timeout=5)
@@ -16,6 +27,7 @@ def _ready(url: str) -> httpx.Response:
 
 def _wait_for(url: str, pred, timeout_s: float) -> tuple[dict, float]:
     start = time.monotonic()
+    body: dict = {}
     while time.monotonic() - start < timeout_s:
         body = _ready(url).json()
         if pred(body):
@@ -24,15 +36,12 @@ def _wait_for(url: str, pred, timeout_s: float) -> tuple[dict, float]:
     raise AssertionError(f"condition not met in {timeout_s} s; last /readyz: {body}")
 
 
-def test_livez_answers(start_gateway) -> None:
+def test_livez_readyz_tokens_appear_and_killed_instance_disappears(start_gateway, start_proc) -> None:
     gw = start_gateway()
     r = httpx.get(gw.url + "/livez")
-    assert r.status_code == 200
-    assert r.json()["live"] is True
+    assert r.status_code == 200 and r.json()["live"] is True
+    assert "running without authentication" in gw.output()
 
-
-def test_readyz_lists_gateway_and_drops_killed_instance(start_gateway, start_proc) -> None:
-    gw = start_gateway()
     body, _ = _wait_for(gw.url, lambda b: b["services"]["gateway"]["instances"], 10)
     assert set(body["services"]) == set(SERVICES)
     assert body["ready"] is False
@@ -46,3 +55,9 @@ def test_readyz_lists_gateway_and_drops_killed_instance(start_gateway, start_pro
     body, took = _wait_for(gw.url, lambda b: not b["services"]["localiser"]["instances"], 15)
     assert took < 15
     assert body["ready"] is False
+
+    others = [s for s in SERVICES if s != "gateway"]
+    start_proc([sys.executable, "-c", TOKEN_HOLDERS, *others], name="holders")
+    body, _ = _wait_for(gw.url, lambda b: b["ready"], 15)
+    assert all(body["services"][s]["instances"] == [f"{s}-holder"] for s in others)
+    assert _ready(gw.url).status_code == 200

@@ -51,12 +51,17 @@ def test_orchestrator_sigkill_then_restart_job_resumes_from_checkpoint(start_gat
     assert final["step"] == 6
 
 
-def test_orchestrator_gone_for_good_job_fails_with_reason(start_gateway, start_proc, tmp_path) -> None:
+def test_queue_limit_then_orchestrator_gone_for_good_job_fails_with_reason(start_gateway, start_proc, tmp_path) -> None:
     orch = start_proc(orchestrator_double_args(tmp_path / "orch", steps=50, step_s=0.3), name="orch")
-    gw = start_gateway(ASBUILT_GATEWAY_MAX_SUBMIT_ATTEMPTS="2")
+    gw = start_gateway(ASBUILT_GATEWAY_MAX_SUBMIT_ATTEMPTS="2", ASBUILT_GATEWAY_QUEUE_LIMIT="1")
     with httpx.Client(base_url=gw.url, timeout=10) as c:
         job = _start_job(c, tmp_path)
         wait_status(c, job, ("running",))
+        scan = c.get(f"/v1/jobs/{job}").json()["inputs"]["scan"]
+        full = c.post("/v1/processes/segment/execution", json={"inputs": {"scan": scan}})
+        assert full.status_code == 429
+        assert int(full.headers["retry-after"]) > 0
+        assert full.json()["type"].endswith("queue-full")
         orch.kill9()
         body = wait_status(c, job, ("successful", "failed"), timeout_s=20)
         assert body["status"] == "failed"
