@@ -474,6 +474,8 @@ def align_splat_to_cloud(splat_xyz, cloud_xyz, anchors: Sequence | None = None, 
 
     src = _clean("splat", splat_xyz)
     dst = _clean("cloud", cloud_xyz)
+    use_anchors = anchors is not None and len(anchors) > 0
+    anchor_sim = anchors_transform(anchors)[0] if use_anchors else None
     diag = float(np.linalg.norm(_robust_extent(dst)))
     if not diag > 0:
         raise InputError("cloud points span no volume")
@@ -485,8 +487,8 @@ def align_splat_to_cloud(splat_xyz, cloud_xyz, anchors: Sequence | None = None, 
     levels = _levels(dst, coarse_voxel, fine_voxel) if refine else _levels(dst, fine_voxel, fine_voxel)
     fine = levels[-1]
 
-    if anchors is not None and len(anchors) > 0:
-        sim, _ = anchors_transform(anchors)
+    if anchor_sim is not None:
+        sim = anchor_sim
         m, method = sim.matrix, "anchors"
         if refine:
             m = _refine(src, levels, m, (sim.scale / 1.5, sim.scale * 1.5))

@@ -1,5 +1,6 @@
 """Scene data: 3DGS splats and point clouds, their readers, writers and cheap header probes."""
 
+from .anchors import parse_anchors, read_anchors
 from .cloud import CLOUD_SUFFIXES, PointCloud, read_cloud
 from .probe import probe_cloud, probe_splat
 from .splat import SH_C0, Splat, read_splat, write_splat
@@ -10,4 +11,5 @@ __all__ = [
     "CLOUD_SUFFIXES", "PointCloud", "read_cloud",
     "probe_splat", "probe_cloud",
     "write_labelled_ply", "read_labelled_ply", "write_las", "las_class_codes",
+    "parse_anchors", "read_anchors",
 ]
