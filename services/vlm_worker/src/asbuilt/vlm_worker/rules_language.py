@@ -120,9 +120,10 @@ def _find_phrases(text: str, phrases: tuple[str, ...]) -> list[tuple[int, str]]:
         pw = phrase.split()
         n = len(pw)
         for i in range(len(words) - n + 1):
-            if not any(taken[i : i + n]) and words[i : i + n] == pw or (
-                not any(taken[i : i + n]) and n == 1 and words[i] in (phrase + "s", phrase + "es")
-            ):
+            if any(taken[i : i + n]):
+                continue
+            plural = n == 1 and words[i] in (phrase + "s", phrase + "es")
+            if words[i : i + n] == pw or plural:
                 found.append((i, phrase))
                 for k in range(i, i + n):
                     taken[k] = True
@@ -188,7 +189,6 @@ def parse_instruction(text: str, fuzzy: Similarity | None = None) -> dict[str, A
                 verb = VERBS[w]
                 break
     head, relation, tail = t, "", ""
-    words = t.split()
     for phrase, rel in RELATIONS:
         m = re.search(rf"\b{phrase}\b", t)
         if not m:
@@ -197,7 +197,6 @@ def parse_instruction(text: str, fuzzy: Similarity | None = None) -> dict[str, A
         if _Nouns(before, None).items and _Nouns(after, fuzzy).items:
             head, relation, tail = before, rel, after
             break
-    del words
     head_nouns = _Nouns(head, fuzzy)
     tail_nouns = _Nouns(tail, fuzzy) if tail else None
     objs, parts = head_nouns.objects(), head_nouns.parts()

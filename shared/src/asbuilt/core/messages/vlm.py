@@ -381,9 +381,7 @@ def answer_from_output(task: Message, output: Any, model: str) -> Message:
             answer = InferTargetsAnswer(ids=output.get("ids"), explanation=str(output.get("explanation", "")), model=model)
         else:
             raise InputError(f"not a VLM task: {type(task).__name__}")
-    except ModelOutputError:
-        raise
-    except InputError:
+    except (ModelOutputError, InputError):
         raise
     except Exception as exc:
         raise ModelOutputError(f"{task.kind}: model output does not fit the answer schema: {exc}", detail={"output": repr(output)[:500]}) from exc
