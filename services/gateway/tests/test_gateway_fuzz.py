@@ -7,9 +7,8 @@ from hypothesis import HealthCheck, Phase, given, settings
 
 schemathesis = pytest.importorskip("schemathesis")
 
-SKIP = {("GET", "/v1/jobs/{job_id}/events"), ("GET", "/readyz")}
-"""The event stream stays open while a job runs, and /readyz answers 503 by design until every service is up;
-both have their own tests."""
+SKIP = {("GET", "/v1/jobs/{job_id}/events")}
+"""The event stream stays open while a job runs; it has its own tests."""
 
 
 def test_no_server_errors_on_any_operation(stack) -> None:

@@ -45,7 +45,7 @@ def test_livez_readyz_tokens_appear_and_killed_instance_disappears(start_gateway
     body, _ = _wait_for(gw.url, lambda b: b["services"]["gateway"]["instances"], 10)
     assert set(body["services"]) == set(SERVICES)
     assert body["ready"] is False
-    assert _ready(gw.url).status_code == 503
+    assert _ready(gw.url).status_code == 200
 
     loc = start_proc([sys.executable, "-m", "asbuilt.localiser"], name="localiser", ASBUILT_INSTANCE_ID="localiser-t1")
     body, _ = _wait_for(gw.url, lambda b: "localiser-t1" in b["services"]["localiser"]["instances"], 15)

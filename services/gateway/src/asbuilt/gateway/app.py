@@ -33,12 +33,12 @@ def create_app(gw: "Gateway") -> FastAPI:
     @app.get(
         "/readyz",
         tags=["operations"],
-        summary="Every service has a live instance (from liveliness tokens)",
-        responses={503: {"description": "some service has no live instance"}},
+        summary="Whether every service has a live instance (from liveliness tokens); always 200, the answer is in `ready`",
     )
     async def readyz() -> JSONResponse:
-        snap = gw.live.snapshot()
-        return JSONResponse(snap, status_code=200 if snap["ready"] else 503)
+        # 200 either way: the gateway itself serves (jobs are durable and wait for the orchestrator), so a
+        # probe must not take it out of rotation because another service is restarting.
+        return JSONResponse(gw.live.snapshot())
 
     for module in gw.route_modules():
         app.include_router(module.router)

@@ -138,11 +138,11 @@ async def _receive(request: Request, gw) -> _Receiver:
     parser = MultipartParser(params[b"boundary"], rx.callbacks())
     try:
         async for chunk in request.stream():
-            parser.write(chunk)
+            await run_in_threadpool(parser.write, chunk)
             if rx.error:
                 break
         if not rx.error:
-            parser.finalize()
+            await run_in_threadpool(parser.finalize)
     except Exception as exc:
         rx.discard()
         if isinstance(exc, Problem):

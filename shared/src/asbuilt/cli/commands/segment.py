@@ -8,10 +8,11 @@ import json
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Iterator
 
-from asbuilt.core.errors import AsbuiltError, InputError
+from asbuilt.core.errors import AsbuiltError, DeadlineExceeded, InputError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,12 +60,16 @@ def _problem(resp) -> str:
         return f"{resp.status_code} {resp.text[:200]}"
 
 
-def _events(client, job_id: str) -> Iterator[dict]:
-    """Events of the job's SSE stream; reconnects with Last-Event-ID when the connection drops."""
+def _events(client, job_id: str, deadline: float) -> Iterator[dict]:
+    """Events of the job's SSE stream; reconnects with Last-Event-ID when the connection drops.
+
+    Raises DeadlineExceeded once time.monotonic() passes `deadline` (the stream sends a ping every 15 s)."""
     import httpx
 
     last: str | None = None
     while True:
+        if time.monotonic() > deadline:
+            raise DeadlineExceeded(f"job {job_id} did not finish within --timeout; it keeps running on the gateway")
         headers = {"Last-Event-ID": last} if last is not None else {}
         try:
             with client.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers, timeout=httpx.Timeout(10, read=60)) as r:
@@ -72,6 +77,8 @@ def _events(client, job_id: str) -> Iterator[dict]:
                     raise AsbuiltError(f"event stream: {_problem(r)}")
                 data, ev_id = [], None
                 for line in r.iter_lines():
+                    if time.monotonic() > deadline:
+                        raise DeadlineExceeded(f"job {job_id} did not finish within --timeout; it keeps running on the gateway")
                     if line.startswith("id:"):
                         ev_id = line[3:].strip()
                     elif line.startswith("data:"):
@@ -109,7 +116,7 @@ def run_job(url: str, args: argparse.Namespace) -> int:
         job_id = r.json()["jobID"]
         sys.stderr.write(f"job {job_id} on scan {scan_id}\n")
         bar = Bar()
-        for ev in _events(client, job_id):
+        for ev in _events(client, job_id, time.monotonic() + args.timeout):
             if ev.get("kind") == "progress" or (ev.get("kind") == "status" and ev.get("data", {}).get("final")):
                 bar.show(float(ev.get("progress", 0.0)), ev.get("message", ""))
         bar.done()
