@@ -4,6 +4,7 @@ validation, idempotency, dismissal, IFC and BCF read back with their libraries."
 from __future__ import annotations
 
 import io
+import json
 import zipfile
 from xml.etree import ElementTree as ET
 
@@ -86,6 +87,9 @@ def test_job_runs_to_success_with_events_results_ifc_bcf(stack, scan_id, tmp_pat
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
     progress = [e["data"]["progress"] for e in events if e["event"] == "progress"]
     assert progress == sorted(progress)
+
+    logged = [json.loads(line) for line in stack.gateway.output().splitlines() if line.startswith("{")]
+    assert any(rec.get("job_id") == job["jobID"] and rec["msg"] == "job submitted" for rec in logged)
 
     resumed = sse_events(stack.client, job["jobID"], last_event_id=str(seqs[2]))
     assert [int(e["id"]) for e in resumed] == seqs[3:]
