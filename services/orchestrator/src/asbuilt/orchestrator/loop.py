@@ -554,7 +554,8 @@ class SegmentJob:
         for op in sorted(res.operations, key=lambda o: o.priority):
             candidates.append({"key": op.target_key, "op": op.model_dump(mode="json"), "source": "reasoner"})
             covered_keys.add(op.target_key)
-        for inst_id in crit["ambiguous"]:
+        sizes = {i: len(self.imap.points_of(i)) for i in crit["ambiguous"]} if self.imap is not None else {}
+        for inst_id in sorted(crit["ambiguous"], key=lambda i: -sizes.get(i, 0)):
             key = f"instance:{inst_id}"
             if key not in covered_keys:
                 candidates.append({"key": key, "op": self._instance_op(inst_id, targets.get(key, {}).get("ops", 0)),

@@ -22,7 +22,7 @@ def _flag_reasons(job: "SegmentJob", inst, reason: dict) -> list[str]:
     L = job.loop
     out = []
     if not inst.confident(L.mask_score_min, L.label_prob_min):
-        out.append(f"ambiguous after {job.doc['targets'].get(f'instance:{inst.id}', {}).get('ops', 0)} operations: "
+        out.append(f"{inst.label!r} stays ambiguous after {job.doc['targets'].get(f'instance:{inst.id}', {}).get('ops', 0)} operations: "
                    f"best mask score {inst.best_score:.2f} (min {L.mask_score_min}), label probability "
                    f"{inst.probability:.2f} (min {L.label_prob_min})")
     for end in (reason or {}).get("ends", []):
@@ -67,10 +67,14 @@ def write_results(job: "SegmentJob") -> list[str]:
     assert imap is not None
     L = job.loop
     vocab = list(job.inputs.vocabulary)
-    labels = list(vocab)
-    if any(i.label == "unknown" for i in imap.instances.values()):
-        labels.append("unknown")
     reason = job.doc.get("reason") or {}
+    final_label = {}
+    for inst in imap.instances.values():
+        weak = inst.probability < L.report_min_probability and _flag_reasons(job, inst, reason)
+        final_label[inst.id] = "unknown" if weak else inst.label
+    labels = list(vocab)
+    if "unknown" in final_label.values():
+        labels.append("unknown")
     n = len(job.scene.xyz)
     instance = np.full(n, -1, np.int32)
     label = np.full(n, -1, np.int32)
@@ -81,11 +85,11 @@ def write_results(job: "SegmentJob") -> list[str]:
         if len(idx) == 0:
             continue
         instance[idx] = inst.id
-        label[idx] = labels.index(inst.label)
+        label[idx] = labels.index(final_label[inst.id])
         pts = job.scene.xyz[idx]
         flags = _flag_reasons(job, inst, reason)
         entry = {
-            "id": int(inst.id), "label": inst.label,
+            "id": int(inst.id), "label": final_label[inst.id], "best_label": inst.label,
             "confidence": round(float(inst.probability * min(1.0, inst.best_score)), 4),
             "label_probability": round(float(inst.probability), 4), "mask_score": round(float(inst.best_score), 4),
             "status": "flagged" if flags else "verified", "points": int(len(idx)),
