@@ -1,9 +1,12 @@
 """Splat-to-scan alignment: similarity transform (scale, rotation, translation) from anchors or automatically,
-refined by ICP with scale and a robust point-to-plane stage.
+refined by robust ICP with a scale term.
 
-Model: x_cloud = s · R · x_splat + t. Coarse: Umeyama least squares on >= 3 anchor pairs, or, without anchors,
-scale hypotheses from robust spreads, FPFH features and RANSAC (Open3D). Fine: coarse-to-fine point-to-point
-ICP with scaling, then Gauss-Newton point-to-plane with a scale term and Tukey weights at the finest voxel.
+Model: x_cloud = s · R · x_splat + t. Coarse: Umeyama least squares on >= 3 anchor pairs; without anchors, a
+scale hypothesis from robust spreads and principal extents, then rotation candidates from the 24 pairings of
+the dominant-surface frames (floor / wall orientations) with translation by FFT occupancy correlation, plus
+FPFH + RANSAC (Open3D); each candidate is screened by a short refinement and scored by fitness x cover, and
+other scale hypotheses are tried only when no candidate scores well. Fine: coarse-to-fine (voxel halving)
+Gauss-Newton point-to-plane with scale, Tukey weights and correspondences in both directions.
 """
 
 from __future__ import annotations
@@ -454,9 +457,15 @@ def _score(src: np.ndarray, m: np.ndarray, level: _Level) -> tuple[float, float,
 
 
 def _evaluate(src: np.ndarray, m: np.ndarray, fine: _Level) -> tuple[float, float]:
-    """Fitness and RMSE of splat points (N, 3) under m at twice the finest voxel."""
+    """Fitness (share of downsampled moved splat points within 2 finest voxels of a cloud point) and RMSE
+    of those inliers' point-to-plane distances to the cloud surface (cloud units)."""
     moved, _ = _down(Similarity.from_matrix(m).apply(src), fine.voxel, MAX_FINE_POINTS)
-    return _fitness(moved, fine.tree, 2.0 * fine.voxel)
+    d, idx = fine.tree.query(moved, k=1, distance_upper_bound=2.0 * fine.voxel)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return 0.0, float("inf")
+    r = np.einsum("ij,ij->i", fine.normals[idx[ok]], moved[ok] - fine.xyz[idx[ok]])
+    return float(ok.mean()), float(np.sqrt(np.mean(r**2)))
 
 
 def align_splat_to_cloud(splat_xyz, cloud_xyz, anchors: Sequence | None = None, *, voxel: float | None = None,
@@ -466,8 +475,9 @@ def align_splat_to_cloud(splat_xyz, cloud_xyz, anchors: Sequence | None = None, 
 
     anchors: pairs (splat_xyz, cloud_xyz) (tuples, dicts or AnchorPair), >= 3 non-collinear, or None/empty for
     automatic coarse alignment. voxel: finest ICP voxel in cloud units (default: cloud extent / 250, grown so
-    at most about 60k points take part). Returns AlignResult with rmse (cloud units, inlier nearest-neighbour
-    distances within 2 finest voxels) and fitness (share of downsampled splat points with such a neighbour).
+    that at most about 20k cloud points take part). Returns AlignResult with fitness (share of voxel-downsampled
+    splat points within 2 finest voxels of a cloud point) and rmse (cloud units: RMS point-to-plane distance
+    of those inliers to the cloud surface).
     Raises InputError for bad input, degenerate anchors, or when fitness stays below `min_fitness`.
     """
     import open3d as o3d

@@ -21,11 +21,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Read inputs, align, write alignment.json atomically, print a one-line summary."""
-    from asbuilt.core.align import DEFAULT_MIN_FITNESS, align_splat_to_cloud
+    from asbuilt.core.align import DEFAULT_MIN_FITNESS, align_splat_to_cloud, anchors_transform
     from asbuilt.core.scene import read_anchors, read_cloud, read_splat
     from asbuilt.core.scene._atomic import write_bytes_atomic
 
     anchors = read_anchors(args.anchors) if args.anchors else None
+    if anchors:
+        anchors_transform(anchors)
     splat = read_splat(args.splat)
     cloud = read_cloud(args.cloud)
     result = align_splat_to_cloud(
