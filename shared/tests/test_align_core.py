@@ -151,12 +151,13 @@ def test_automatic_alignment_on_noisy_partial_room():
     assert result.fitness > 0.5
 
 
-def test_real_e57_scan_against_transformed_noisy_subsample():
+def test_real_e57_scan_against_transformed_noisy_partial_subsample():
     cloud = read_cloud(PUMP).valid_xyz
     rng = np.random.default_rng(7)
     frame = _random_similarity(rng)
     part = cloud[rng.choice(len(cloud), len(cloud) // 4, replace=False)]
-    splat = frame.apply(part + rng.normal(0, 0.003, part.shape))
+    part = part[part[:, 0] < np.percentile(part[:, 0], 75)]  # the splat misses a quarter of the room
+    splat = frame.apply(part + rng.normal(0, 0.005, part.shape))
     truth = Similarity(1 / frame.scale, frame.rotation.T, -frame.rotation.T @ frame.translation / frame.scale)
     result = align_splat_to_cloud(splat, cloud)
     _check(result, truth)
