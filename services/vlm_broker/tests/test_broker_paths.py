@@ -158,6 +158,7 @@ def test_bad_tasks_are_refused_without_a_worker_attempt(stack):
 
 
 def test_many_concurrent_callers_beyond_the_bus_pool(stack):
+    """32 callers (the bus pool has 8 threads), all reusing one task_id: each still gets its own answer."""
     stack.broker(worker_concurrency=8, queue_size=128)
     for i in range(2):
         stack.worker(f"w{i}", backend="sleep", sleep_s=0.3)
@@ -166,7 +167,7 @@ def test_many_concurrent_callers_beyond_the_bus_pool(stack):
 
     def submit(i):
         try:
-            out[i] = stack.submit(_task(100 + i))
+            out[i] = stack.submit(_task(100 + i), task_id="same-id-from-every-caller")
         except AsbuiltError as exc:
             out[i] = exc
 

@@ -55,6 +55,7 @@ INFLIGHT_GRACE_S = 1.0
 @dataclass
 class _Job:
     id: str
+    task_id: str
     req: VlmRequest
     key: str
     reply: Reply
@@ -75,8 +76,8 @@ class _WorkerState:
 
 def _final_error(job: _Job, error: AsbuiltError | None) -> AsbuiltError:
     """The error a caller gets when a task ran out of attempts: the last error's kind, with the whole story."""
-    msg = f"VLM task {job.id} ({job.req.task.kind}) failed after {job.attempts} attempts; last: {job.last_error}"
-    detail = {"task_id": job.id, "attempts": job.attempts}
+    msg = f"VLM task {job.task_id} ({job.req.task.kind}) failed after {job.attempts} attempts; last: {job.last_error}"
+    detail = {"task_id": job.task_id, "attempts": job.attempts}
     if error is None:
         return BusError(msg, detail=detail)
     if isinstance(error, RemoteError):
@@ -171,7 +172,7 @@ class Broker:
                 self.counts["answered"] += 1
             reply(hit.model_copy(update={"task_id": task_id, "attempts": 0, "cached": True}))
             return
-        job = _Job(task_id, req, key, reply, now, now + req.deadline_s)
+        job = _Job(uuid.uuid4().hex, task_id, req, key, reply, now, now + req.deadline_s)
         with self._cv:
             if self._closed:
                 busy: AsbuiltError | None = Busy("vlm_broker is shutting down")
@@ -220,9 +221,9 @@ class Broker:
     def _deadline_error(self, job: _Job) -> AsbuiltError:
         why = f"; last attempt: {job.last_error}" if job.last_error else ("; no vlm_worker alive" if not self._workers else "")
         return DeadlineExceeded(
-            f"VLM task {job.id} ({job.req.task.kind}) got no answer within its deadline of {job.req.deadline_s:g} s "
+            f"VLM task {job.task_id} ({job.req.task.kind}) got no answer within its deadline of {job.req.deadline_s:g} s "
             f"after {job.attempts} attempt(s){why}",
-            detail={"task_id": job.id, "attempts": job.attempts},
+            detail={"task_id": job.task_id, "attempts": job.attempts},
         )
 
     def _dispatch_loop(self) -> None:
@@ -266,12 +267,12 @@ class Broker:
         timeout = max(0.001, min(self.settings.attempt_timeout_s, remaining))
         outcome: VlmResponse | AsbuiltError
         try:
-            req = VlmRequest(task=job.req.task, deadline_s=timeout, task_id=job.id)
+            req = VlmRequest(task=job.req.task, deadline_s=timeout, task_id=job.task_id)
             outcome = self._send(worker, req, timeout)
         except AsbuiltError as exc:
             outcome = exc
         except Exception as exc:
-            log.exception("sending task %s to %s failed", job.id, worker)
+            log.exception("sending task %s to %s failed", job.task_id, worker)
             outcome = AsbuiltError(f"{type(exc).__name__}: {exc}")
         finish: VlmResponse | AsbuiltError | None = None
         with self._cv:
@@ -284,7 +285,7 @@ class Broker:
                 return
             self._inflight.pop(job.id, None)
             if isinstance(outcome, VlmResponse):
-                finish = outcome.model_copy(update={"task_id": job.id, "worker": outcome.worker or worker, "attempts": job.attempts, "cached": False})
+                finish = outcome.model_copy(update={"task_id": job.task_id, "worker": outcome.worker or worker, "attempts": job.attempts, "cached": False})
             elif _is_final(outcome):
                 finish = outcome
             else:
@@ -309,7 +310,7 @@ class Broker:
         self.counts["requeued"] += 1
         self.metrics.requeues.labels(reason=reason).inc()
         self.metrics.queue_length.set(len(self._queue))
-        log.info("requeued", extra={"fields": {"task_id": job.id, "reason": reason, "attempts": job.attempts}})
+        log.info("requeued", extra={"fields": {"task_id": job.task_id, "reason": reason, "attempts": job.attempts}})
         return None
 
     def _finish(self, job: _Job, outcome: VlmResponse | AsbuiltError) -> None:
@@ -327,7 +328,7 @@ class Broker:
         try:
             job.reply(outcome)
         except Exception:
-            log.exception("reply for task %s failed", job.id)
+            log.exception("reply for task %s failed", job.task_id)
 
     # -- state -----------------------------------------------------------------------------------
 
