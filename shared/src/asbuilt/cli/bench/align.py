@@ -88,7 +88,8 @@ def _child(args: argparse.Namespace) -> int:
     r_est = np.array(res.rotation)
     angle = float(np.degrees(np.arccos(np.clip((np.trace(r_est @ rot) - 1) / 2, -1, 1))))
     t_true = -rot.T @ shift / scale
-    print(json.dumps({"mode": args.child, "seconds": elapsed, "cpu_seconds": cpu, "peak_rss_mb": peak, "inputs_rss_mb": rss_inputs,
+    print(json.dumps({"mode": args.child, "seconds": elapsed, "cpu_seconds": cpu, "peak_rss_mb": peak,
+                      "inputs_rss_mb": rss_inputs,
                       "method": res.method, "fitness": res.fitness, "rmse": res.rmse,
                       "rotation_error_deg": angle, "scale_error_pct": abs(res.scale * scale - 1) * 100,
                       "translation_error_m": float(np.linalg.norm(np.array(res.translation) - t_true))}))
@@ -110,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(proc.stderr)
             return proc.returncode
         r = json.loads(proc.stdout.strip().splitlines()[-1])
-        print(f"{mode:8s} {r['method']:12s} {r['seconds']:6.2f} s wall ({r['cpu_seconds']:.2f} s CPU)  peak RSS {r['peak_rss_mb']:7.0f} MB "
+        print(f"{mode:8s} {r['method']:12s} {r['seconds']:6.2f} s wall ({r['cpu_seconds']:.2f} s CPU)  "
+              f"peak RSS {r['peak_rss_mb']:7.0f} MB "
               f"(inputs {r['inputs_rss_mb']:.0f} MB)  fitness {r['fitness']:.3f}  rmse {r['rmse'] * 100:.2f} cm  "
               f"errors: rot {r['rotation_error_deg']:.3f} deg, scale {r['scale_error_pct']:.3f} %, "
               f"trans {r['translation_error_m'] * 100:.2f} cm")
