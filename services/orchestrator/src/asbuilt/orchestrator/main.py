@@ -26,7 +26,7 @@ def setup(bus: Bus, settings: OrchestratorSettings) -> JobManager:
     )
     bus.serve(keys.JOB_SUBMIT, manager.submit)
     bus.serve(keys.JOB_CONTROL, manager.control)
-    bus.serve(keys.JOB_LIST, manager.list, inline=True)
+    bus.serve(keys.JOB_LIST, manager.list_jobs, inline=True)
     if settings.resume_on_start:
         manager.resume_all()
     return manager

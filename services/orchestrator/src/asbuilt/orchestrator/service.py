@@ -95,7 +95,7 @@ class JobManager:
                     Checkpoint(doc["out_dir"]).save(doc, Checkpoint(doc["out_dir"]).load()[1])
             return job_state(doc)
 
-    def list(self, _req: object = None) -> JobList:
+    def list_jobs(self, _req: object = None) -> JobList:
         with self._lock:
             return JobList(jobs=[job_state(d) for d in self._docs.values()])
 
