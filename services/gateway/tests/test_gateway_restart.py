@@ -32,28 +32,12 @@ def test_gateway_sigkill_mid_job_then_restart_job_completes(start_gateway, start
         assert c.get(f"/v1/jobs/{job}/results/model.ifc").status_code == 200
 
 
-def test_orchestrator_sigkill_then_restart_job_resumes_from_checkpoint(start_gateway, start_proc, tmp_path) -> None:
-    state = tmp_path / "orch"
-    orch = start_proc(orchestrator_double_args(state, steps=6, step_s=0.3), name="orch")
-    gw = start_gateway()
-    with httpx.Client(base_url=gw.url, timeout=10) as c:
-        job = _start_job(c, tmp_path)
-        wait_status(c, job, ("running",))
-        orch.kill9()
-        checkpoint = (state / f"{job}.json").read_text()
-        start_proc(orchestrator_double_args(state, steps=6, step_s=0.3), name="orch2")
-        body = wait_status(c, job, ("successful", "failed"), timeout_s=25)
-        assert body["status"] == "successful", body
+def test_orchestrator_sigkill_resume_then_gone_for_good_fails_and_queue_limit(start_gateway, start_proc, tmp_path) -> None:
     import json
 
-    final = json.loads((state / f"{job}.json").read_text())
-    assert final["submits"] == json.loads(checkpoint)["submits"] + 1
-    assert final["step"] == 6
-
-
-def test_queue_limit_then_orchestrator_gone_for_good_job_fails_with_reason(start_gateway, start_proc, tmp_path) -> None:
-    orch = start_proc(orchestrator_double_args(tmp_path / "orch", steps=50, step_s=0.3), name="orch")
-    gw = start_gateway(ASBUILT_GATEWAY_MAX_SUBMIT_ATTEMPTS="2", ASBUILT_GATEWAY_QUEUE_LIMIT="1")
+    state = tmp_path / "orch"
+    orch = start_proc(orchestrator_double_args(state, steps=6, step_s=0.3), name="orch")
+    gw = start_gateway(ASBUILT_GATEWAY_MAX_SUBMIT_ATTEMPTS="4", ASBUILT_GATEWAY_QUEUE_LIMIT="1")
     with httpx.Client(base_url=gw.url, timeout=10) as c:
         job = _start_job(c, tmp_path)
         wait_status(c, job, ("running",))
@@ -62,8 +46,20 @@ def test_queue_limit_then_orchestrator_gone_for_good_job_fails_with_reason(start
         assert full.status_code == 429
         assert int(full.headers["retry-after"]) > 0
         assert full.json()["type"].endswith("queue-full")
+
         orch.kill9()
-        body = wait_status(c, job, ("successful", "failed"), timeout_s=20)
+        checkpoint = json.loads((state / f"{job}.json").read_text())
+        orch = start_proc(orchestrator_double_args(state, steps=6, step_s=0.3), name="orch2")
+        body = wait_status(c, job, ("successful", "failed"), timeout_s=25)
+        assert body["status"] == "successful", body
+        final = json.loads((state / f"{job}.json").read_text())
+        assert final["submits"] == checkpoint["submits"] + 1
+        assert final["step"] == 6
+
+        second = c.post("/v1/processes/segment/execution", json={"inputs": {"scan": scan, "seed": 1}}).json()["jobID"]
+        wait_status(c, second, ("running",))
+        orch.kill9()
+        body = wait_status(c, second, ("successful", "failed"), timeout_s=25)
         assert body["status"] == "failed"
-        assert "orchestrator" in body["message"] and "2 submissions" in body["message"]
-        assert sse_events(c, job)[-1]["data"]["status"] == "failed"
+        assert "orchestrator" in body["message"] and "4 submissions" in body["message"]
+        assert sse_events(c, second)[-1]["data"]["status"] == "failed"
