@@ -136,3 +136,26 @@ def test_prune_and_checkpoint_round_trip():
     assert list(m2.instances) == [a]
     np.testing.assert_array_equal(m2.owner, m.owner)
     assert m2.instances[a].label == "pipe"
+
+
+def test_coplanar_touching_fragments_of_one_label_join_but_perpendicular_ones_do_not():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    g = np.linspace(0, 1, 15)
+    left = np.array([[x, 0.0, z] for x in g for z in g])            # door half in the plane y = 0
+    right = left + [1.02, 0, 0]                                      # its other half, touching
+    side = np.array([[0.0, y, z] for y in g[1:] for z in g])         # perpendicular wall piece at x = 0
+    far = left + [4.0, 0, 0]                                         # coplanar but far away
+    xyz = np.vstack([left, right, side, far])
+    n = len(left)
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, n), _ev(0, 0, "door"))
+    b, _ = m.add_observation(np.arange(n, 2 * n), _ev(1, 0, "door"))
+    c, _ = m.add_observation(np.arange(2 * n, 2 * n + len(side)), _ev(1, 1, "door"))
+    d, _ = m.add_observation(np.arange(2 * n + len(side), len(xyz)), _ev(2, 0, "door"))
+    pairs = merge_coplanar_fragments(m, xyz)
+    assert len(pairs) == 1 and set(pairs[0]) == {a, b}
+    kept = pairs[0][0]
+    assert len(m.points_of(kept)) == 2 * n
+    assert set(m.instances) == {kept, c, d}
+    assert m.instances[kept].views == [0, 1]

@@ -306,3 +306,63 @@ class InstanceMap:
         m.next_id = int(meta["next_id"])
         m.instances = {int(d["id"]): Instance.from_dict(d) for d in meta["instances"]}
         return m
+
+
+PLANAR_LABELS = ("door", "window", "partition", "wall", "floor", "ceiling")
+"""Labels whose fragments from different views join when coplanar and touching."""
+
+
+def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    return c, vt[2]
+
+
+def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS,
+                             angle_deg: float = 10.0, offset_m: float = 0.05, gap_m: float = 0.1,
+                             sample: int = 2000) -> list[tuple[int, int]]:
+    """Join same-label planar instances that lie in one plane and touch (the parts of one door or wall seen
+    from different views). xyz (N, 3) metres. Returns (kept id, absorbed id) pairs; the larger id survives."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    merged: list[tuple[int, int]] = []
+    changed = True
+    while changed:
+        changed = False
+        by_label: dict[str, list[int]] = {}
+        for inst in imap.instances.values():
+            if inst.label in labels:
+                by_label.setdefault(inst.label, []).append(inst.id)
+        for ids in by_label.values():
+            pts = {}
+            for i in ids:
+                idx = imap.points_of(i)
+                if len(idx) >= 3:
+                    p = xyz[idx]
+                    pts[i] = p[rng.choice(len(p), sample, replace=False)] if len(p) > sample else p
+            order = sorted(pts, key=lambda i: -len(imap.points_of(i)))
+            for a_pos, a in enumerate(order):
+                ca, na = _plane(pts[a])
+                tree = None
+                for b in order[a_pos + 1:]:
+                    cb, nb = _plane(pts[b])
+                    if abs(float(na @ nb)) < np.cos(np.deg2rad(angle_deg)):
+                        continue
+                    if abs(float((cb - ca) @ na)) > offset_m:
+                        continue
+                    tree = tree or cKDTree(pts[a])
+                    if float(tree.query(pts[b], k=1)[0].min()) > gap_m:
+                        continue
+                    sel = imap.owner == b
+                    imap.owner[sel] = a
+                    imap.instances[a].evidence.extend(imap.instances[b].evidence)
+                    del imap.instances[b]
+                    merged.append((a, b))
+                    changed = True
+                    break
+                if changed:
+                    break
+            if changed:
+                break
+    return merged

@@ -22,7 +22,8 @@ from asbuilt.core.messages import AnchorPair, Camera, LabelMasksTask, SceneRef, 
 from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRequest, ReasonResult, SiteContext
 
 from . import overlay
-from .lifting import Evidence, InstanceMap, Similarity, assign_mask_points, principal_direction, touches_border
+from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_coplanar_fragments,
+                      principal_direction, touches_border)
 from .ports import Ports
 from .settings import LoopSettings, SegmentInputs, parse_inputs
 from .state import Checkpoint, atomic_write_bytes
@@ -490,6 +491,10 @@ class SegmentJob:
         if dropped:
             self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
                        instances=dropped)
+        joined = merge_coplanar_fragments(self.imap, self.scene.xyz)
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",
+                       pairs=[list(p) for p in joined])
         res = self._reason()
         for _ in range(3):
             new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None

@@ -23,6 +23,7 @@ def setup(bus: Bus, settings: OrchestratorSettings) -> JobManager:
         jobs_dir=jobs_dir,
         loop_defaults=settings.loop_defaults(),
         max_concurrent=settings.max_concurrent_jobs,
+        scan_dirs=[jobs_dir, settings.data_dir],
     )
     bus.serve(keys.JOB_SUBMIT, manager.submit)
     bus.serve(keys.JOB_CONTROL, manager.control)

@@ -36,10 +36,11 @@ class JobManager:
     `publish(event)` sends one JobEvent; `ports` reaches the other services."""
 
     def __init__(self, ports: Ports, publish: Callable[[JobEvent], None], *, jobs_dir: str | Path,
-                 loop_defaults: LoopSettings, max_concurrent: int = 1) -> None:
+                 loop_defaults: LoopSettings, max_concurrent: int = 1, scan_dirs: list[str | Path] | None = None) -> None:
         self.ports = ports
         self.publish = publish
         self.jobs_dir = Path(jobs_dir)
+        self.scan_dirs = [Path(d) for d in (scan_dirs or [jobs_dir])]
         self.loop_defaults = loop_defaults
         self._docs: dict[str, dict] = {}
         self._cancel: dict[str, threading.Event] = {}
@@ -101,9 +102,10 @@ class JobManager:
 
     # ---- running --------------------------------------------------------------------------------------
     def resume_all(self) -> list[str]:
-        """Load every checkpoint under jobs_dir; restart the unfinished ones. Returns their ids."""
+        """Load every checkpoint under the scan dirs; restart the unfinished ones. Returns their ids."""
         resumed = []
-        for path in find_checkpoints(self.jobs_dir):
+        paths = sorted({p.resolve() for d in self.scan_dirs for p in find_checkpoints(d)})
+        for path in paths:
             try:
                 doc, _ = Checkpoint(path.parent.parent).load()
             except DataError as exc:

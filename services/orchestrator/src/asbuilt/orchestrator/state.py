@@ -97,11 +97,12 @@ class Checkpoint:
 
 
 def find_checkpoints(root: str | Path) -> list[Path]:
-    """Every `.state/state.json` under `root` (job folders one or two levels down)."""
+    """Every `.state/state.json` under `root` (job folders up to three levels down)."""
     root = Path(root)
     if not root.is_dir():
         return []
     found = []
-    for pattern in (f"*/{STATE_DIR}/{STATE_FILE}", f"*/*/{STATE_DIR}/{STATE_FILE}", f"{STATE_DIR}/{STATE_FILE}"):
+    for pattern in (f"{STATE_DIR}/{STATE_FILE}", f"*/{STATE_DIR}/{STATE_FILE}", f"*/*/{STATE_DIR}/{STATE_FILE}",
+                    f"*/*/*/{STATE_DIR}/{STATE_FILE}"):
         found.extend(root.glob(pattern))
     return sorted(set(found))
