@@ -523,8 +523,9 @@ class SegmentJob:
             return self._stop(f"round limit {L.max_rounds} reached", crit)
         n_ops = self._plan_operations(res, crit)
         if n_ops == 0:
-            return self._stop("no operation left to try: every open target used its N_max="
-                              f"{L.n_max} operations or the view budget is spent", crit)
+            if len(self.doc["views"]) >= L.max_views:
+                return self._stop(f"view budget spent (max_views={L.max_views}) with targets still open", crit)
+            return self._stop(f"no operation left to try: every open target used its N_max={L.n_max} operations", crit)
         self.doc["phase"] = "views"
         self.progress(60 + 35 * min(1.0, rnd / L.max_rounds), f"round {rnd}: {n_ops} operations")
 
