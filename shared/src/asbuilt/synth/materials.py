@@ -92,8 +92,12 @@ class Texture:
         return np.sin(p @ self._k.T + self._phase) @ self._amp * 2.0
 
     def colour(self, p: np.ndarray, normal: np.ndarray, material_ids: np.ndarray, materials: list[Material],
-               rng: np.random.Generator, grain_noise: float = 0.015) -> np.ndarray:
-        """RGB (N, 3) in 0..1 for surface points p (N, 3) with unit normals (N, 3) and material ids (N,)."""
+               rng: np.random.Generator, grain_noise: float = 0.015, footprint=0.0) -> np.ndarray:
+        """RGB (N, 3) in 0..1 for surface points p (N, 3) with unit normals (N, 3) and material ids (N,).
+
+        footprint: radius (m, scalar or (N,)) each sample stands for; thin lines (grout, ceiling grid) are
+        blended by the share of the footprint they cover, as a reconstruction or a laser spot averages them."""
+        foot = np.broadcast_to(np.asarray(footprint, dtype=np.float64), (len(p),))
         out = np.empty((len(p), 3), dtype=np.float64)
         smooth = self.noise(p)
         dominant = np.argmax(np.abs(normal), axis=1)
@@ -108,8 +112,10 @@ class Texture:
                 b = np.where(ax == 2, q[:, 1], q[:, 2])
                 da = np.abs(a / m.period - np.round(a / m.period)) * m.period
                 db = np.abs(b / m.period - np.round(b / m.period)) * m.period
-                line = (np.minimum(da, db) < m.line_width)
-                c[line] = m.line_rgb
+                fp = foot[sel]
+                reach = np.maximum(m.line_width, fp)
+                cover = np.where(np.minimum(da, db) < reach, m.line_width / reach, 0.0)[:, None]
+                c = c * (1.0 - cover) + np.asarray(m.line_rgb) * cover
                 if m.texture == "tiles":
                     tile_id = np.floor(a / m.period) * 7.31 + np.floor(b / m.period) * 3.17
                     c *= (1.0 + 0.025 * np.sin(tile_id * 12.9898))[:, None]

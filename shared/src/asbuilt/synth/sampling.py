@@ -13,7 +13,7 @@ from .materials import Material, Texture
 from .mesh import Mesh
 
 SPLAT_DENSITY = {
-    "wall": 600.0, "floor": 520.0, "ceiling": 520.0, "door": 1200.0, "window": 1500.0, "partition": 1000.0,
+    "wall": 500.0, "floor": 440.0, "ceiling": 440.0, "door": 1200.0, "window": 1500.0, "partition": 1000.0,
     "light": 2500.0, "vent": 4000.0, "urinal": 3000.0, "basin": 3000.0, "pipe": 2500.0, "valve": 8000.0,
     "sprinkler": 60000.0,
 }
@@ -46,14 +46,41 @@ class ScanSamples:
     station: np.ndarray
 
 
-def _barycentric(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    return 1.0 - s, s * (1.0 - r2)
+_R2 = 1.0 / np.array([1.32471795724474602596, 1.32471795724474602596 ** 2])
+
+
+def _barycentric(rng: np.random.Generator, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Barycentric weights (b1, b2) of counts[t] well-spread samples in each triangle t: a randomly shifted R2
+    low-discrepancy sequence in the unit square, mapped area-uniformly onto the triangle (fewer holes than
+    independent random samples, so the splat covers its surfaces without gaps)."""
+    n = int(counts.sum())
+    starts = np.cumsum(counts) - counts
+    k = np.arange(n) - np.repeat(starts, counts)
+    shift = np.repeat(rng.random((len(counts), 2)), counts, axis=0)
+    uv = np.mod(shift + k[:, None] * _R2, 1.0)
+    s = np.sqrt(uv[:, 0])
+    return s * (1.0 - uv[:, 1]), s * uv[:, 1]
+
+
+def _subdivided(mesh: Mesh, max_area: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Triangles split 4-way at edge midpoints until none exceeds max_area (m^2): corners (T, 3, 3), normals
+    (T, 3), source triangle index (T,) and areas (T,)."""
+    tri = mesh.vertices[mesh.triangles]
+    src = np.arange(len(tri))
+    area = mesh.area.copy()
+    while (big := area > max_area).any():
+        t = tri[big]
+        a, b, c = t[:, 0], t[:, 1], t[:, 2]
+        ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
+        parts = np.concatenate([np.stack(x, 1) for x in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+        tri = np.concatenate([tri[~big], parts])
+        src = np.concatenate([src[~big], np.tile(src[big], 4)])
+        area = np.concatenate([area[~big], np.tile(area[big] / 4, 4)])
+    return tri, mesh.normal[src], src, area
 
 
 def sample_gaussians(mesh: Mesh, categories: list[str], materials: list[Material], texture: Texture,
-                     rng: np.random.Generator, density_scale: float = 1.0, floaters: float = 0.004) -> GaussianSamples:
+                     rng: np.random.Generator, density_scale: float = 1.0, floaters: float = 0.002) -> GaussianSamples:
     """Area-weighted Gaussians on every triangle, densities per category (SPLAT_DENSITY x density_scale),
     discs with their smallest axis on the surface normal and a random in-plane orientation; plus a small
     share of faint floaters (instance -1) as a real reconstruction has."""
@@ -65,14 +92,16 @@ def sample_gaussians(mesh: Mesh, categories: list[str], materials: list[Material
     boost = np.maximum(1.0, minimum / np.maximum(inst_area * np.array([SPLAT_DENSITY[c] for c in categories])
                                                  * density_scale, 1e-9))
     dens = dens * boost[mesh.instance]
-    expected = mesh.area * dens
+    corners, normals, src, area = _subdivided(mesh, 0.05)
+    expected = area * dens[src]
     counts = np.floor(expected + rng.random(len(expected))).astype(np.int64)
-    tri = np.repeat(np.arange(len(counts)), counts)
+    sub = np.repeat(np.arange(len(counts)), counts)
+    tri = src[sub]
     n = len(tri)
-    b1, b2 = _barycentric(rng, n)
-    v = mesh.vertices[mesh.triangles[tri]]
+    b1, b2 = _barycentric(rng, counts)
+    v = corners[sub]
     means = v[:, 0] * (1 - b1 - b2)[:, None] + v[:, 1] * b1[:, None] + v[:, 2] * b2[:, None]
-    normal = mesh.normal[tri]
+    normal = normals[sub]
     e1 = v[:, 1] - v[:, 0]
     e1 -= normal * np.sum(e1 * normal, axis=1, keepdims=True)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
@@ -82,13 +111,13 @@ def sample_gaussians(mesh: Mesh, categories: list[str], materials: list[Material
     t2 = np.cross(normal, t1)
     rot = np.stack([t1, t2, normal], axis=2)
     spacing = 1.0 / np.sqrt(dens[tri])
-    s_tan = spacing * rng.uniform(0.55, 0.85, n)
+    s_tan = spacing * rng.uniform(0.75, 1.0, n)
     scales = np.stack([s_tan * rng.uniform(0.8, 1.25, n), s_tan * rng.uniform(0.8, 1.25, n),
                        np.maximum(0.08 * s_tan, 2e-4)], axis=1)
     mat_ids = mesh.material[tri]
     opacity_base = np.array([m.opacity for m in materials])[mat_ids]
     opacities = np.clip(opacity_base * rng.uniform(0.85, 1.02, n), 0.02, 0.995)
-    rgb = texture.colour(means, normal, mat_ids, materials, rng)
+    rgb = texture.colour(means, normal, mat_ids, materials, rng, footprint=s_tan)
     instance = mesh.instance[tri].astype(np.int32)
     n_float = int(floaters * n)
     if n_float:
@@ -102,7 +131,7 @@ def sample_gaussians(mesh: Mesh, categories: list[str], materials: list[Material
         rot = np.concatenate([rot, f_rot])
         scales = np.concatenate([scales, f_scales])
         opacities = np.concatenate([opacities, rng.uniform(0.02, 0.25, n_float)])
-        rgb = np.concatenate([rgb, rng.uniform(0.2, 0.8, size=(n_float, 3))])
+        rgb = np.concatenate([rgb, np.clip(rng.uniform(0.3, 0.7, (n_float, 1)) + rng.normal(0, 0.03, (n_float, 3)), 0, 1)])
         instance = np.concatenate([instance, np.full(n_float, -1, dtype=np.int32)])
     return GaussianSamples(means, rot, scales, opacities, rgb, instance)
 
@@ -147,7 +176,8 @@ def scan(mesh: Mesh, materials: list[Material], texture: Texture, stations: np.n
         surface = origin + d_hit * t[:, None]
         noise = np.clip(rng.normal(0.0, range_noise_m, len(t)), -3 * range_noise_m, 3 * range_noise_m)
         pts = origin + d_hit * (t + noise)[:, None]
-        colour = texture.colour(surface, mesh.normal[prim], mesh.material[prim], materials, rng, grain_noise=0.03)
+        colour = texture.colour(surface, mesh.normal[prim], mesh.material[prim], materials, rng, grain_noise=0.03,
+                                footprint=0.002 + 0.0015 * t)
         colour = np.clip(colour * rng.uniform(0.9, 1.1) + rng.uniform(-0.03, 0.03, 3), 0, 1)
         xyz.append(pts)
         rgb.append(colour)
