@@ -99,6 +99,34 @@ async def _load(url: str, args: argparse.Namespace, scan_id: str, job_id: str) -
     return {"elapsed": elapsed, **stats}
 
 
+STATUS_ROUTE = 'route="/v1/jobs/{job_id}"'
+
+
+def _server_buckets(client) -> dict[float, float]:
+    """Cumulative counts of the gateway's own duration histogram for GET /v1/jobs/{job_id}, by upper bound (s)."""
+    out: dict[float, float] = {}
+    r = client.get("/metrics")
+    if r.status_code != 200:
+        return out
+    for line in r.text.splitlines():
+        if line.startswith("asbuilt_gateway_request_seconds_bucket") and STATUS_ROUTE in line and 'method="GET"' in line:
+            le = line.split('le="', 1)[1].split('"', 1)[0]
+            out[float("inf") if le == "+Inf" else float(le)] = float(line.rsplit(" ", 1)[1])
+    return out
+
+
+def _bucket_quantile(before: dict[float, float], after: dict[float, float], q: float) -> float:
+    """Upper bound (s) of the histogram bucket holding quantile q of the requests between two scrapes."""
+    bounds = sorted(after)
+    total = after.get(float("inf"), 0.0) - before.get(float("inf"), 0.0)
+    if total <= 0:
+        return float("nan")
+    for b in bounds:
+        if after[b] - before.get(b, 0.0) >= q * total:
+            return b
+    return float("inf")
+
+
 def bench(url: str, args: argparse.Namespace) -> dict:
     """Upload one scan, start one job to poll, then run the load; returns the figures."""
     import httpx
@@ -114,7 +142,11 @@ def bench(url: str, args: argparse.Namespace) -> dict:
         if r.status_code != 201:
             raise RuntimeError(f"cannot start the job to poll: {r.status_code} {r.text[:200]}")
         job_id = r.json()["jobID"]
-    return asyncio.run(_load(url, args, scan_id, job_id))
+        before = _server_buckets(c)
+        res = asyncio.run(_load(url, args, scan_id, job_id))
+        after = _server_buckets(c)
+    res["server"] = {"p50": _bucket_quantile(before, after, 0.5), "p99": _bucket_quantile(before, after, 0.99)}
+    return res
 
 
 def report(res: dict, out=sys.stdout) -> bool:
@@ -133,7 +165,11 @@ def report(res: dict, out=sys.stdout) -> bool:
         ok &= c5 == 0 and s["errors"] == 0
         if kind == "status":
             ok &= p99 < 100
-    out.write(f"target (no 5xx, status p99 < 100 ms): {'met' if ok else 'NOT met'}\n")
+    server = res.get("server", {})
+    if server:
+        out.write(f"status time inside the gateway (histogram bucket bounds): p50 <= {server['p50'] * 1000:g} ms, "
+                  f"p99 <= {server['p99'] * 1000:g} ms\n")
+    out.write(f"target (no 5xx, status p99 < 100 ms as seen by the clients): {'met' if ok else 'NOT met'}\n")
     return ok
 
 
