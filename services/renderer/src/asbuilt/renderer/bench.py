@@ -4,7 +4,8 @@ Scene: a synthetic room (6 x 4 x 3 m box) whose walls, floor and ceiling carry N
 shrinking with 1/sqrt(N) so the surfaces stay closed, logit-normal opacities, SH degree 3), seen from inside at
 70 degrees horizontal field of view. Both compositors share projection, SH and tile binning; the baseline then
 loops over the tiles in Python and composites each tile's whole sorted list at once (a (256, n) alpha matrix,
-cumulative product, weights) - the straightforward way to write it."""
+cumulative product, weights) - the straightforward way to write it. Times are wall-clock; CPU time is printed
+beside them because the machine's cores may be shared."""
 
 from __future__ import annotations
 
@@ -75,8 +76,9 @@ def composite_per_tile(proj: torch_cpu.Projected, bins: torch_cpu.Bins, feats: t
         dy = (oy + yy).reshape(-1, 1) - proj.mean2d[g, 1]
         cn = proj.conic[g]
         sigma = 0.5 * (cn[:, 0] * dx * dx + cn[:, 2] * dy * dy) + cn[:, 1] * dx * dy
-        alpha = torch.clamp_max(proj.opacity[g] * torch.exp(-sigma), ALPHA_MAX)
-        alpha = torch.where((alpha >= ALPHA_MIN) & (sigma >= 0), alpha, 0.0)
+        # Same exponent clamp as torch_cpu (keeps exp out of slow denormals), so only the structure differs.
+        alpha = torch.clamp_max(proj.opacity[g] * torch.exp(-sigma.clamp_max(10.0)), ALPHA_MAX)
+        alpha = torch.where(alpha >= ALPHA_MIN, alpha, 0.0)
         t_after = torch.cumprod(1.0 - alpha, dim=1)
         alpha = alpha * (t_after >= T_MIN)
         t_before = torch.cat([torch.ones(TILE * TILE, 1), t_after[:, :-1]], dim=1)

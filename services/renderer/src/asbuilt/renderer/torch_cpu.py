@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from asbuilt.core.messages import Camera
 
@@ -31,6 +32,8 @@ LOWPASS = 0.3
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.999
 T_MIN = 1e-4
+_ALPHA_BELOW = float(np.nextafter(np.float32(ALPHA_MIN), np.float32(0)))
+_T_BELOW = float(np.nextafter(np.float32(T_MIN), np.float32(0)))
 
 SH_C0 = 0.28209479177387814
 SH_C1 = 0.4886025119029199
@@ -253,7 +256,7 @@ def composite(
     *,
     want_ids: bool,
     chunk: int = 64,
-    max_elements: int = 1 << 18,
+    max_elements: int = 1 << 19,
 ) -> _TileState:
     """Front-to-back composite of every tile in batched form.
 
@@ -302,7 +305,7 @@ def composite(
         offset = 0
         while active.numel():
             pos = bins.start[active, None] + offset + ar
-            gi = torch.where(pos < end[active, None], bins.gauss[pos.clamp(max=last)], pad).T.contiguous()
+            gi = torch.where(pos < end[active, None], bins.gauss[pos.clamp(max=last)], pad)
             _composite_chunk(state, active, gi, params, feats, ids, tile_ox, tile_oy, pix, want_ids)
             offset += chunk
             alive = (bins.count[active] > offset) & (state.trans[active] > 0).any(dim=1)
@@ -322,38 +325,48 @@ def _composite_chunk(
     pix: torch.Tensor,
     want_ids: bool,
 ) -> None:
-    """Composite one chunk, gi (B, A) Gaussians for A tiles, into `state` in place.
+    """Composite one chunk, gi (A, B) Gaussians for A tiles, into `state` in place.
 
-    Working layout (B, A, 256): Gaussian-major, so the transmittance cumulative product runs over contiguous rows."""
-    B, A = gi.shape
+    Working layout (A, 256, B). Masks are folded into arithmetic (threshold / minimum) because boolean
+    kernels on large tensors are several times slower than plain float ones on the CPU."""
+    A, B = gi.shape
     P = TILE * TILE
-    mx, my, qa, qb, qc, logo = params[gi].unbind(-1)  # each (B, A)
-    dx = tile_ox[active][None, :, None] + pix - mx[:, :, None]  # (B, A, 16) over pixel columns
-    dy = tile_oy[active][None, :, None] + pix - my[:, :, None]  # (B, A, 16) over pixel rows
-    row = (qc[:, :, None] * dy * dy).add_(logo[:, :, None])
-    col = qa[:, :, None] * dx * dx
-    cross = qb[:, :, None] * dy
-    alpha = torch.addcmul(row[:, :, :, None] + col[:, :, None, :], cross[:, :, :, None], dx[:, :, None, :])
-    alpha = alpha.exp_().clamp_max_(ALPHA_MAX).reshape(B, A, P)
-    alpha.masked_fill_(alpha < ALPHA_MIN, 0.0)
+    mx, my, qa, qb, qc, logo = params[gi].unbind(-1)  # each (A, B)
+    dx = tile_ox[active][:, None, None] + pix[None, :, None] - mx[:, None, :]  # (A, 16 columns, B)
+    dy = tile_oy[active][:, None, None] + pix[None, :, None] - my[:, None, :]  # (A, 16 rows, B)
+    row = (qc[:, None, :] * dy * dy).add_(logo[:, None, :])
+    col = qa[:, None, :] * dx * dx
+    cross = qb[:, None, :] * dy
+    alpha = torch.addcmul(row[:, :, None, :] + col[:, None, :, :], cross[:, :, None, :], dx[:, None, :, :])
+    # log(alpha) below -10 gives alpha < 1/255 anyway; clamping first keeps exp away from slow denormals.
+    alpha = alpha.clamp_min_(-10.0).exp_().clamp_max_(ALPHA_MAX).reshape(A, P, B)
+    alpha = F.threshold(alpha, _ALPHA_BELOW, 0.0)  # alpha < 1/255 is skipped
     t0 = state.trans[active]  # (A, P); 0 for pixels that are already done
-    t_after = torch.cumprod(alpha.neg_().add_(1.0), dim=0).mul_(t0)
-    ok = t_after >= T_MIN
+    t_after = torch.cumprod(torch.rsub(alpha, 1.0), dim=2).mul_(t0[:, :, None])
+    kept = F.threshold(t_after, _T_BELOW, 0.0)  # 0 from the first Gaussian that would bring T below 1e-4
     w = torch.empty_like(t_after)
-    torch.sub(t0, t_after[0], out=w[0])
-    torch.sub(t_after[:-1], t_after[1:], out=w[1:])
-    w.mul_(ok)
-    t_new = torch.where(ok[-1], t_after[-1], t0 - w.sum(dim=0))
-    finished = ~ok[-1] & (t0 > 0)
-    state.acc[active] += torch.einsum("bap,baf->apf", w, feats[gi])
+    torch.sub(t0, t_after[:, :, 0], out=w[:, :, 0])
+    torch.sub(t_after[:, :, :-1], t_after[:, :, 1:], out=w[:, :, 1:])
+    torch.minimum(w, kept.mul_(1e4), out=w)  # w_i = T_before - T_after where kept, else 0
+    last_kept = kept[:, :, -1] > 0
+    t_new = torch.where(last_kept, t_after[:, :, -1], t0 - w.sum(dim=2))
+    finished = ~last_kept & (t0 > 0)
+    state.acc[active] += torch.bmm(w, feats[gi])
     state.final[active] = torch.where(finished, t_new, state.final[active])
     state.trans[active] = torch.where(finished, 0.0, t_new)
     if want_ids:
-        wmax, arg = w.max(dim=0)
+        # Arg-max by integer max over keys = weight bits with the low mantissa bits replaced by (B - 1 - slot):
+        # positive floats order like their bit patterns, and equal (truncated) weights favour the earlier slot.
+        bits = max(1, (B - 1).bit_length())
+        low = (1 << bits) - 1
+        slot = torch.arange(B - 1, -1, -1, dtype=torch.int32, device=w.device)
+        key = (w.view(torch.int32) & ~low).bitwise_or_(slot).amax(dim=2)  # (A, P)
+        wmax = (key & ~low).view(torch.float32)
+        arg = (B - 1 - (key & low)).long()
         best = state.best_w[active]
         better = wmax > best
         state.best_w[active] = torch.where(better, wmax, best)
-        cand = ids[gi.T.gather(1, arg)]
+        cand = ids[gi.gather(1, arg)]
         state.best_id[active] = torch.where(better, cand, state.best_id[active])
 
 
