@@ -12,6 +12,7 @@ DEMO_LOOP = {
     "ASBUILT_ORCHESTRATOR_IMAGE_HEIGHT": "168",
     "ASBUILT_ORCHESTRATOR_MAX_VIEWS": "16",
     "ASBUILT_ORCHESTRATOR_MAX_STATIONS": "2",
+    "ASBUILT_ORCHESTRATOR_LOOKS_UP": "1",
 }
 """Loop settings that keep the demo within a few minutes on a 2-core CPU (any can be overridden in the env)."""
 
