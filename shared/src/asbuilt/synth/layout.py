@@ -214,7 +214,7 @@ def _ceiling_items(sb: SceneBuilder, rng, room: Room) -> None:
 def _washroom(sb: SceneBuilder, rng, room: Room, fx: dict) -> None:
     """Cubicles with partition plates along the north wall, urinals with screens, basins on the south wall."""
     d, cw, cd = room.depth, fx["cub_w"], fx["cub_d"]
-    ph, lift, t = _u(rng, 1.8, 2.0), 0.15, 0.025
+    ph, lift, t = min(_u(rng, 1.8, 2.0), room.height - 0.75), 0.15, 0.025
     sign = -1.0 if room.mirrored else 1.0
     start = room.x1 if room.mirrored else room.x0
 

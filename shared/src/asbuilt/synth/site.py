@@ -21,7 +21,7 @@ CATEGORIES = ["door", "window", "vent", "light", "urinal", "partition", "basin",
 
 GENERATOR = "asbuilt.synth/1"
 
-SIZE_PARAMS = {"small": {"splat_density": 1.0, "rays": 150_000}, "medium": {"splat_density": 0.8, "rays": 280_000}}
+SIZE_PARAMS = {"small": {"splat_density": 1.0, "rays": 130_000}, "medium": {"splat_density": 0.8, "rays": 280_000}}
 
 
 @dataclass(frozen=True, eq=False)
