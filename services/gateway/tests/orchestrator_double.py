@@ -2,7 +2,7 @@
 publishes job events and writes small result files, checkpointing each step so a restarted double resumes.
 
 Run: python orchestrator_double.py --state DIR [--steps N] [--step-s S] [--flagged K]
-A job with inputs seed == 13 ends failed; JOB_SUBMIT is idempotent per job_id.
+A job with inputs seed == 13 ends failed, seed == 99 is refused (InputError); JOB_SUBMIT is idempotent per job_id.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from asbuilt.core import keys
 from asbuilt.core.bus import Bus
-from asbuilt.core.errors import NotFound
+from asbuilt.core.errors import InputError, NotFound
 from asbuilt.core.messages import JobEvent
 from asbuilt.core.messages.jobs import Empty, JobControl, JobList, JobState, JobSubmit
 
@@ -113,6 +113,8 @@ class Double:
         self._ckpt(job)
 
     def submit(self, req: JobSubmit) -> JobState:
+        if req.inputs.get("seed") == 99:
+            raise InputError("test double refuses seed 99")
         with self.lock:
             job = self.jobs.get(req.job_id)
             if job is None:

@@ -148,11 +148,16 @@ def test_failed_job_ends_failed_with_reason(stack, scan_id) -> None:
     assert body["finished"] is not None
     r = stack.client.get(f"/v1/jobs/{job['jobID']}/results")
     assert r.status_code == 404 and r.json()["type"].endswith("no-results")
+    refused = _execute(stack, {"scan": scan_id, "seed": 99}).json()
+    body = wait_status(stack.client, refused["jobID"], ("successful", "failed"), timeout_s=5)
+    assert body["status"] == "failed" and "refused" in body["message"] and "seed 99" in body["message"]
 
 
 def test_dismiss_running_job_cancels_it(stack, scan_id) -> None:
     job = _execute(stack, {"scan": scan_id, "max_views": 3}).json()
     wait_status(stack.client, job["jobID"], ("running",))
+    early = stack.client.get(f"/v1/jobs/{job['jobID']}/results/segments.json")
+    assert early.status_code == 404 and early.json()["type"].endswith("result-not-ready")
     r = stack.client.delete(f"/v1/jobs/{job['jobID']}")
     assert r.status_code == 200
     assert r.json()["status"] == "dismissed"

@@ -26,6 +26,9 @@ from .settings import GatewaySettings
 
 log = get_logger(__name__)
 
+REFUSALS = ("invalid_input", "invalid_data", "not_implemented", "not_found", "config", "backend_unavailable")
+"""Error codes of a JOB_SUBMIT answer that submitting again cannot fix: the job fails at once with the reason."""
+
 
 class Supervisor:
     """Background job supervision over a Bus (`bus` may be None: then jobs wait and eventually fail)."""
@@ -160,7 +163,10 @@ class Supervisor:
         except AsbuiltError as exc:
             self.last_error = exc.message
             self.db.update_job(job["id"], submit_attempts=attempts, submitted=now, unknown_since=now)
-            if attempts >= self.settings.max_submit_attempts:
+            if exc.code in REFUSALS:
+                self.db.finish_job(job["id"], "failed", f"the orchestrator refused the job: {exc.message}")
+                log.error("job refused by the orchestrator: %s", exc.message)
+            elif attempts >= self.settings.max_submit_attempts:
                 reason = f"the orchestrator did not take the job after {attempts} submissions: {exc.message}"
                 self.db.finish_job(job["id"], "failed", reason)
                 log.error("job failed: %s", reason)
