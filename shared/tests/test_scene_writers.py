@@ -61,10 +61,11 @@ def test_labelled_ply_rejects_bad_labels_and_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_las_classification_codes_vlr_and_withheld_invalid_points(tmp_path):
-    cloud = _cloud()
+@pytest.mark.parametrize("name, with_rgb", [("labelled.laz", True), ("labelled.las", False)])
+def test_las_classification_codes_vlr_and_withheld_invalid_points(tmp_path, name, with_rgb):
+    cloud = _cloud(with_rgb)
     instance, label = _labels(len(cloud))
-    path = tmp_path / "labelled.laz"
+    path = tmp_path / name
     codes = write_las(path, cloud, label, LABELS, instance=instance)
     assert codes == {"wall": 64, "pipe": 65, "ground": 2, "valve": 66}
     las = laspy.read(str(path))
@@ -75,6 +76,10 @@ def test_las_classification_codes_vlr_and_withheld_invalid_points(tmp_path):
     ok = cloud.valid
     np.testing.assert_allclose(las.xyz[ok], cloud.xyz[ok], atol=1e-4)
     np.testing.assert_array_equal(np.asarray(las.withheld).astype(bool), ~ok)
+    assert las.header.point_format.id == (7 if with_rgb else 6)
+    if with_rgb:
+        np.testing.assert_array_equal(np.asarray(las.red) >> 8, cloud.rgb[:, 0])
+    assert [p.name for p in tmp_path.iterdir()] == [name]
     vlr = next(v for v in las.vlrs if v.user_id == "asbuilt")
     assert json.loads(vlr.record_data)["codes"] == codes
 

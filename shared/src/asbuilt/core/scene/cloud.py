@@ -2,7 +2,10 @@
 
 Every point of the file is kept, in file order (a labelled output must list every input point); points
 without a usable position (NaN/inf coordinates, E57 invalid state) are flagged in `valid` and counted in
-`dropped`, never removed.
+`dropped`, never removed. Formats: PLY ('vertex' x y z, optional red/green/blue and an intensity-like scalar),
+PCD (ASCII, binary, binary_compressed; packed rgb; VIEWPOINT kept out of the coordinates, as PCL does),
+LAS/LAZ (scaled coordinates, 16-bit colour reduced to 8 bits), E57 (every scan with its pose applied, in file
+order; colour and intensity only when every scan has them).
 """
 
 from __future__ import annotations
