@@ -55,10 +55,11 @@ def test_seeds_vary_layout_colours_and_frame(site, other):
     assert len(partition_colours) > 3, "palettes should vary across seeds"
 
 
-def test_every_category_in_default_size_across_seeds():
-    for seed in range(15):
-        cats = {i.category for i in build_layout(np.random.default_rng(seed), "small").scene.instances}
-        assert cats == set(CATEGORIES), f"seed {seed} misses {set(CATEGORIES) - cats}"
+def test_every_category_in_every_size_across_seeds():
+    for size, seeds in (("small", range(15)), ("medium", range(4))):
+        for seed in seeds:
+            cats = {i.category for i in build_layout(np.random.default_rng(seed), size).scene.instances}
+            assert cats == set(CATEGORIES), f"{size} seed {seed} misses {set(CATEGORIES) - cats}"
 
 
 def test_every_category_has_points_and_gaussians(site):

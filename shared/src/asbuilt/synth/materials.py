@@ -58,7 +58,7 @@ def site_palette(rng: np.random.Generator) -> dict[str, Material]:
         "metal": Material("metal", _jitter(rng, (0.72, 0.72, 0.74), 0.04), "plain", mottle=0.05),
         "window_frame": Material("window_frame", _jitter(rng, _pick(rng, [(0.92, 0.92, 0.92), (0.55, 0.57, 0.60)]),
                                                          0.03), "plain"),
-        "glass": Material("glass", _jitter(rng, (0.35, 0.45, 0.52), 0.05), "plain", opacity=0.35,
+        "glass": Material("glass", _jitter(rng, (0.50, 0.62, 0.70), 0.05), "plain", opacity=0.6,
                           lidar_return=0.15, mottle=0.06),
         "vent": Material("vent", _jitter(rng, _pick(rng, [(0.82, 0.82, 0.80), (0.60, 0.62, 0.64)]), 0.03), "plain"),
         "vent_slot": Material("vent_slot", (0.10, 0.10, 0.11), "plain", mottle=0.02),
