@@ -179,5 +179,7 @@ def test_bad_point_arrays():
         align_splat_to_cloud(np.zeros((10, 2)), cloud)
     with pytest.raises(InputError, match="at least"):
         align_splat_to_cloud(np.full((500, 3), np.nan), cloud)
+    with pytest.raises(InputError, match="span no volume"):
+        align_splat_to_cloud(np.ones((500, 3)), cloud)
     with pytest.raises(InputError, match="voxel"):
         align_splat_to_cloud(cloud, cloud, voxel=-1.0)

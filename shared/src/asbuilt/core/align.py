@@ -489,6 +489,8 @@ def align_splat_to_cloud(splat_xyz, cloud_xyz, anchors: Sequence | None = None, 
     diag = float(np.linalg.norm(_robust_extent(dst)))
     if not diag > 0:
         raise InputError("cloud points span no volume")
+    if not float(np.linalg.norm(_robust_extent(src))) > 0:
+        raise InputError("splat centres span no volume")
     if voxel is not None and not (np.isfinite(voxel) and voxel > 0):
         raise InputError(f"voxel must be a positive number, got {voxel}")
     fine_voxel = float(voxel) if voxel else diag / 250.0
