@@ -92,7 +92,7 @@ def _pipe_factor(f: dict[str, Any], on: float, off: float, unknown: float) -> fl
 def category_scores(f: dict[str, Any]) -> dict[str, float]:
     """Fuzzy score in 0..1 of every category for one feature dict."""
     e = list(f.get("extent") or [0.0, 0.0, 0.0]) + [0.0, 0.0, 0.0]
-    e1 = float(e[0])
+    e1, e2 = float(e[0]), float(e[1])
     normal = f.get("normal") or [0.0, 0.0, 1.0]
     nz = abs(float(normal[2]))
     is_h = ramp(nz, 0.8, 0.95)
@@ -118,20 +118,18 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     span_ratio = (vs / room_h) if vs is not None and room_h else None
 
     s: dict[str, float] = {}
-    s["floor"] = is_h * flat * low(top, 0.1, 0.3) * ramp(e1, 0.8, 1.5)
-    s["ceiling"] = is_h * flat * low(ceil_gap, 0.1, 0.3) * ramp(e1, 1.5, 2.5)
-    s["light"] = is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.3, 1.8) * bright
+    s["floor"] = is_h * flat * low(top, 0.1, 0.3) * ramp(e1, 0.2, 0.6)
+    s["light"] = is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.8, 2.6) * low(e2, 0.9, 1.3) * bright
     vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey
     vent_wall = is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8) * dark_or_grey
     s["vent"] = max(vent_ceiling, vent_wall)
-    s["wall"] = is_v * flat * ramp(e1, 1.5, 2.5) * ramp(span_ratio, 0.7, 0.9) * ramp(vs, 1.8, 2.3)
     s["door"] = (
         is_v * flat * trap(vs, 1.8, 1.95, 2.25, 2.45) * trap(hs, 0.6, 0.75, 1.1, 1.3)
         * low(hf, 0.08, 0.2) * (1.0 - reaches_ceiling)
     )
     s["window"] = (
         is_v * flat * trap(hf, 0.3, 0.6, 1.5, 1.9) * trap(vs, 0.3, 0.5, 1.8, 2.2)
-        * trap(hs, 0.3, 0.5, 2.5, 4.0) * _wall_factor(f, 1.0, 0.3, 0.8)
+        * trap(hs, 0.3, 0.5, 2.5, 4.0) * _wall_factor(f, 1.0, 0.3, 0.8) * (1.0 - 0.8 * reaches_ceiling)
     )
     on_wall = bool(f.get("on_wall_plane"))
     s["partition"] = (
@@ -140,22 +138,33 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     )
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
     s["urinal"] = (
-        _wall_factor(f, 1.0, 0.3, 0.7) * trap(hf, 0.2, 0.35, 0.7, 0.85) * trap(vs, 0.35, 0.45, 0.8, 0.95)
-        * trap(e1, 0.35, 0.45, 0.85, 1.0) * not_plate * white
+        _wall_factor(f, 1.0, 0.3, 0.7) * trap(hf, -0.15, -0.05, 0.7, 0.85) * trap(vs, 0.35, 0.45, 1.2, 1.35)
+        * trap(e1, 0.35, 0.45, 1.2, 1.35) * not_plate * white
     )
     s["basin"] = (
-        _wall_factor(f, 1.0, 0.3, 0.7) * trap(top, 0.7, 0.78, 0.95, 1.05) * trap(vs, 0.04, 0.08, 0.35, 0.45)
-        * trap(e1, 0.3, 0.4, 0.7, 0.9) * not_plate * white
+        _wall_factor(f, 1.0, 0.3, 0.7) * trap(top, 0.7, 0.78, 1.0, 1.1) * trap(vs, 0.04, 0.08, 0.6, 0.75)
+        * trap(e1, 0.3, 0.4, 0.75, 0.9) * not_plate * white
     )
-    s["pipe"] = cyl * trap(radius, 0.008, 0.015, 0.06, 0.12) * ramp(length, 0.25, 0.5)
+    slender = ramp(length / radius, 3.0, 6.0) if length is not None and radius else 0.0
+    s["pipe"] = cyl * trap(radius, 0.008, 0.015, 0.06, 0.12) * ramp(length, 0.08, 0.25) * slender
     end_d = _get(f, "pipe_end_distance_m")
     along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
     not_pipe = low(_get(f, "cylindricity"), 0.7, 0.9)
-    s["valve"] = trap(e1, 0.04, 0.06, 0.3, 0.45) * _pipe_factor(f, 1.0, 0.15, 0.5) * along_run * not_pipe * not_plate
+    valve_size = trap(e1, 0.04, 0.06, 0.45, 0.6) if f.get("touches_pipe") else trap(e1, 0.04, 0.06, 0.3, 0.45)
+    s["valve"] = valve_size * _pipe_factor(f, 1.0, 0.15, 0.5) * along_run * not_pipe * not_plate
     s["sprinkler"] = (
         trap(e1, 0.02, 0.04, 0.15, 0.25) * low(bc, 0.6, 1.0) * _pipe_factor(f, 1.0, 0.2, 0.6) * at_end * not_pipe * not_plate
     )
+    # Surfaces last: a patch of the floor, of the ceiling or on a wall plane is that surface unless a
+    # specific element on it explains the patch better.
+    ceiling_like = is_h * flat * low(ceil_gap, 0.1, 0.3)
+    s["ceiling"] = ceiling_like * max(ramp(e2, 1.0, 1.5), ramp(e1, 0.3, 0.8) * (1.0 - max(s["light"], s["vent"])))
+    on_wall = 1.0 if f.get("on_wall_plane") else 0.0
+    full_wall = ramp(hs, 1.2, 2.0) * ramp(vs, 1.5, 2.2) * max(ramp(span_ratio, 0.7, 0.9), on_wall)
+    specific = max(s["door"], s["window"], s["vent"], s["partition"], s["urinal"], s["basin"])
+    wall_patch = on_wall * ramp(e1, 0.3, 0.8) * (1.0 - specific)
+    s["wall"] = is_v * flat * max(full_wall, wall_patch)
     return {k: float(min(1.0, max(0.0, v))) for k, v in s.items()}
 
 
