@@ -159,3 +159,12 @@ def test_coplanar_touching_fragments_of_one_label_join_but_perpendicular_ones_do
     assert len(m.points_of(kept)) == 2 * n
     assert set(m.instances) == {kept, c, d}
     assert m.instances[kept].views == [0, 1]
+
+
+def test_overlapping_finds_the_instance_a_mask_continues_and_truncated_views_weigh_less():
+    m = InstanceMap(100)
+    a, _ = m.add_observation(np.arange(0, 40), _ev(0, 0, "door", prob=0.7))
+    assert m.overlapping(np.arange(30, 45)) == a
+    assert m.overlapping(np.arange(60, 80)) is None
+    m.add_observation(np.arange(0, 30), Evidence(1, 0, 0.9, "window", 0.75, 30, truncated=True))
+    assert m.instances[a].label == "door", "a truncated view of part of the object must not outvote a full one"

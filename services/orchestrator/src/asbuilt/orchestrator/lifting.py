@@ -169,11 +169,13 @@ class Instance:
     evidence: list[Evidence] = field(default_factory=list)
 
     def label_votes(self) -> dict[str, float]:
-        """Summed score·probability per label over the evidence ('unknown' excluded)."""
+        """Summed score·probability per label over the evidence ('unknown' excluded); truncated observations
+        (mask touching the frame) count half, as they saw only part of the object."""
         votes: dict[str, float] = {}
         for e in self.evidence:
             if e.label != "unknown":
-                votes[e.label] = votes.get(e.label, 0.0) + e.score * e.probability
+                w = 0.5 if e.truncated else 1.0
+                votes[e.label] = votes.get(e.label, 0.0) + w * e.score * e.probability
         return votes
 
     @property
@@ -224,6 +226,23 @@ class InstanceMap:
     def points_of(self, inst_id: int) -> np.ndarray:
         """Scan-point indices (K,) int64 owned by `inst_id`."""
         return np.nonzero(self.owner == inst_id)[0]
+
+    def overlapping(self, points: np.ndarray, *, iou_merge: float = 0.3, containment_merge: float = 0.6) -> int | None:
+        """The existing instance a mask's points (K,) most likely continue, whatever its label: the best IoU
+        ≥ iou_merge, or the points lying ≥ containment_merge inside it; None when there is none."""
+        points = np.unique(np.asarray(points, np.int64))
+        if not len(points):
+            return None
+        owners = self.owner[points]
+        owned = owners[owners >= 0]
+        best, best_key = None, None
+        for i, c in zip(*np.unique(owned, return_counts=True)):
+            size = int((self.owner == i).sum())
+            iou = c / (len(points) + size - c)
+            if iou >= iou_merge or c / len(points) >= containment_merge:
+                if best_key is None or (iou, c) > best_key:
+                    best, best_key = int(i), (iou, c)
+        return best
 
     def add_observation(
         self,

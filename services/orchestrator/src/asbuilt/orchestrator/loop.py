@@ -343,8 +343,14 @@ class SegmentJob:
             walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
             pipes = self._known_pipes()
             features = {}
+            context = {}
             for n, i in enumerate(kept, start=1):
                 pts = per_mask[i]
+                prior = self.imap.overlapping(pts) if self.imap is not None else None
+                if prior is not None:
+                    # The mask continues an instance seen before: describe the whole object, not the fragment.
+                    pts = np.union1d(pts, self.imap.points_of(prior))
+                    context[n] = prior
                 features[n] = _plain(segment_features(
                     self.scene.xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
                     walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=records[i]["pixels"],
@@ -354,7 +360,8 @@ class SegmentJob:
             task = LabelMasksTask(image=marked, mask_ids=list(range(1, len(kept) + 1)),
                                   vocabulary=list(self.inputs.vocabulary), features=features)
             self.trace("prompt", f"view {vid}: asked the VLM to label {len(kept)} numbered masks with the vocabulary",
-                       view=vid, mask_ids=task.mask_ids, vocabulary=task.vocabulary, features=features)
+                       view=vid, mask_ids=task.mask_ids, vocabulary=task.vocabulary, features=features,
+                       features_include_instance=context)
             ans = self.ports.label(task, L.vlm_deadline_s)
             self._timed("label", t0)
             vocab = set(self.inputs.vocabulary)
