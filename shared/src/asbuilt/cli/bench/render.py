@@ -11,7 +11,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--repeats", type=int, default=2, help="timed runs of the fast path, best kept")
     parser.add_argument("--chunk", type=int, default=64, help="Gaussians per tile per batched step")
-    parser.add_argument("--sizes", default="", help="comma-separated Gaussian counts (default 100000,1000000)")
+    parser.add_argument("--sizes", default="", help="comma-separated Gaussian counts (default 100000,150000,1000000)")
+    parser.add_argument("--sequential-budget", type=float, default=None,
+                        help="seconds the sequential per-Gaussian baseline may run per line before its time is "
+                             "extrapolated (default 20, --quick 5; 0 skips it)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -25,5 +28,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         sizes = [100_000, 150_000, 1_000_000]
     resolutions = [(640, 480)] if args.quick else [(640, 480), (1280, 720)]
-    bench.run(sizes, resolutions, threads=args.threads, repeats=args.repeats, chunk=args.chunk)
+    budget = args.sequential_budget if args.sequential_budget is not None else (5.0 if args.quick else 20.0)
+    bench.run(sizes, resolutions, threads=args.threads, repeats=args.repeats, chunk=args.chunk, seq_budget_s=budget)
     return 0
