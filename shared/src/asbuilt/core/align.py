@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from asbuilt.core.errors import InputError
+from asbuilt.core.errors import AlignmentError, InputError
 from asbuilt.core.messages.render import AlignResult, AnchorPair
 
 _LOG = logging.getLogger(__name__)
@@ -113,16 +113,16 @@ def anchors_transform(anchors) -> tuple[Similarity, float]:
     for name, pts in (("splat", src), ("cloud", dst)):
         sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
         if sv[0] < 1e-9:
-            raise InputError(f"anchor pairs are degenerate: all {name} points coincide")
+            raise AlignmentError(f"anchor pairs are degenerate: all {name} points coincide")
         if sv[1] / sv[0] < 1e-3:
-            raise InputError(f"anchor pairs are degenerate: the {name} points are collinear")
+            raise AlignmentError(f"anchor pairs are degenerate: the {name} points are collinear")
     sim = umeyama(src, dst)
     resid = np.linalg.norm(sim.apply(src) - dst, axis=1)
     rmse = float(np.sqrt(np.mean(resid**2)))
     spread = float(np.sqrt(np.mean(np.sum((dst - dst.mean(axis=0)) ** 2, axis=1))))
     if rmse > 0.1 * spread:
         worst = int(np.argmax(resid))
-        raise InputError(f"anchor pairs are inconsistent: residual RMSE {rmse:.3g} is more than 10% of their "
+        raise AlignmentError(f"anchor pairs are inconsistent: residual RMSE {rmse:.3g} is more than 10% of their "
                          f"spread {spread:.3g} (worst pair {worst}, off by {resid[worst]:.3g})")
     return sim, rmse
 
@@ -534,7 +534,7 @@ def align_splat_to_cloud(splat_xyz, cloud_xyz, anchors: Sequence | None = None, 
 
     sim = Similarity.from_matrix(m)
     if fit < min_fitness:
-        raise InputError(
+        raise AlignmentError(
             f"alignment did not converge ({method}): fitness {fit:.3f} is below {min_fitness:.2f} "
             f"(share of splat points within {2 * fine.voxel:.3g} of the cloud); the splat and cloud may not "
             "overlap, or give at least 3 anchor pairs",

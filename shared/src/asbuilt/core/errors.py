@@ -40,6 +40,12 @@ class DataError(InputError):
         self.problem = problem
 
 
+class AlignmentError(InputError):
+    """The splat and the cloud could not be registered (no convergence, degenerate anchors)."""
+
+    code = "alignment_failed"
+
+
 class NotFound(AsbuiltError):
     """The named thing does not exist (or is not visible to the caller)."""
 
@@ -124,6 +130,7 @@ ERRORS_BY_CODE: dict[str, type[AsbuiltError]] = {
         ConfigError,
         InputError,
         DataError,
+        AlignmentError,
         NotFound,
         NotImplementedCapability,
         BusError,
