@@ -12,6 +12,7 @@ from gateway_testkit import upload, write_cloud, write_splat
 
 DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
 PCD = DATA / "pcl_kinect_frames" / "office1.pcd"
+E57 = DATA / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
 
 
 def _stored_files(root: Path) -> set[Path]:
@@ -46,11 +47,28 @@ def test_upload_then_get(stack, files) -> None:
     assert len(stored) == 1 and stored[0].read_bytes() == files["splat"].read_bytes()
 
 
-@pytest.mark.skipif(not PCD.is_file(), reason="shared data not present")
-def test_upload_real_pcd_capture(stack, files) -> None:
-    r = upload(stack.client, files["splat"], PCD)
+@pytest.mark.skipif(not (PCD.is_file() and E57.is_file()), reason="shared data not present")
+def test_upload_real_pcd_and_e57_captures_and_a_las_file(stack, files) -> None:
+    import laspy
+    import numpy as np
+
+    for path, fmt, count in ((PCD, "pcd", 640 * 480), (E57, "e57", 155201)):
+        r = upload(stack.client, files["splat"], path)
+        assert r.status_code == 201, r.text
+        assert r.json()["cloud"]["format"] == fmt
+        assert r.json()["cloud"]["info"]["count"] == count
+    las = laspy.create(point_format=3, file_version="1.2")
+    xyz = np.random.default_rng(2).uniform(0, 5, (300, 3))
+    las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    path = files["dir"] / "cloud.las"
+    las.write(str(path))
+    r = upload(stack.client, files["splat"], path)
     assert r.status_code == 201, r.text
-    assert r.json()["cloud"]["format"] == "pcd"
+    assert r.json()["cloud"]["format"] == "las" and r.json()["cloud"]["info"]["count"] == 300
+    truncated = files["dir"] / "cut.las"
+    truncated.write_bytes(path.read_bytes()[:-1000])
+    r = upload(stack.client, files["splat"], truncated)
+    assert r.status_code == 422 and r.json()["part"] == "cloud"
 
 
 def test_unknown_scan_is_404_problem(stack) -> None:

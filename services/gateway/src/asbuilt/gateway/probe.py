@@ -27,35 +27,17 @@ def sniff(head: bytes, filename: str) -> str | None:
 
 
 def probe_splat(path: Path) -> dict:
-    """Check a 3DGS PLY splat; returns what the probe reports. Raises DataError."""
-    try:
-        from asbuilt.core.scene import probe_splat as _probe
-    except ImportError:
-        _probe = None
-    if _probe is not None:
-        return _describe(_probe(path))
-    from asbuilt.core.scene import read_splat
+    """Header facts of a 3DGS PLY splat (asbuilt.core.scene.probe_splat). Raises DataError."""
+    from asbuilt.core.scene import probe_splat as _probe
 
-    splat = read_splat(path)
-    if len(splat) == 0:
-        raise DataError(path, "the splat has no Gaussians")
-    return {"gaussians": len(splat), "sh_degree": splat.sh_degree}
+    return _describe(_probe(path))
 
 
 def probe_cloud(path: Path) -> dict:
-    """Check a point cloud (PLY, PCD, LAS/LAZ, E57 by suffix); returns what the probe reports. Raises DataError."""
-    try:
-        from asbuilt.core.scene import probe_cloud as _probe
-    except ImportError:
-        _probe = None
-    if _probe is not None:
-        return _describe(_probe(path))
-    from asbuilt.core.scene.cloud import read_cloud
+    """Header facts of a point cloud (PLY, PCD, LAS/LAZ, E57 by suffix; asbuilt.core.scene.probe_cloud). Raises DataError."""
+    from asbuilt.core.scene import probe_cloud as _probe
 
-    cloud = read_cloud(path)
-    if len(cloud) == 0:
-        raise DataError(path, "the point cloud has no points")
-    return {"points": len(cloud)}
+    return _describe(_probe(path))
 
 
 def check_anchors(path: Path) -> dict:
