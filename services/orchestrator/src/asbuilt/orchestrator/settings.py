@@ -38,7 +38,7 @@ class LoopSettings(BaseModel):
     max_ops_per_round: int = Field(12, ge=1)
     gap_voxel_m: float = Field(0.5, gt=0.0, description="voxel size for clustering uncovered scan points")
     min_gap_points: int = Field(30, ge=1)
-    report_min_probability: float = Field(0.7, ge=0.0, le=1.0,
+    report_min_probability: float = Field(0.6, ge=0.0, le=1.0,
                                           description="flagged instances below this label probability are reported as 'unknown'")
     vlm_deadline_s: float = Field(60.0, gt=0.0)
     render_timeout_s: float = Field(120.0, gt=0.0)
