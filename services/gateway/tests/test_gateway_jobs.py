@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import time
 import zipfile
 from xml.etree import ElementTree as ET
 
@@ -164,6 +165,11 @@ def test_dismiss_running_job_cancels_it(stack, scan_id) -> None:
     events = sse_events(stack.client, job["jobID"])
     assert events[-1]["data"]["status"] == "dismissed"
     assert stack.client.get(f"/v1/jobs/{job['jobID']}/results").status_code == 404
+    checkpoint = stack.tmp / "orch" / f"{job['jobID']}.json"
+    deadline = time.monotonic() + 10
+    while json.loads(checkpoint.read_text())["status"] != "dismissed":
+        assert time.monotonic() < deadline, "the orchestrator never got the cancel"
+        time.sleep(0.1)
     listed = stack.client.get("/v1/jobs", params={"status": "dismissed"}).json()["jobs"]
     assert job["jobID"] in [j["jobID"] for j in listed]
 

@@ -217,13 +217,18 @@ class Supervisor:
                     self.submit(job)
 
     def cancel(self, job: dict) -> None:
-        """Ask the orchestrator to cancel a job (best effort: the job is dismissed here either way)."""
+        """Ask every orchestrator instance to cancel a job (the one holding it does); best effort, the job is
+        dismissed here either way."""
         if self.bus is None:
             return
         try:
-            self.bus.request(keys.JOB_CONTROL, JobControl(job_id=job["id"], action="cancel"), timeout_s=self.settings.submit_timeout_s)
+            replies = self.bus.request_all(keys.JOB_CONTROL, JobControl(job_id=job["id"], action="cancel"),
+                                           timeout_s=self.settings.submit_timeout_s)
         except AsbuiltError as exc:
-            log.warning("cancel not confirmed by the orchestrator: %s", exc.message)
+            log.warning("cancel not delivered to the orchestrator: %s", exc.message)
+            return
+        if not any(isinstance(r, JobState) for r in replies):
+            log.warning("no orchestrator instance confirmed the cancel")
 
     def _loop(self) -> None:
         while not self._stop.is_set():
