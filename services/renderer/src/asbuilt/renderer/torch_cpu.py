@@ -261,7 +261,7 @@ def composite(
     """Front-to-back composite of every tile in batched form.
 
     feats (M, F) per-projected-Gaussian values composited with the weights w_i = alpha_i T_i.
-    Tiles are taken in groups small enough that one (chunk, tiles, 256) working tensor holds about
+    Tiles are taken in groups small enough that one (tiles, 256, chunk) working tensor holds about
     `max_elements` floats (cache-sized); each group walks its tiles' lists `chunk` Gaussians at a time and a
     tile leaves the group when its list ends or all its pixels are done."""
     dev = feats.device
