@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
 
     import httpx
 
-    from asbuilt.cli.commands.segment import _free_port, _problem
+    from asbuilt.cli.commands.segment import _problem
+    from asbuilt.core.net import free_port
     from asbuilt.cli.stack import Stack
     from asbuilt.core.errors import AsbuiltError
     from asbuilt.orchestrator.evaluate import COUNTED, evaluate, load_gt, load_results
@@ -68,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out.resolve()
     extra = {"max_views": args.max_views} if args.max_views else {}
     rows = []
-    with Stack(vlm_workers=1, gateway_port=_free_port(), router_port=_free_port(), data_dir=out / ".asbuilt") as stack:
+    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt") as stack:
         with httpx.Client(base_url=stack.gateway_url, timeout=httpx.Timeout(30, write=600)) as client:
             for seed in seeds:
                 site = out / f"site-{seed}"

@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     """Start a router and a peer process, then measure both paths side by side."""
     if args.peer:
         return _peer()
-    from asbuilt.core.testing import free_port, wait_port
+    from asbuilt.core.net import free_port, wait_port
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

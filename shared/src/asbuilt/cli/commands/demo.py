@@ -29,7 +29,8 @@ def run(args: argparse.Namespace) -> int:
     """Generate → stack up → upload, execute, follow → download → evaluate → print."""
     import os
 
-    from asbuilt.cli.commands.segment import _free_port, run_job
+    from asbuilt.cli.commands.segment import run_job
+    from asbuilt.core.net import free_port
     from asbuilt.cli.stack import Stack
     from asbuilt.orchestrator.evaluate import evaluate, format_table, load_gt, load_results
     from asbuilt.orchestrator.state import atomic_write_json
@@ -40,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     sys.stderr.write(f"asbuilt demo: generating synthetic site (seed {args.seed}, {args.size}) in {site_dir}\n")
     write_site(generate_site(args.seed, args.size), site_dir)
     env = {k: os.environ.get(k, v) for k, v in DEMO_LOOP.items()}
-    with Stack(vlm_workers=1, gateway_port=_free_port(), router_port=_free_port(), data_dir=out / ".asbuilt",
+    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt",
                env=env) as stack:
         sys.stderr.write(f"asbuilt demo: stack ready at {stack.gateway_url}\n")
         job = argparse.Namespace(splat=site_dir / "splat.ply", cloud=site_dir / "cloud.ply",

@@ -10,6 +10,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from asbuilt.core.net import free_port
 from typing import Iterator
 
 from asbuilt.core.errors import AsbuiltError, DeadlineExceeded, InputError
@@ -146,14 +148,6 @@ def run_job(url: str, args: argparse.Namespace) -> int:
     return 0
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def run(args: argparse.Namespace) -> int:
     """Run against --gateway, or start a local stack for the duration of the job."""
     for name in ("splat", "cloud", "anchors"):
@@ -164,5 +158,5 @@ def run(args: argparse.Namespace) -> int:
         return run_job(args.gateway.rstrip("/"), args)
     from asbuilt.cli.stack import Stack
 
-    with Stack(vlm_workers=1, gateway_port=_free_port(), router_port=_free_port()) as stack:
+    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port()) as stack:
         return run_job(stack.gateway_url, args)
