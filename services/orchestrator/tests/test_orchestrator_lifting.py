@@ -168,3 +168,12 @@ def test_overlapping_finds_the_instance_a_mask_continues_and_truncated_views_wei
     assert m.overlapping(np.arange(60, 80)) is None
     m.add_observation(np.arange(0, 30), Evidence(1, 0, 0.9, "window", 0.75, 30, truncated=True))
     assert m.instances[a].label == "door", "a truncated view of part of the object must not outvote a full one"
+
+
+def test_a_large_later_mask_does_not_swallow_a_small_part():
+    m = InstanceMap(200)
+    door, _ = m.add_observation(np.arange(50, 80), _ev(0, 0, "door", prob=0.7, score=0.8))
+    wall, _ = m.add_observation(np.arange(0, 200), _ev(1, 0, "wall", prob=0.97, score=0.95))
+    assert door != wall
+    assert set(m.points_of(door).tolist()) == set(range(50, 80))
+    assert len(m.points_of(wall)) == 170

@@ -257,8 +257,8 @@ class InstanceMap:
         The observation joins the existing instance it overlaps most when the overlap is strong:
         IoU ≥ iou_merge, or (same label and the new points lie ≥ containment_merge inside it, or it
         lies that much inside the new points). Otherwise it starts a new instance. Contested points go
-        to the stronger observation, or to the new one when it is at most a third of the instance it cuts
-        into (a part seen in detail), so no point ends in two instances."""
+        to the stronger observation, except between sizes three times apart, where the smaller (a part seen
+        in detail, a door in a wall) keeps them; no point ends in two instances."""
         points = np.unique(np.asarray(points, np.int64))
         strength = float(evidence.score * evidence.probability)
         target, decision = None, "new"
@@ -290,10 +290,14 @@ class InstanceMap:
         self.instances[target].evidence.append(evidence)
         cur = self.owner[points]
         take = (cur == target) | (cur < 0) | (self.strength[points] < strength)
-        for other in np.unique(cur[(cur >= 0) & ~take]).tolist():
-            # A much smaller observation inside another instance is a distinct part seen in detail: it wins.
-            if len(points) * 3 <= int((self.owner == other).sum()):
+        for other in np.unique(cur[(cur >= 0) & (cur != target)]).tolist():
+            size = int((self.owner == other).sum())
+            if len(points) * 3 <= size:
+                # A much smaller observation inside another instance is a distinct part seen in detail: it wins.
                 take |= cur == other
+            elif len(points) >= 3 * size:
+                # A much larger one (a wall mask over a door) does not swallow the part.
+                take &= cur != other
         chosen = points[take]
         self.owner[chosen] = target
         self.strength[chosen] = np.maximum(self.strength[chosen], strength)
