@@ -12,7 +12,7 @@ import pytest
 
 from asbuilt.core import keys
 from asbuilt.core.bus import Bus
-from asbuilt.core.errors import AsbuiltError, Busy, DeadlineExceeded, InputError
+from asbuilt.core.errors import AsbuiltError, Busy, DeadlineExceeded, InputError, ModelOutputError
 from asbuilt.core.messages.jobs import Empty
 from asbuilt.core.messages.vlm import LabelMasksTask, ParseInstructionTask, VlmRequest
 from asbuilt.core.testing import free_port
@@ -180,3 +180,41 @@ def test_many_concurrent_callers_beyond_the_bus_pool(stack):
     elapsed = time.monotonic() - start
     assert len(out) == 32 and all(r.answer.parsed["prompt"] == f"Open the valve number {100 + i}" for i, r in out.items())
     assert elapsed < 2.0, f"32 tasks on 16 slots of 0.3 s took {elapsed:.2f} s: submissions were serialised"
+
+
+def test_model_output_errors_reach_the_caller_without_retries(stack):
+    """An `openai` worker against a local chat-completions protocol fake (no model can run here) that
+    replies with prose instead of JSON: the caller gets ModelOutputError after one attempt."""
+    import json
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    hits: list[str] = []
+
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, *args) -> None:
+            pass
+
+        def do_POST(self) -> None:
+            self.rfile.read(int(self.headers.get("content-length", 0)))
+            hits.append(self.path)
+            body = json.dumps({"choices": [{"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": "It is a valve."}}]}).encode()
+            self.send_response(200)
+            self.send_header("content-type", "application/json")
+            self.send_header("content-length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    thread.start()
+    try:
+        stack.broker()
+        stack.worker("llm", backend="openai", openai_base_url=f"http://127.0.0.1:{httpd.server_address[1]}/v1", openai_model="qwen2.5-vl")
+        stack.wait_workers(1)
+        with pytest.raises(ModelOutputError, match="not valid JSON"):
+            stack.submit(_task(7))
+        assert hits == ["/v1/chat/completions"]
+        assert stack.service.broker.stats().requeued == 0
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
