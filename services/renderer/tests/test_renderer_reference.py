@@ -68,11 +68,14 @@ def test_real_splat_text_is_visible(fruit, fruit_camera_factory):
     assert bright[gap - 25 : gap + 26].mean() > 0.5
 
 
-def test_chunk_size_does_not_change_pixels(fruit, fruit_camera_factory):
+def test_chunk_size_and_workers_do_not_change_pixels(fruit, fruit_camera_factory):
     g = Gaussians.from_splat(fruit)
     cam = fruit_camera_factory(96, 64)
     a = torch_cpu.render(g, cam, chunk=7)
     b = torch_cpu.render(g, cam, chunk=64)
+    c = torch_cpu.render(g, cam, chunk=64, workers=3)
+    np.testing.assert_array_equal(c.rgb, b.rgb)
+    np.testing.assert_array_equal(c.max_weight_id, b.max_weight_id)
     np.testing.assert_allclose(a.rgb, b.rgb, atol=1e-5)
     np.testing.assert_allclose(a.alpha, b.alpha, atol=1e-5)
     assert (a.max_weight_id == b.max_weight_id).mean() > 0.999

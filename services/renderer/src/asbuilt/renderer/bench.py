@@ -217,13 +217,13 @@ def _time(fn, repeats: int) -> tuple[float, float, float, object]:
 
 
 def run_one(g: Gaussians, width: int, height: int, repeats: int = 2, baseline: bool = True,
-            chunk: int = 64, seq_budget_s: float = 20.0) -> Row:
+            chunk: int = 64, seq_budget_s: float = 20.0, workers: int = 1) -> Row:
     """Time the full torch_cpu frame and the same frame with the per-tile baseline compositor."""
     cam = room_camera(width, height)
 
     def fast() -> torch.Tensor:
         with torch.no_grad():
-            return torch.from_numpy(torch_cpu.render(g, cam, want_ids=False, chunk=chunk).rgb)
+            return torch.from_numpy(torch_cpu.render(g, cam, want_ids=False, chunk=chunk, workers=workers).rgb)
 
     def base() -> torch.Tensor:
         with torch.no_grad():
@@ -259,11 +259,12 @@ def run_one(g: Gaussians, width: int, height: int, repeats: int = 2, baseline: b
 
 
 def run(sizes: list[int], resolutions: list[tuple[int, int]], threads: int = 2, repeats: int = 2,
-        chunk: int = 64, seq_budget_s: float = 20.0, out=print) -> list[Row]:
+        chunk: int = 64, seq_budget_s: float = 20.0, workers: int = 1, out=print) -> list[Row]:
     """Run every (size, resolution) pair and print one line each."""
     torch.set_num_threads(threads)
     load = os.getloadavg()[0]
-    out(f"render bench: torch {torch.__version__}, {torch.get_num_threads()} threads, chunk {chunk}; "
+    out(f"render bench: torch {torch.__version__}, {torch.get_num_threads()} intra-op threads, {workers} "
+        f"compositing workers, chunk {chunk}; "
         f"synthetic room scene; best of {repeats} (baseline: 1 run); {os.cpu_count()} CPUs, load {load:.1f}")
     out(f"{'gaussians':>10} {'size':>10} {'pairs':>9} {'torch_cpu ms':>13} {'(cpu)':>7} {'MB':>6} "
         f"{'per-tile ms':>12} {'(cpu)':>7} {'MB':>6} {'speed-up':>9} {'PSNR dB':>8} "
@@ -272,7 +273,7 @@ def run(sizes: list[int], resolutions: list[tuple[int, int]], threads: int = 2, 
     for n in sizes:
         g = synthetic_room(n)
         for w, h in resolutions:
-            r = run_one(g, w, h, repeats=repeats, chunk=chunk, seq_budget_s=seq_budget_s)
+            r = run_one(g, w, h, repeats=repeats, chunk=chunk, seq_budget_s=seq_budget_s, workers=workers)
             rows.append(r)
             out(f"{r.n:>10} {f'{w}x{h}':>10} {r.pairs:>9} {r.fast_ms:>13.1f} {r.fast_cpu_ms:>7.0f} "
                 f"{r.fast_mb:>6.0f} {r.base_ms:>12.1f} {r.base_cpu_ms:>7.0f} {r.base_mb:>6.0f} "

@@ -26,7 +26,7 @@ class GsplatBackend:
 
     name = "gsplat"
 
-    def __init__(self, device: str = "cuda", chunk: int = 64, threads: int = 0) -> None:
+    def __init__(self, device: str = "cuda", chunk: int = 64, threads: int = 0, workers: int = 1) -> None:
         if not torch.cuda.is_available():
             raise BackendUnavailable("renderer backend 'gsplat' needs a CUDA device and torch sees none")
         self.device = torch.device(device if device.startswith("cuda") else "cuda")

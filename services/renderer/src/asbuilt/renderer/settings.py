@@ -22,6 +22,8 @@ class RendererSettings(ServiceSettings):
     """Gaussians per tile composited per batched step."""
     threads: int = Field(0, ge=0, validation_alias="ASBUILT_RENDERER_THREADS")
     """torch intra-op threads (0 = torch's default)."""
+    workers: int = Field(1, ge=1, le=64, validation_alias="ASBUILT_RENDERER_WORKERS")
+    """Python threads compositing tile groups in parallel (use with THREADS=1 on shared cores)."""
     max_pixels: int = Field(4096 * 4096, ge=1, validation_alias="ASBUILT_RENDERER_MAX_PIXELS")
     """Largest width * height a request may ask for."""
 
@@ -34,7 +36,7 @@ class RendererSettings(ServiceSettings):
 
     def backend_kwargs(self) -> dict[str, object]:
         """Keyword arguments every backend factory takes."""
-        kw: dict[str, object] = {"chunk": self.chunk, "threads": self.threads}
+        kw: dict[str, object] = {"chunk": self.chunk, "threads": self.threads, "workers": self.workers}
         if self.device != "cpu":
             kw["device"] = self.device
         return kw

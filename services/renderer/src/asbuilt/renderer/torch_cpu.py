@@ -16,6 +16,7 @@ that pixel. Depth is the expected camera-space z, normalised by alpha.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -257,13 +258,16 @@ def composite(
     want_ids: bool,
     chunk: int = 64,
     max_elements: int = 1 << 19,
+    workers: int = 1,
 ) -> _TileState:
     """Front-to-back composite of every tile in batched form.
 
     feats (M, F) per-projected-Gaussian values composited with the weights w_i = alpha_i T_i.
     Tiles are taken in groups small enough that one (tiles, 256, chunk) working tensor holds about
     `max_elements` floats (cache-sized); each group walks its tiles' lists `chunk` Gaussians at a time and a
-    tile leaves the group when its list ends or all its pixels are done."""
+    tile leaves the group when its list ends or all its pixels are done. workers > 1 composites groups on that
+    many Python threads (torch releases the GIL inside each op), which scales better on busy cores than
+    torch's intra-op threads, whose per-op barriers stall when a core is taken away."""
     dev = feats.device
     n_tiles = bins.tiles_x * bins.tiles_y
     P = TILE * TILE
@@ -300,16 +304,27 @@ def composite(
 
     order = torch.argsort(bins.count, descending=True)
     order = order[bins.count[order] > 0]
-    for g0 in range(0, order.shape[0], group):
-        active = order[g0 : g0 + group]
-        offset = 0
-        while active.numel():
-            pos = bins.start[active, None] + offset + ar
-            gi = torch.where(pos < end[active, None], bins.gauss[pos.clamp(max=last)], pad)
-            _composite_chunk(state, active, gi, params, feats, ids, tile_ox, tile_oy, pix, want_ids)
-            offset += chunk
-            alive = (bins.count[active] > offset) & (state.trans[active] > 0).any(dim=1)
-            active = active[alive]
+    groups = [order[g0 : g0 + group] for g0 in range(0, order.shape[0], group)]
+
+    def run_groups(mine: list[torch.Tensor]) -> None:
+        for active in mine:
+            offset = 0
+            while active.numel():
+                pos = bins.start[active, None] + offset + ar
+                gi = torch.where(pos < end[active, None], bins.gauss[pos.clamp(max=last)], pad)
+                _composite_chunk(state, active, gi, params, feats, ids, tile_ox, tile_oy, pix, want_ids)
+                offset += chunk
+                alive = (bins.count[active] > offset) & (state.trans[active] > 0).any(dim=1)
+                active = active[alive]
+
+    if workers <= 1 or len(groups) < 2:
+        run_groups(groups)
+    else:
+        # Groups hold disjoint tiles, so workers write disjoint rows of the state; heaviest groups come first
+        # and are dealt round-robin.
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="composite") as pool:
+            for f in [pool.submit(run_groups, groups[k::workers]) for k in range(workers)]:
+                f.result()
     return state
 
 
@@ -384,8 +399,10 @@ def render(
     attributes: torch.Tensor | None = None,
     want_ids: bool = True,
     chunk: int = 64,
+    workers: int = 1,
 ) -> Frame:
-    """Render one view. attributes (N, C) float32 per-Gaussian values composited with the colour weights."""
+    """Render one view. attributes (N, C) float32 per-Gaussian values composited with the colour weights;
+    workers: compositing threads (see `composite`)."""
     proj, _ = project(g, camera)
     colours = view_colours(g, proj.ids, camera)
     parts = [colours, proj.depth[:, None]]
@@ -393,7 +410,7 @@ def render(
         parts.append(attributes.to(colours.device, torch.float32)[proj.ids])
     feats = torch.cat(parts, dim=1)
     bins = bin_tiles(proj, camera.width, camera.height)
-    st = composite(proj, bins, feats, want_ids=want_ids, chunk=chunk)
+    st = composite(proj, bins, feats, want_ids=want_ids, chunk=chunk, workers=workers)
     W, H = camera.width, camera.height
     trans = _untile(st.final_transmittance(), bins.tiles_x, bins.tiles_y, W, H)
     acc = _untile(st.acc, bins.tiles_x, bins.tiles_y, W, H)
@@ -417,9 +434,12 @@ class TorchCpuBackend:
 
     name = "torch_cpu"
 
-    def __init__(self, device: str = "cpu", chunk: int = 64, threads: int = 0) -> None:
+    def __init__(self, device: str = "cpu", chunk: int = 64, threads: int = 0, workers: int = 1) -> None:
+        """threads > 0 sets torch's intra-op threads (process-wide); workers > 1 composites on that many
+        Python threads instead (pair it with threads=1 on shared cores)."""
         self.device = torch.device(device)
         self.chunk = chunk
+        self.workers = max(1, workers)
         if threads > 0:
             torch.set_num_threads(threads)
 
@@ -431,4 +451,4 @@ class TorchCpuBackend:
         """Render one view of prepared Gaussians; attributes (N, C) float32 or None."""
         attr = None if attributes is None else torch.from_numpy(np.ascontiguousarray(attributes, dtype=np.float32))
         with torch.no_grad():
-            return render(scene, camera, attributes=attr, want_ids=want_ids, chunk=self.chunk)
+            return render(scene, camera, attributes=attr, want_ids=want_ids, chunk=self.chunk, workers=self.workers)

@@ -8,7 +8,9 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `asbuilt bench render`."""
     parser.add_argument("--quick", action="store_true", help="short run: 20k and 150k Gaussians at 640x480 only")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="Python threads compositing tile groups (use --threads 1 --workers 2 on busy cores)")
     parser.add_argument("--repeats", type=int, default=2, help="timed runs of the fast path, best kept")
     parser.add_argument("--chunk", type=int, default=64, help="Gaussians per tile per batched step")
     parser.add_argument("--sizes", default="", help="comma-separated Gaussian counts (default 100000,150000,1000000)")
@@ -29,5 +31,6 @@ def run(args: argparse.Namespace) -> int:
         sizes = [100_000, 150_000, 1_000_000]
     resolutions = [(640, 480)] if args.quick else [(640, 480), (1280, 720)]
     budget = args.sequential_budget if args.sequential_budget is not None else (5.0 if args.quick else 20.0)
-    bench.run(sizes, resolutions, threads=args.threads, repeats=args.repeats, chunk=args.chunk, seq_budget_s=budget)
+    bench.run(sizes, resolutions, threads=args.threads, repeats=args.repeats, chunk=args.chunk, seq_budget_s=budget,
+              workers=args.workers)
     return 0
