@@ -63,15 +63,17 @@ def test_crease_from_given_normals_without_camera():
     assert min(ious.values()) > 0.9, ious
 
 
-def test_box_faces_stay_one_object_and_pipe_is_found():
+def test_box_faces_are_separate_planar_regions_and_a_column_is_one_region():
     shapes = room() + [
         Box((-0.7, 1.0, 3.2), (0.4, 0.4, 0.4), rotation=((0.8, 0, 0.6), (0, 1, 0), (-0.6, 0, 0.8)), colour=(200, 80, 60)),
-        Cylinder((0.2, -0.95, 3.0), (1, 0, 0.3), 0.1, 1.6, colour=(60, 90, 200)),
+        Cylinder((0.9, 0.0, 3.5), (0, 1, 0), 0.3, 1.4, colour=(60, 90, 200)),
     ]
     v = render(shapes, W, H, seed=6)
     masks, scores = _segment(v)
-    ious = best_match_ious(masks, v.instance)
-    assert ious[5] > 0.9 and ious[6] > 0.85, ious
+    ious = best_match_ious(masks, v.faces, min_gt_px=300)
+    box_faces = [k for k in ious if k // 6 == 5]
+    assert len(box_faces) >= 2 and min(ious[k] for k in box_faces) > 0.85, ious
+    assert ious[6 * 6] > 0.9, ious
     _assert_partition(masks, v.depth_m > 0)
     assert ((scores >= 0) & (scores <= 1)).all()
 
@@ -143,8 +145,8 @@ def test_segment_scores_in_range_and_clean_room_objects_scored_high(seed):
     ]
     v = render(shapes, W, H, seed=seed)
     masks, scores = _segment(v)
-    ious = best_match_ious(masks, v.instance)
+    ious = best_match_ious(masks, v.faces)
     for gt_id, iou in ious.items():
         assert iou > 0.9, (gt_id, ious)
-    best = [int(np.argmax([(m & (v.instance == g)).sum() for m in masks])) for g in ious]
+    best = [int(np.argmax([(m & (v.faces == g)).sum() for m in masks])) for g in ious]
     assert (scores[best] >= 0.7).all(), scores

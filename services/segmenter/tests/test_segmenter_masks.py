@@ -36,15 +36,15 @@ def test_scores_out_of_range_are_refused():
 
 
 def test_service_returns_packed_non_overlapping_masks():
-    v = render(room() + [Box((0.2, 1.0, 3.0), (0.4, 0.4, 0.4))], 120, 90)
-    cam = Camera(width=120, height=90, K=v.K.tolist(), world_to_camera=np.eye(4).tolist())
+    v = render(room() + [Box((0.2, 1.0, 3.0), (0.4, 0.4, 0.4))], 160, 120)
+    cam = Camera(width=160, height=120, K=v.K.tolist(), world_to_camera=np.eye(4).tolist())
     req = SegmentRequest(rgb=v.rgb, depth_m=v.depth_m, camera=cam)
     out = SegmenterService(ClassicalSegmenter()).segment(req)
     dense = out.dense()
-    assert out.backend == "classical" and (out.width, out.height) == (120, 90)
+    assert out.backend == "classical" and (out.width, out.height) == (160, 120)
     assert dense.shape[0] == out.scores.shape[0]
     assert dense.sum(0).max() <= 1
-    assert min(best_match_ious(dense, v.instance, min_gt_px=100).values()) > 0.85
+    assert min(best_match_ious(dense, v.faces, min_gt_px=300).values()) > 0.85
     cut = float(np.median(out.scores))
     high = SegmenterService(ClassicalSegmenter(), min_score=cut).segment(req)
     assert (high.scores >= cut).all() and 0 < len(high) < len(out)

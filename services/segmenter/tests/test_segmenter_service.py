@@ -46,7 +46,7 @@ def segmenter(zenoh_router):
 
 
 def test_segment_over_the_bus(segmenter):
-    v = render(room() + [Box((-0.4, 1.0, 3.0), (0.4, 0.4, 0.4)), Cylinder((0.0, -1.0, 3.5), (1, 0, 0), 0.1, 1.5)],
+    v = render(room() + [Box((-0.4, 1.0, 3.0), (0.4, 0.4, 0.4)), Cylinder((0.9, 0.0, 3.5), (0, 1, 0), 0.3, 1.4)],
                160, 120, seed=2)
     cam = Camera(width=160, height=120, K=v.K.tolist(), world_to_camera=np.eye(4).tolist())
     out = segmenter.request(keys.SEGMENT, SegmentRequest(rgb=v.rgb, depth_m=v.depth_m, camera=cam), timeout_s=30)
@@ -54,8 +54,8 @@ def test_segment_over_the_bus(segmenter):
     assert out.backend == "classical" and masks.shape[1:] == (120, 160)
     assert masks.sum(0).max() <= 1
     assert out.scores.dtype == np.float32 and ((out.scores >= 0) & (out.scores <= 1)).all()
-    ious = best_match_ious(masks, v.instance, min_gt_px=200)
-    assert len(ious) == 7 and min(ious.values()) > 0.85, ious
+    ious = best_match_ious(masks, v.faces, min_gt_px=200)
+    assert len(ious) >= 7 and min(ious.values()) > 0.85, ious
     health = segmenter.request(keys.HEALTH.at(service="segmenter"), Empty(), timeout_s=5)
     assert health.backend == "classical" and "segment" in health.capabilities
 

@@ -42,7 +42,8 @@ class Cylinder:
 @dataclass
 class AnalyticView:
     """A ray-cast view: rgb (H, W, 3) uint8, depth_m (H, W) float32 (0 = no hit), normals (H, W, 3) float32,
-    instance (H, W) int32 (index into the shape list, -1 = no hit), K (3, 3) float64."""
+    instance (H, W) int32 (index into the shape list, -1 = no hit), faces (H, W) int32 (like instance, but each
+    face of a box on its own: 6 * instance + face), K (3, 3) float64."""
 
     rgb: np.ndarray
     depth_m: np.ndarray
@@ -50,6 +51,7 @@ class AnalyticView:
     instance: np.ndarray
     K: np.ndarray
     shapes: list = field(default_factory=list)
+    faces: np.ndarray | None = None
 
 
 def intrinsics(width: int, height: int, hfov_deg: float = 70.0) -> np.ndarray:
@@ -77,7 +79,7 @@ def _hit_rect(d: np.ndarray, s: Rect) -> tuple[np.ndarray, np.ndarray]:
     return np.where(inside, t, np.inf), normal
 
 
-def _hit_box(d: np.ndarray, s: Box) -> tuple[np.ndarray, np.ndarray]:
+def _hit_box(d: np.ndarray, s: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     R = np.asarray(s.rotation, float)
     c = np.asarray(s.centre, float)
     half = np.asarray(s.half, float)
@@ -97,7 +99,8 @@ def _hit_box(d: np.ndarray, s: Box) -> tuple[np.ndarray, np.ndarray]:
     local = np.zeros(d.shape)
     sign = -np.sign(np.take_along_axis(dl, axis[..., None], -1)[..., 0])
     np.put_along_axis(local, axis[..., None], sign[..., None], -1)
-    return np.where(hit, t_near, np.inf), local @ R.T
+    face = 2 * axis + (sign > 0)
+    return np.where(hit, t_near, np.inf), local @ R.T, face
 
 
 def _hit_cylinder(d: np.ndarray, s: Cylinder) -> tuple[np.ndarray, np.ndarray]:
@@ -147,26 +150,29 @@ def render(
     depth = np.full((height, width), np.inf)
     normals = np.zeros((height, width, 3))
     inst = np.full((height, width), -1, np.int32)
+    part = np.zeros((height, width), np.int32)
     colour = np.zeros((height, width, 3))
     hitters = {Rect: _hit_rect, Box: _hit_box, Cylinder: _hit_cylinder}
     for i, s in enumerate(shapes):
-        t, n = hitters[type(s)](d, s)
+        t, n, *face = hitters[type(s)](d, s)
         closer = t < depth
         depth = np.where(closer, t, depth)
         normals[closer] = n[closer]
         inst[closer] = i
+        part[closer] = face[0][closer] if face else 0
         colour[closer] = s.colour
     facing = (normals * d).sum(-1) > 0
     normals[facing] *= -1
     l_dir = np.asarray(light, float)
     l_dir /= np.linalg.norm(l_dir)
-    shade = 0.6 + 0.4 * np.abs(normals @ l_dir)
+    shade = 0.7 + 0.3 * (normals @ l_dir)
     rng = np.random.default_rng(seed)
     rgb = colour * shade[..., None] + rng.normal(0.0, colour_noise, colour.shape)
     hit = inst >= 0
     rgb = np.where(hit[..., None], np.clip(rgb, 0, 255), 0).astype(np.uint8)
     depth = np.where(hit, depth, 0.0).astype(np.float32)
-    return AnalyticView(rgb, depth, normals.astype(np.float32), inst, K, list(shapes))
+    faces = np.where(hit, 6 * inst + part, -1).astype(np.int32)
+    return AnalyticView(rgb, depth, normals.astype(np.float32), inst, K, list(shapes), faces)
 
 
 def room(

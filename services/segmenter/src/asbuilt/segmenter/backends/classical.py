@@ -42,11 +42,22 @@ class ClassicalSegmenter:
         min_area_frac: float = 0.0005,
         max_masks: int = 200,
         depth_span_px: int = 2,
-        normal_span_px: int = 2,
+        normal_span_px: int = 3,
+        seal_px: int = 1,
+        convex_creases: bool = True,
+        wide_span_px: int = 3,
+        wide_factor: float = 1.0,
+        merge_strong_frac: float = 0.3,
     ) -> None:
         """depth_break: relative depth jump that separates surfaces; crease_deg: normal change across a
         pixel pair that marks a crease; colour_delta_e: CIELAB difference of a colour edge; min_area_frac:
-        smallest mask as a share of the image; max_masks: most masks returned (largest kept)."""
+        smallest mask as a share of the image; max_masks: most masks returned (largest kept).
+        depth_span_px / normal_span_px: half-distance of the samples compared across a pair; seal_px: cut
+        bands are widened by this many pixels so that gaps in an edge do not join two regions;
+        convex_creases: convex creases (a box's edges, the corners of partition panels) cut too, not only
+        concave ones; wide_span_px / wide_factor: a second, blurred colour comparison this far out, its
+        difference divided by wide_factor, catches wide or textured colour transitions;
+        merge_strong_frac: neighbours whose shared boundary has less than this share of strong pairs merge."""
         if not (0 < depth_break < 1):
             raise ValueError("depth_break must be in (0, 1)")
         if not (0 < crease_deg < 90):
@@ -64,6 +75,11 @@ class ClassicalSegmenter:
         self.max_masks = int(max_masks)
         self.depth_span = int(depth_span_px)
         self.normal_span = int(normal_span_px)
+        self.seal_px = int(seal_px)
+        self.convex_creases = bool(convex_creases)
+        self.wide_span = int(wide_span_px)
+        self.wide_factor = float(wide_factor)
+        self.merge_strong_frac = float(merge_strong_frac)
 
     # ------------------------------------------------------------------ public
 
@@ -80,11 +96,10 @@ class ClassicalSegmenter:
         """Label map (H, W) int32 (0 = no mask, 1..M by decreasing area) and scores (M,) float32."""
         f = _Features.build(view, self.depth_span, self.normal_span)
         pairs = [self._pair_evidence(f, axis) for axis in (1, 0)]
-        cut = [self._cuts(e) for e in pairs]
         h, w = f.valid.shape
         min_area = max(16, int(round(self.min_area_frac * h * w)))
 
-        labels = self._seeds(f.valid, cut)
+        labels = self._seeds(f.valid, pairs)
         labels = self._grow(f, labels, strict=True)
         labels = self._band_regions(f, labels, min_area)
         labels = self._grow(f, labels, strict=False)
@@ -136,7 +151,12 @@ class ClassicalSegmenter:
             out["crease"] = self._creases(f, axis, n, both)
         ca, cb, cc, cd = (_shift(f.lab_pad, axis, off, n, f.pad) for off in (-3, -1, 2, 4))
         colour = _outside(cc - cb, 1.5 * (cb - ca), 1.5 * (cd - cc))
-        out["colour"] = np.sqrt((colour**2).sum(-1)).astype(np.float32)
+        crisp = np.sqrt((colour**2).sum(-1))
+        ws = self.wide_span
+        wa, wb, wc, wd = (_shift(f.lab_wide_pad, axis, off, n, f.pad) for off in (-3 * ws, -ws, 1 + ws, 1 + 3 * ws))
+        k = (2 * ws + 1) / (2 * ws)
+        wide = np.sqrt((_outside(wc - wb, k * (wb - wa), k * (wd - wc)) ** 2).sum(-1)) / self.wide_factor
+        out["colour"] = np.maximum(crisp, wide).astype(np.float32)
         return out
 
     def _creases(self, f: "_Features", axis: int, n: int, both: np.ndarray) -> np.ndarray:
@@ -166,15 +186,16 @@ class ClassicalSegmenter:
         mid = np.degrees(np.arccos(np.clip(cos_mid[rows, cols], -1.0, 1.0)))
         side = np.maximum(np.where(va, _angle(na, n_b), 0.0), np.where(vd, _angle(n_c, nd), 0.0))
         strength = mid - side
-        if f.points is not None:
+        if f.points is not None and not self.convex_creases:
             gap = at(f.points, 1 + s) - at(f.points, -s)
             concave = np.einsum("kc,kc->k", gap, n_b - n_c) > 0
             strength = np.where(concave, strength, 0.0)
         crease[rows, cols] = strength
         return crease
 
-    def _cuts(self, e: dict[str, np.ndarray]) -> np.ndarray:
-        cut = ~e["both"] | (e["colour"] > self.colour_delta_e)
+    def _cuts(self, e: dict[str, np.ndarray], colour: bool = True) -> np.ndarray:
+        """Pairs cut by any cue (colour included unless told not to); pairs with an invalid pixel are cut."""
+        cut = ~e["both"] | (e["colour"] > self.colour_delta_e) if colour else ~e["both"]
         if "depth" in e:
             cut |= e["depth"] > self.depth_break
         if "crease" in e:
@@ -187,12 +208,13 @@ class ClassicalSegmenter:
 
     # --------------------------------------------------------------- regions
 
-    def _seeds(self, valid: np.ndarray, cut: list[np.ndarray]) -> np.ndarray:
-        boundary = np.zeros_like(valid)
-        boundary[:, :-1] |= cut[0]
-        boundary[:, 1:] |= cut[0]
-        boundary[:-1, :] |= cut[1]
-        boundary[1:, :] |= cut[1]
+    def _seeds(self, valid: np.ndarray, pairs: list[dict[str, np.ndarray]]) -> np.ndarray:
+        """4-connected components of uncut pixels; cut bands are widened by seal_px, since texture and
+        noise leave gaps in edges through which two regions would join."""
+        boundary = _mark(valid.shape, [self._cuts(e) for e in pairs])
+        if self.seal_px > 0:
+            k = 2 * self.seal_px + 1
+            boundary = cv2.dilate(boundary.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
         interior = (valid & ~boundary).astype(np.uint8)
         count, labels, stats, _ = cv2.connectedComponentsWithStats(interior, connectivity=4, ltype=cv2.CV_32S)
         keep = stats[:, cv2.CC_STAT_AREA] >= 6
@@ -261,7 +283,8 @@ class ClassicalSegmenter:
         return np.where(new > 0, new, labels)
 
     def _merge(self, f: "_Features", labels: np.ndarray, pairs: list[dict[str, np.ndarray]]) -> np.ndarray:
-        """Merge neighbours with weak shared boundaries and coplanar look-alikes split by a nearer occluder."""
+        """Merge neighbours with weak shared boundaries, and coplanar look-alikes split by a nearer occluder
+        (occluders that touch each other, such as the faces of one box, count as one)."""
         r = int(labels.max())
         if r < 2:
             return labels
@@ -279,12 +302,25 @@ class ClassicalSegmenter:
         order = np.argsort(rag.strong_frac)
         for k in order:
             a, b = int(rag.a[k]), int(rag.b[k])
-            weak = rag.strong_frac[k] < 0.5 and rag.mean_colour[k] < 0.8 * self.colour_delta_e
+            weak = rag.strong_frac[k] < self.merge_strong_frac and rag.mean_colour[k] < 0.8 * self.colour_delta_e
             if weak and colour_ok(a, b):
                 parent[find(a)] = find(b)
         if f.w is not None and stats.planar is not None:
             front = rag.front_of()
+            group = {c: c for c in front}
+
+            def top(c: int) -> int:
+                while group[c] != c:
+                    c = group[c]
+                return c
+
+            for a, b in zip(rag.a, rag.b):
+                if int(a) in group and int(b) in group:
+                    group[top(int(a))] = top(int(b))
+            grouped: dict[int, list[int]] = {}
             for c, behind in front.items():
+                grouped.setdefault(top(c), []).extend(x for x in behind if x not in group)
+            for c, behind in grouped.items():
                 behind = [x for x in behind if stats.planar[x]]
                 for i in range(len(behind)):
                     for j in range(i + 1, len(behind)):
@@ -358,6 +394,8 @@ class _Features:
         self.w_pad = None if w is None else np.pad(w, pad, mode="edge")
         self.n_pad = None if n is None else np.pad(n, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
         self.lab_pad = np.pad(lab, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
+        wide = cv2.GaussianBlur(lab, (0, 0), 2.0)
+        self.lab_wide_pad = np.pad(wide, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
 
     @classmethod
     def build(cls, view: View, depth_span: int, normal_span: int) -> "_Features":
@@ -371,7 +409,7 @@ class _Features:
         n = None
         if view.normals is not None:
             n = np.where(valid[..., None], view.normals, 0.0).astype(np.float32)
-        pad = 3 * max(depth_span, normal_span) + 2
+        pad = 3 * max(depth_span, normal_span, 3) + 2
         points = None
         if view.depth_m is not None and n is not None:
             h, wd = valid.shape
@@ -495,6 +533,16 @@ class _RegionStats:
         gap = self.centroid[b] - self.centroid[a]
         tol = rel * max(self.depth[a], self.depth[b])
         return abs(float(gap @ na)) < tol and abs(float(gap @ nb)) < tol
+
+
+def _mark(shape: tuple[int, int], cuts: list[np.ndarray]) -> np.ndarray:
+    """(H, W) bool: pixels on either side of a cut horizontal (cuts[0]) or vertical (cuts[1]) pair."""
+    out = np.zeros(shape, bool)
+    out[:, :-1] |= cuts[0]
+    out[:, 1:] |= cuts[0]
+    out[:-1, :] |= cuts[1]
+    out[1:, :] |= cuts[1]
+    return out
 
 
 def _outside(step: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
