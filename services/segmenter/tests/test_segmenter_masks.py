@@ -12,7 +12,7 @@ from asbuilt.core.messages.masks import MaskSet
 from asbuilt.core.messages import Camera
 from asbuilt.core.messages.masks import SegmentRequest
 from asbuilt.segmenter.backends.classical import ClassicalSegmenter
-from asbuilt.segmenter.evaluate import best_match_ious
+from asbuilt.segmenter.evaluate import best_match_ious, mask_best_ious
 from asbuilt.segmenter.service import SegmenterService
 from asbuilt.segmenter.testing import Box, render, room
 
@@ -48,3 +48,16 @@ def test_service_returns_packed_non_overlapping_masks():
     cut = float(np.median(out.scores))
     high = SegmenterService(ClassicalSegmenter(), min_score=cut).segment(req)
     assert (high.scores >= cut).all() and 0 < len(high) < len(out)
+
+
+def test_best_match_and_mask_ious_on_known_overlaps():
+    gt = np.full((20, 40), -1, np.int32)
+    gt[:, :20] = 3
+    gt[:10, 20:] = 7
+    masks = np.zeros((2, 20, 40), bool)
+    masks[0, :, :10] = True  # half of object 3
+    masks[1, :10, 20:] = True  # exactly object 7
+    assert best_match_ious(masks, gt, min_gt_px=100) == pytest.approx({3: 0.5, 7: 1.0})
+    assert best_match_ious(masks, gt, min_gt_px=300) == pytest.approx({3: 0.5})
+    assert mask_best_ious(masks, gt) == pytest.approx([0.5, 1.0])
+    assert best_match_ious(masks[:0], gt, min_gt_px=100) == {3: 0.0, 7: 0.0}

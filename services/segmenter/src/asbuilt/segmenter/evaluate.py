@@ -11,32 +11,42 @@ from asbuilt.core.errors import InputError
 MIN_GT_PX = 400
 
 
-def best_match_ious(masks: np.ndarray, gt_instance: np.ndarray, *, min_gt_px: int = MIN_GT_PX) -> dict[int, float]:
-    """For each GT instance id covering ≥ min_gt_px pixels, the best IoU of any predicted mask.
-
-    masks (M, H, W) bool (may overlap); gt_instance (H, W) int, negative = no object."""
+def _iou_matrix(masks: np.ndarray, gt_instance: np.ndarray, min_gt_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """GT ids (G,) covering ≥ min_gt_px pixels and the IoU matrix (M, G) of masks (M, H, W) against them."""
     masks = np.asarray(masks, dtype=bool)
     gt = np.asarray(gt_instance)
     if masks.ndim != 3 or gt.ndim != 2 or masks.shape[1:] != gt.shape:
         raise InputError(f"masks must be (M, H, W) and gt (H, W) of the same size, got {masks.shape} and {gt.shape}")
     ids, counts = np.unique(gt[gt >= 0], return_counts=True)
-    ids = ids[counts >= min_gt_px]
-    counts = counts[counts >= min_gt_px]
-    if ids.size == 0:
-        return {}
-    if masks.shape[0] == 0:
-        return {int(i): 0.0 for i in ids}
+    ids, counts = ids[counts >= min_gt_px], counts[counts >= min_gt_px]
+    if ids.size == 0 or masks.shape[0] == 0:
+        return ids, np.zeros((masks.shape[0], ids.size), np.float32)
     flat_gt = gt.reshape(-1)
-    onehot = np.zeros((flat_gt.size, ids.size), np.float32)
     col = np.searchsorted(ids, flat_gt)
     hit = (flat_gt >= 0) & (col < ids.size) & (ids[np.minimum(col, ids.size - 1)] == flat_gt)
+    onehot = np.zeros((flat_gt.size, ids.size), np.float32)
     onehot[np.flatnonzero(hit), col[hit]] = 1.0
     flat_masks = masks.reshape(masks.shape[0], -1).astype(np.float32)
-    inter = flat_masks @ onehot  # (M, G)
+    inter = flat_masks @ onehot
     union = flat_masks.sum(1)[:, None] + counts[None, :].astype(np.float32) - inter
-    iou = inter / np.maximum(union, 1.0)
-    best = iou.max(0)
+    return ids, inter / np.maximum(union, 1.0)
+
+
+def best_match_ious(masks: np.ndarray, gt_instance: np.ndarray, *, min_gt_px: int = MIN_GT_PX) -> dict[int, float]:
+    """For each GT instance id covering ≥ min_gt_px pixels, the best IoU of any predicted mask.
+
+    masks (M, H, W) bool (may overlap); gt_instance (H, W) int, negative = no object."""
+    ids, iou = _iou_matrix(masks, gt_instance, min_gt_px)
+    best = iou.max(0) if iou.shape[0] else np.zeros(ids.size)
     return {int(i): float(b) for i, b in zip(ids, best)}
+
+
+def mask_best_ious(masks: np.ndarray, gt_instance: np.ndarray) -> np.ndarray:
+    """(M,) float32: each predicted mask's best IoU with any GT instance (0 when there is none).
+
+    Checks that scores mean something: well-matched masks should score higher than the rest."""
+    ids, iou = _iou_matrix(masks, gt_instance, 1)
+    return (iou.max(1) if ids.size else np.zeros(iou.shape[0])).astype(np.float32)
 
 
 @dataclass

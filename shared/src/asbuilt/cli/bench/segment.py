@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     from asbuilt.core.messages.masks import SegmentRequest
     from asbuilt.renderer.torch_cpu import TorchCpuBackend, quat_to_rotmat
-    from asbuilt.segmenter.evaluate import QualityReport, best_match_ious
+    from asbuilt.segmenter.evaluate import QualityReport, best_match_ious, mask_best_ious
     from asbuilt.segmenter.registry import create_backend
     from asbuilt.segmenter.settings import SegmenterSettings
     from asbuilt.segmenter.service import SegmenterService
@@ -69,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     report = QualityReport()
     seg_ms: list[float] = []
     scores: list[float] = []
+    mask_ious: list[float] = []
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     print(f"segmenter bench: backend={args.backend}, {len(seeds)} sites x {args.views} views, "
           f"{args.width}x{args.height}, normals from {args.normals}")
@@ -100,14 +101,20 @@ def run(args: argparse.Namespace) -> int:
             t0 = time.perf_counter()
             masks = service.segment(req)
             seg_ms.append(1000.0 * (time.perf_counter() - t0))
+            dense = masks.dense()
             scores.extend(float(s) for s in masks.scores)
-            ious = best_match_ious(masks.dense(), gt, min_gt_px=args.min_gt_px)
+            mask_ious.extend(float(x) for x in mask_best_ious(dense, gt))
+            ious = best_match_ious(dense, gt, min_gt_px=args.min_gt_px)
             report.add(ious, category_of)
             mean = float(np.mean(list(ious.values()))) if ious else float("nan")
             print(f"  site {seed} view {k}: {len(masks)} masks, {len(ious)} GT objects, "
                   f"mean best IoU {mean:.3f}, {seg_ms[-1]:.0f} ms")
     print(report.table())
     if seg_ms:
-        print(f"segment time per view: median {np.median(seg_ms):.0f} ms, max {max(seg_ms):.0f} ms; "
-              f"masks scoring >= 0.7: {np.mean(np.asarray(scores) >= 0.7):.0%}")
+        print(f"segment time per view: median {np.median(seg_ms):.0f} ms, max {max(seg_ms):.0f} ms")
+    if scores:
+        sc, mi = np.asarray(scores), np.asarray(mask_ious)
+        for name, sel in (("score >= 0.7", sc >= 0.7), ("score <  0.7", sc < 0.7)):
+            iou = f"{mi[sel].mean():.3f}" if sel.any() else "-"
+            print(f"masks with {name}: {int(sel.sum()):>4}, mean IoU with their best GT object {iou}")
     return 0

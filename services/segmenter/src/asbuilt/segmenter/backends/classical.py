@@ -2,15 +2,17 @@
 
 Pipeline for one (H, W) view:
 1. Edge evidence on every 4-neighbour pixel pair (p, q), each the change across the pair beyond what the
-   slopes on its two sides predict (so planes, gradients and curved surfaces carry none): a relative
-   depth break (inverse depth, affine on a plane), a concave crease (normal turn, degrees) and a colour
-   edge (CIELAB delta E of the median-filtered image).
-2. Pairs over a threshold cut the pixel grid; 4-connected components of uncut pixels seed regions.
+   slopes on its two sides predict (so planes, gradients and smoothly curved surfaces carry none): a
+   relative depth break (inverse depth, affine on a plane), a crease (normal turn, degrees; concave ones
+   only when convex_creases is off) and a colour edge (CIELAB delta E of the median-filtered image, plus
+   a blurred comparison further out for textured or wide transitions such as door frames).
+2. Pairs over a threshold cut the pixel grid; the cut bands are widened by seal_px; 4-connected
+   components of uncut pixels seed regions.
 3. Seeds grow into the cut bands pixel by pixel, preferring the most similar neighbour (depth, normal,
-   colour); band pixels no seed accepts become regions of their own (thin objects).
-4. Neighbouring regions whose shared boundary carries no depth break, no crease and no colour edge are
-   merged; coplanar, similarly coloured regions split by a nearer occluder are merged; tiny regions are
-   absorbed by their neighbours or dropped when depth isolates them.
+   colour); band leftovers at least 3 px thick become regions of their own (thin objects).
+4. Neighbouring regions whose shared boundary is mostly free of depth breaks, creases and colour edges
+   merge; coplanar, similarly coloured regions split by nearer occluders merge; tiny regions are
+   absorbed by their neighbours, or dropped when a depth break isolates them.
 5. Each mask's score: 0.6 · boundary evidence (share of its contour, image border excluded, on strong
    depth, normal or colour edges or against invalid pixels) + 0.4 · solidity (area over convex hull
    area, hull pixels covered by nearer surfaces counting as the mask's own).
@@ -94,7 +96,7 @@ class ClassicalSegmenter:
 
     def label_map(self, view: View) -> tuple[np.ndarray, np.ndarray]:
         """Label map (H, W) int32 (0 = no mask, 1..M by decreasing area) and scores (M,) float32."""
-        f = _Features.build(view, self.depth_span, self.normal_span)
+        f = _Features.build(view, max(self.depth_span, self.normal_span, self.wide_span))
         pairs = [self._pair_evidence(f, axis) for axis in (1, 0)]
         h, w = f.valid.shape
         min_area = max(16, int(round(self.min_area_frac * h * w)))
@@ -115,7 +117,7 @@ class ClassicalSegmenter:
         labels = np.asarray(labels, dtype=np.int32)
         if labels.shape != (view.height, view.width):
             raise ValueError(f"labels must be {(view.height, view.width)}, got {labels.shape}")
-        f = _Features.build(view, self.depth_span, self.normal_span)
+        f = _Features.build(view, max(self.depth_span, self.normal_span, self.wide_span))
         pairs = [self._pair_evidence(f, axis) for axis in (1, 0)]
         return self._scores(f, np.where(view.valid, labels, 0), pairs)
 
@@ -398,7 +400,8 @@ class _Features:
         self.lab_wide_pad = np.pad(wide, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
 
     @classmethod
-    def build(cls, view: View, depth_span: int, normal_span: int) -> "_Features":
+    def build(cls, view: View, span: int) -> "_Features":
+        """Features of `view`, padded for reads up to 3 * span + 1 pixels away."""
         valid = view.valid
         lab8 = cv2.cvtColor(cv2.medianBlur(view.rgb, 3), cv2.COLOR_RGB2LAB)
         lab = lab8.astype(np.float32) - np.array([0.0, 128.0, 128.0], np.float32)
@@ -409,7 +412,7 @@ class _Features:
         n = None
         if view.normals is not None:
             n = np.where(valid[..., None], view.normals, 0.0).astype(np.float32)
-        pad = 3 * max(depth_span, normal_span, 3) + 2
+        pad = 3 * span + 2
         points = None
         if view.depth_m is not None and n is not None:
             h, wd = valid.shape
