@@ -112,7 +112,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     dark_or_grey = low(val, 0.65, 0.85) if hsv else 0.6
     white = ramp(val, 0.6, 0.8) * low(sat, 0.2, 0.4) if hsv else 0.7
     reaches_ceiling = low(bc, 0.1, 0.25)
-    cyl = ramp(_get(f, "cylindricity"), 0.6, 0.8)
+    cyl = ramp(_get(f, "cylindricity"), 0.45, 0.7)
     radius = _get(f, "cylinder_radius_m")
     length = _get(f, "length_m")
     span_ratio = (vs / room_h) if vs is not None and room_h else None
@@ -146,7 +146,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         * trap(e1, 0.3, 0.4, 0.75, 0.9) * not_plate * white
     )
     slender = ramp(length / radius, 3.0, 6.0) if length is not None and radius else 0.0
-    s["pipe"] = cyl * trap(radius, 0.008, 0.015, 0.06, 0.12) * ramp(length, 0.08, 0.25) * slender
+    s["pipe"] = cyl * trap(radius, 0.008, 0.012, 0.08, 0.15) * ramp(length, 0.08, 0.25) * slender
     end_d = _get(f, "pipe_end_distance_m")
     along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
