@@ -177,3 +177,24 @@ def test_a_large_later_mask_does_not_swallow_a_small_part():
     assert door != wall
     assert set(m.points_of(door).tolist()) == set(range(50, 80))
     assert len(m.points_of(wall)) == 170
+
+
+def test_collinear_touching_pipe_fragments_join_but_parallel_offset_pipes_do_not():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 1, 60)
+
+    def pipe(x0, y, z):
+        ang = rng.uniform(0, 2 * np.pi, len(t))
+        return np.column_stack([x0 + t, y + 0.02 * np.cos(ang), z + 0.02 * np.sin(ang)])
+
+    a_pts, b_pts, c_pts = pipe(0, 0, 2.5), pipe(1.05, 0, 2.5), pipe(0, 0.3, 2.5)
+    xyz = np.vstack([a_pts, b_pts, c_pts])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, 60), _ev(0, 0, "pipe"))
+    b, _ = m.add_observation(np.arange(60, 120), _ev(1, 0, "pipe"))
+    c, _ = m.add_observation(np.arange(120, 180), _ev(1, 1, "pipe"))
+    pairs = merge_coplanar_fragments(m, xyz)
+    assert [set(p) for p in pairs] == [{a, b}]
+    assert c in m.instances

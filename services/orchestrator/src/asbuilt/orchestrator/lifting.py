@@ -333,6 +333,12 @@ class InstanceMap:
 
 PLANAR_LABELS = ("door", "window", "partition", "wall", "floor", "ceiling")
 """Labels whose fragments from different views join when coplanar and touching."""
+LINEAR_LABELS = ("pipe",)
+"""Labels whose fragments join when on one axis and touching."""
+
+
+def _axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return points.mean(axis=0), principal_direction(points)
 
 
 def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -341,11 +347,12 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt[2]
 
 
-def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS,
+def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.05, gap_m: float = 0.1,
                              sample: int = 2000) -> list[tuple[int, int]]:
-    """Join same-label planar instances that lie in one plane and touch (the parts of one door or wall seen
-    from different views). xyz (N, 3) metres. Returns (kept id, absorbed id) pairs; the larger id survives."""
+    """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
+    parts of one door, wall or pipe run seen from different views. xyz (N, 3) metres. Returns
+    (kept id, absorbed id) pairs; the larger instance survives."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
@@ -365,14 +372,17 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                     p = xyz[idx]
                     pts[i] = p[rng.choice(len(p), sample, replace=False)] if len(p) > sample else p
             order = sorted(pts, key=lambda i: -len(imap.points_of(i)))
+            linear = imap.instances[order[0]].label in LINEAR_LABELS if order else False
             for a_pos, a in enumerate(order):
-                ca, na = _plane(pts[a])
+                ca, na = _axis(pts[a]) if linear else _plane(pts[a])
                 tree = None
                 for b in order[a_pos + 1:]:
-                    cb, nb = _plane(pts[b])
+                    cb, nb = _axis(pts[b]) if linear else _plane(pts[b])
                     if abs(float(na @ nb)) < np.cos(np.deg2rad(angle_deg)):
                         continue
-                    if abs(float((cb - ca) @ na)) > offset_m:
+                    d = cb - ca
+                    off = np.linalg.norm(d - (d @ na) * na) if linear else abs(float(d @ na))
+                    if off > offset_m:
                         continue
                     tree = tree or cKDTree(pts[a])
                     if float(tree.query(pts[b], k=1)[0].min()) > gap_m:
