@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -124,8 +125,6 @@ def test_clean_objects_score_higher_than_ragged_ambiguous_regions():
     wall = v.instance == 2
     blob = np.zeros(wall.shape)
     blob[rng.integers(0, H, 60), rng.integers(0, W, 60)] = 1
-    import cv2
-
     blob = cv2.GaussianBlur(blob, (0, 0), 6) > 0.004
     stain = blob & wall
     assert stain.sum() > 400

@@ -7,13 +7,10 @@ import threading
 import numpy as np
 
 from asbuilt.core.errors import ModelOutputError
-from asbuilt.core.logging import get_logger
 from asbuilt.core.messages.masks import MaskSet, SegmentRequest
 
 from .protocol import Segmenter
 from .views import view_from_request
-
-log = get_logger(__name__)
 
 
 class SegmenterService:
