@@ -23,7 +23,8 @@ SMALL_JOB_ENV = {
 
 
 def test_segment_job_end_to_end_through_the_gateway(tmp_path):
-    from asbuilt.cli.commands.segment import _free_port, run_job
+    from asbuilt.cli.commands.segment import run_job
+    from asbuilt.core.net import free_port
     from asbuilt.cli.stack import Stack
     from asbuilt.core.scene import read_cloud
     from asbuilt.core.scene.writers import read_labelled_ply
@@ -33,7 +34,7 @@ def test_segment_job_end_to_end_through_the_gateway(tmp_path):
     site = tmp_path / "site"
     write_site(generate_site(3, "small"), site)
     out = tmp_path / "results"
-    with Stack(vlm_workers=1, gateway_port=_free_port(), router_port=_free_port(), data_dir=tmp_path / "data",
+    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=tmp_path / "data",
                env=SMALL_JOB_ENV, on_event=lambda _m: None) as stack:
         args = argparse.Namespace(splat=site / "splat.ply", cloud=site / "cloud.ply", anchors=site / "anchors.json",
                                   vocabulary=None, token=None, out=out, timeout=200.0)

@@ -198,3 +198,27 @@ def test_collinear_touching_pipe_fragments_join_but_parallel_offset_pipes_do_not
     pairs = merge_coplanar_fragments(m, xyz)
     assert [set(p) for p in pairs] == [{a, b}]
     assert c in m.instances
+
+
+def test_grazing_floor_points_are_assigned_but_points_behind_an_edge_are_not():
+    from asbuilt.orchestrator.lifting import depth_slope
+
+    cam = cameras.look_at([0, 0, 1.5], [0, 6, 0.2], width=40, height=30, fov_deg=80)
+    g = np.linspace(-3, 3, 120)
+    floor = np.array([[x, y, 0.0] for x in g for y in np.linspace(0.5, 8, 200)])
+    # exact depth of the floor at each pixel centre: intersect the pixel ray with z = 0
+    K, T = cam.K_array, cam.world_to_camera_array
+    vv, uu = np.mgrid[0:cam.height, 0:cam.width]
+    rays_cam = np.stack([(uu + 0.5 - K[0, 2]) / K[0, 0], (vv + 0.5 - K[1, 2]) / K[1, 1], np.ones_like(uu, float)], -1)
+    rays_w = rays_cam @ T[:3, :3]
+    t = -cam.position[2] / rays_w[..., 2]
+    depth = np.where(t > 0, t, np.nan).astype(np.float32)
+    full = np.ones((1, cam.height, cam.width), bool)
+    (pts,) = assign_mask_points(full, K, T, depth, floor, abs_tol=0.01, rel_tol=0.0)
+    uv, z = project_points(K, T, floor)
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+    assert len(pts) > 0.95 * inside.sum(), "slope slack keeps a grazing floor's points"
+    step = np.full((30, 40), 2.0, np.float32)
+    step[:, 20:] = 5.0
+    s = depth_slope(step)
+    assert s.max() == 0.0, "a depth edge is not a slope"

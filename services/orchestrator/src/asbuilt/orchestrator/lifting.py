@@ -86,7 +86,7 @@ def visible_pixels(
     """Which points (N, 3) (same frame and units as the camera) are visible in the rendered depth (H, W).
 
     A point is visible when it projects inside the image in front of the camera and its depth is within
-    abs_tol + rel_tol · depth of the rendered depth at its pixel. Returns (indices (V,), rows (V,), cols (V,))."""
+    abs_tol + rel_tol · depth + the pixel's depth slope (`depth_slope`) of the rendered depth at its pixel. Returns (indices (V,), rows (V,), cols (V,))."""
     h, w = depth_m.shape
     uv, z = project_points(K, world_to_camera, xyz)
     ok = np.isfinite(z) & (z > 1e-6)
@@ -96,8 +96,27 @@ def visible_pixels(
     idx = np.nonzero(ok)[0]
     u, v, z = u[idx], v[idx], z[idx]
     d = depth_m[v, u]
-    good = np.isfinite(d) & (d > 0) & (np.abs(z - d) <= abs_tol + rel_tol * d)
+    slope = depth_slope(depth_m)[v, u]
+    good = np.isfinite(d) & (d > 0) & (np.abs(z - d) <= abs_tol + rel_tol * d + slope)
     return idx[good], v[good], u[good]
+
+
+def depth_slope(depth_m: np.ndarray) -> np.ndarray:
+    """(H, W) depth change per pixel of the surface each pixel sees: per axis the smaller of the forward and
+    backward differences (so a depth edge, steep on one side only, adds nothing), the larger of the two axes.
+    A surface seen at a grazing angle changes depth fast within one pixel; its points need that much slack."""
+    d = np.where(np.isfinite(depth_m), depth_m, np.nan).astype(np.float64)
+    out = np.zeros_like(d)
+    for axis in (0, 1):
+        diff = np.abs(np.diff(d, axis=axis))
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (1, 0)
+        back = np.pad(diff, pad, constant_values=np.nan)
+        pad[axis] = (0, 1)
+        fwd = np.pad(diff, pad, constant_values=np.nan)
+        one = np.fmin(back, fwd)
+        out = np.fmax(out, np.nan_to_num(one, nan=0.0))
+    return out
 
 
 def assign_mask_points(
@@ -348,7 +367,7 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
-                             angle_deg: float = 10.0, offset_m: float = 0.05, gap_m: float = 0.1,
+                             angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
                              sample: int = 2000) -> list[tuple[int, int]]:
     """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
     parts of one door, wall or pipe run seen from different views. xyz (N, 3) metres. Returns
