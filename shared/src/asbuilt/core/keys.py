@@ -17,6 +17,8 @@ from .messages import (
 )
 from .messages.common import Ack, CapabilityRequest
 from .messages.jobs import Empty, JobControl, JobList, JobState, JobSubmit
+from .messages.reasoner import ReasonRequest, ReasonResult
+from .messages.vlm import VlmBrokerStats
 
 SERVICES = (
     "gateway",
@@ -58,12 +60,10 @@ LOCALISE = Endpoint("asbuilt/localiser/localise", CapabilityRequest, Ack)
 FUSE = Endpoint("asbuilt/fusion/fuse", CapabilityRequest, Ack)
 """RGB-D fusion into an instance-labelled reconstruction (not implemented yet: answers a not_implemented error)."""
 
-from .messages.reasoner import ReasonRequest, ReasonResult  # noqa: E402
 
 REASON = Endpoint("asbuilt/reasoner/reason", ReasonRequest, ReasonResult)
 """Scene graph, plausibility chain, verify questions, hypotheses and operations for the current instances."""
 
-from .messages.vlm import VlmBrokerStats  # noqa: E402
 
 VLM_BROKER_STATS = Endpoint("asbuilt/vlm_broker/stats", Empty, VlmBrokerStats)
 """Queue length, live workers with their tasks in flight, and counters of the broker (any instance)."""
