@@ -10,24 +10,14 @@ from asbuilt.core.errors import DataError
 from . import _ply
 from .cloud import CLOUD_SUFFIXES
 from .pcd import check_pcd_size, read_pcd_header
-from .splat import _REQUIRED, _REST_TO_DEGREE
+from .splat import _REST_TO_DEGREE, splat_header
 
 
 def probe_splat(path: str | os.PathLike) -> dict:
     """Header facts of an INRIA 3DGS PLY: {"format": "ply", "encoding", "count", "sh_degree", "bytes"};
     DataError for a non-3DGS header, zero Gaussians or a binary body shorter than the header promises."""
     path = Path(path)
-    header = _ply.read_header(path)
-    el = header.element("vertex")
-    if el is None:
-        raise DataError(path, "PLY has no 'vertex' element")
-    names = set(el.names())
-    missing = [p for p in _REQUIRED if p not in names]
-    if missing:
-        raise DataError(path, f"not a 3DGS PLY: missing properties {', '.join(missing)}")
-    n_rest = sum(1 for p in names if p.startswith("f_rest_"))
-    if n_rest not in _REST_TO_DEGREE:
-        raise DataError(path, f"{n_rest} f_rest_* properties; expected 0, 9, 24 or 45 (SH degree 0-3)")
+    header, el, _names, n_rest = splat_header(path)
     if el.count == 0:
         raise DataError(path, "splat has zero Gaussians")
     if el.has_list:

@@ -64,11 +64,8 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return (1.0 / (1.0 + np.exp(-x.astype(np.float64)))).astype(np.float32)
 
 
-def read_splat(path: str | os.PathLike, *, on_invalid: Literal["raise", "drop"] = "raise") -> Splat:
-    """Read an INRIA 3DGS PLY (binary little/big endian or ASCII; SH degree 0-3 from the f_rest count;
-    extra properties ignored). Gaussians with non-finite values or zero-length quaternions raise DataError
-    (on_invalid="raise") or are removed and counted in `Splat.dropped` (on_invalid="drop")."""
-    path = Path(path)
+def splat_header(path: Path):
+    """Parse and check a 3DGS PLY header: (header, vertex element, property names, f_rest count)."""
     header = _ply.read_header(path)
     el = header.element("vertex")
     if el is None:
@@ -80,6 +77,15 @@ def read_splat(path: str | os.PathLike, *, on_invalid: Literal["raise", "drop"] 
     n_rest = sum(1 for p in names if p.startswith("f_rest_"))
     if n_rest not in _REST_TO_DEGREE:
         raise DataError(path, f"{n_rest} f_rest_* properties; expected 0, 9, 24 or 45 (SH degree 0-3)")
+    return header, el, names, n_rest
+
+
+def read_splat(path: str | os.PathLike, *, on_invalid: Literal["raise", "drop"] = "raise") -> Splat:
+    """Read an INRIA 3DGS PLY (binary little/big endian or ASCII; SH degree 0-3 from the f_rest count;
+    extra properties ignored). Gaussians with non-finite values or zero-length quaternions raise DataError
+    (on_invalid="raise") or are removed and counted in `Splat.dropped` (on_invalid="drop")."""
+    path = Path(path)
+    header, el, names, n_rest = splat_header(path)
     rest_names = [f"f_rest_{i}" for i in range(n_rest)]
     absent = [p for p in rest_names if p not in names]
     if absent:
