@@ -2,44 +2,21 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
 
 from asbuilt.core import keys
-from asbuilt.core.bus import Bus
 from asbuilt.core.errors import InputError
 from asbuilt.core.messages.jobs import Empty
 from asbuilt.core.messages.reasoner import InstanceInput, ReasonRequest, SiteContext
-from asbuilt.core.settings import BusSettings
+from asbuilt.core.testing import service_process
 
 
 @pytest.fixture
 def reasoner_process(zenoh_router):
-    proc = subprocess.Popen([sys.executable, "-m", "asbuilt.reasoner"],
-                            env={**os.environ, "ASBUILT_LOG_LEVEL": "WARNING"},
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    bus = Bus("test-client", BusSettings())
-    try:
-        deadline = time.monotonic() + 20
-        while "reasoner" not in bus.alive("reasoner", timeout_s=0.5):
-            if proc.poll() is not None:
-                raise RuntimeError(f"reasoner exited: {proc.stderr.read().decode()}")
-            if time.monotonic() > deadline:
-                raise TimeoutError("reasoner did not declare liveliness")
-            time.sleep(0.1)
+    with service_process("reasoner", {"ASBUILT_LOG_LEVEL": "WARNING"}, timeout_s=20) as (_proc, bus):
         yield bus
-    finally:
-        bus.close()
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 def test_reasoner_serves_rounds_over_zenoh(reasoner_process, rng, geo):

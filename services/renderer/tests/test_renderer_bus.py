@@ -5,43 +5,23 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 
 from asbuilt.core import codec, keys
-from asbuilt.core.bus import Bus
 from asbuilt.core.errors import InputError, NotFound
 from asbuilt.core.messages import RenderRequest, RenderResult, SceneRef
-from asbuilt.core.settings import BusSettings
+from asbuilt.core.testing import service_process
 from asbuilt.renderer import torch_cpu
 from asbuilt.renderer.gaussians import Gaussians
 
 
 @pytest.fixture
 def renderer(zenoh_router):
-    env = {**os.environ, "ASBUILT_ZENOH_CONNECT": zenoh_router, "ASBUILT_RENDERER_BACKEND": "torch_cpu",
-           "ASBUILT_RENDERER_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "asbuilt.renderer"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    bus = Bus("renderer-test", BusSettings())
-    try:
-        deadline = time.monotonic() + 30
-        while not bus.alive("renderer", timeout_s=0.5).get("renderer"):
-            if proc.poll() is not None:
-                pytest.fail(f"renderer exited: {proc.stderr.read().decode()}")
-            if time.monotonic() > deadline:
-                pytest.fail("renderer did not come up within 30 s")
-            time.sleep(0.1)
+    env = {"ASBUILT_RENDERER_BACKEND": "torch_cpu", "ASBUILT_RENDERER_THREADS": "1"}
+    with service_process("renderer", env) as (_proc, bus):
         yield bus
-    finally:
-        bus.close()
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 def test_render_round_trip_matches_local_render(renderer, fruit, fruit_path, fruit_camera_factory):

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
+import time
 from typing import Iterator
 
 import pytest
 
+from .bus import Bus
 from .net import free_port, wait_port
+from .settings import BusSettings
 
-__all__ = ["free_port", "wait_port", "zenoh_router"]
+__all__ = ["free_port", "service_process", "wait_port", "zenoh_router"]
 
 
 @pytest.fixture
@@ -33,5 +37,33 @@ def zenoh_router(monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
         proc.terminate()
         try:
             proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@contextlib.contextmanager
+def service_process(service: str, env: dict[str, str] | None = None, *, timeout_s: float = 30.0) -> Iterator[tuple[subprocess.Popen, Bus]]:
+    """Run `python -m asbuilt.<service>` and a client Bus; yields both once the service's token is live."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", f"asbuilt.{service}"],
+        env={**os.environ, **(env or {})},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    bus = Bus(f"{service}-test", BusSettings())
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not bus.alive(service, timeout_s=0.5).get(service):
+            if proc.poll() is not None:
+                pytest.fail(f"{service} exited at start: {proc.stderr.read().decode()}")
+            if time.monotonic() > deadline:
+                pytest.fail(f"{service} did not declare its liveliness token within {timeout_s:g} s")
+            time.sleep(0.1)
+        yield proc, bus
+    finally:
+        bus.close()
+        proc.terminate()
+        try:
+            proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
