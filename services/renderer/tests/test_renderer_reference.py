@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from asbuilt.core.cameras import look_at
 from asbuilt.renderer import reference, torch_cpu
 from asbuilt.renderer.gaussians import Gaussians
 

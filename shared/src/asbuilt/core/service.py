@@ -16,7 +16,6 @@ from .errors import AsbuiltError, NotImplementedCapability
 from .keys import HEALTH, INSTANCE_HEALTH
 from .logging import get_logger, setup_logging
 from .messages.common import Health
-from .messages.jobs import Empty
 from .settings import ServiceSettings
 
 S = TypeVar("S", bound=ServiceSettings)
