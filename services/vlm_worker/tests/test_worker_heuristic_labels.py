@@ -47,7 +47,8 @@ def colour(n, rgb):
     return np.tile(np.asarray(rgb, np.uint8), (n, 1))
 
 
-GREY, WHITE = (128, 128, 132), (238, 238, 232)
+GREY, WHITE, LAMP = (128, 128, 132), (238, 238, 232), (252, 252, 246)
+"""Painted grey, porcelain white, and a lit diffuser (near the sensor's white point)."""
 
 
 def scene(rng):
@@ -58,7 +59,7 @@ def scene(rng):
         "wall": (plane(rng, [0.0, 2.0, 1.5], [1, 0, 0], [0, 0, 1], 4.0, 3.0), GREY, "wall", {}),
         "floor": (plane(rng, [1.5, 0.0, 0.0], [1, 0, 0], [0, 1, 0], 3.0, 3.0), GREY, "floor", {}),
         "ceiling": (plane(rng, [1.5, 0.0, 3.0], [1, 0, 0], [0, 1, 0], 3.0, 3.0), GREY, "ceiling", {}),
-        "light": (plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.6, 0.6), WHITE, "light", {}),
+        "light": (plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.6, 0.6), LAMP, "light", {}),
         "vent": (plane(rng, [2.0, -1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.4, 0.4), (90, 90, 95), "vent", {}),
         "partition": (plane(rng, [2.0, 0.5, 1.05], [0, 1, 0], [0, 0, 1], 1.5, 1.8), GREY, "partition", {}),
         "pipe": (cylinder(rng, [0.0, 0.0, 2.6], [3.0, 0.0, 2.6], 0.025), GREY, "pipe", {}),
@@ -136,3 +137,55 @@ def test_bad_point_sets_are_input_errors():
         segment_features(np.random.default_rng(0).normal(size=(9, 3)), None, floor_z=3, ceiling_z=0)
     with pytest.raises(InputError, match="walls"):
         segment_features(np.random.default_rng(0).normal(size=(9, 3)), None, floor_z=0, ceiling_z=3, walls=[[0, 0, 0, 1]])
+
+
+def _label(backend, f):
+    task = LabelMasksTask(image=np.zeros((4, 4, 3), np.uint8), mask_ids=[1], vocabulary=list(DEFAULT_VOCABULARY), features={1: f})
+    lab = backend.answer(task).labels[0]
+    return lab.label, lab.probability
+
+
+def hung_pipe(rng, x0, x1, y, z, r, rods_to_z, n=1200):
+    """A pipe along x at (y, z) with vertical hanger rods (5 mm) up to height rods_to_z every 0.6 m."""
+    pts = [cylinder(rng, [x0, y, z], [x1, y, z], r, n=n)]
+    for x in np.arange(x0 + 0.3, x1, 0.6):
+        pts.append(cylinder(rng, [x, y, z + r], [x, y, rods_to_z], 0.005, n=80, arc=2 * np.pi))
+    return np.concatenate(pts)
+
+
+def test_robust_section_finds_the_pipe_radius_despite_hangers(backend):
+    rng = np.random.default_rng(8)
+    f = _features(hung_pipe(rng, 0.0, 2.4, 0.5, 2.55, 0.04, CEILING), GREY)
+    assert f["section_radius_m"] == pytest.approx(0.04, abs=0.006)
+    assert f["section_inlier_fraction"] > 0.65 and f["section_arc_deg"] > 120
+    assert _label(backend, f)[0] == "pipe"
+    strip = _features(plane(rng, [1.0, 2.0, 1.05], [1, 0, 0], [0, 0, 1], 0.06, 2.1, n=400), GREY)
+    assert strip["section_arc_deg"] < 60 or strip["section_inlier_fraction"] < 0.4
+
+
+def test_glazing_set_back_into_the_wall_is_a_window(backend):
+    rng = np.random.default_rng(9)
+    pane = plane(rng, [4.15, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.2, 1.0)
+    label, p = _label(backend, _features(pane, (128, 158, 178)))
+    assert label == "window" and p >= 0.9
+    far = plane(rng, [4.6, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.2, 1.0)
+    assert _label(backend, _features(far, (128, 158, 178)))[0] != "window"
+
+
+def test_raised_plate_on_a_wall_line_is_a_partition_and_a_floor_to_ceiling_plate_a_wall(backend):
+    rng = np.random.default_rng(10)
+    plate = plane(rng, [1.0, 2.0, 0.18 + 0.95], [1, 0, 0], [0, 0, 1], 1.5, 1.9)
+    label, p = _label(backend, _features(plate, (60, 80, 150)))
+    assert label == "partition" and p >= 0.9
+    full = plane(rng, [1.0, 2.0, 1.5], [1, 0, 0], [0, 0, 1], 1.5, 3.0)
+    assert _label(backend, _features(full, (60, 80, 150)))[0] == "wall"
+
+
+def test_only_a_panel_sized_glowing_patch_on_the_ceiling_is_a_light(backend):
+    rng = np.random.default_rng(12)
+    lamp = _features(plane(rng, [1.0, 1.0, 2.97], [1, 0, 0], [0, 1, 0], 1.2, 0.3), LAMP)
+    assert _label(backend, lamp)[0] == "light"
+    painted = _features(plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.6, 0.6), WHITE)
+    assert _label(backend, painted)[0] == "ceiling"
+    bright_field = _features(plane(rng, [1.5, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 2.0, 0.9), LAMP)
+    assert _label(backend, bright_field)[0] == "ceiling"

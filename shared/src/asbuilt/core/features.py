@@ -21,6 +21,10 @@ World frame: metres, z up. Keys (units in brackets):
 - `cylinder_radius_m` [m], `cylinder_rmse_m` [m] circle fit of the points projected on the plane across `axis`;
   `cylindricity` [0..1] = linearity x fit quality (1 - rmse / radius) x depth of the cross-section (its thinner
   extent over half the radius, at most 1: a flat strip is no cylinder), 0 when the fit fails.
+- `section_radius_m` [m], `section_inlier_fraction` [0..1], `section_arc_deg` [deg]: robust circle fit of the same
+  cross-section (best of seeded 3-point samples, inliers within 3-10 mm, 15 % of the radius, refitted on its inliers), the
+  share of points on that circle and the angle the inliers cover seen from its centre (a pipe seen from one side
+  covers 90-180°; a flat strip or an L-shaped edge fits a wide circle over a small angle). 0 when no circle fits.
 - `length_m` [m] extent along `axis`.
 - `touches_floor`, `touches_ceiling` [bool] within `contact_tol_m` of the floor / ceiling height.
 - `wall_distance_m` [m] (only with `walls`) smallest distance from the points to any wall plane (5th percentile);
@@ -89,6 +93,52 @@ def _fit_circle(uv: np.ndarray) -> tuple[float, float]:
     r = float(np.sqrt(r2))
     resid = np.hypot(uv[:, 0] - cx, uv[:, 1] - cy) - r
     return r, float(np.sqrt(np.mean(resid**2)))
+
+
+def _section_tol(r: np.ndarray | float) -> np.ndarray | float:
+    """Inlier band [m] of a cross-section circle of radius r: 3 mm, growing to 15 % of r, at most 10 mm."""
+    return np.clip(0.15 * np.asarray(r), 0.003, 0.01)
+
+
+def _robust_section(uv: np.ndarray, max_radius: float, samples: int = 64, max_points: int = 1500) -> tuple[float, float, float]:
+    """Robust circle of (N, 2) cross-section points [m]: (radius, inlier fraction, arc covered [deg]).
+
+    Hangers, brackets or a wall behind a pipe are outliers; (0, 0, 0) when no circle under max_radius fits."""
+    rng = np.random.default_rng(0)
+    if len(uv) > max_points:
+        uv = uv[rng.choice(len(uv), max_points, replace=False)]
+    n = len(uv)
+    if n < 8:
+        return 0.0, 0.0, 0.0
+    idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(samples)])
+    a, b, c = uv[idx[:, 0]], uv[idx[:, 1]], uv[idx[:, 2]]
+    d = 2.0 * (a[:, 0] * (b[:, 1] - c[:, 1]) + b[:, 0] * (c[:, 1] - a[:, 1]) + c[:, 0] * (a[:, 1] - b[:, 1]))
+    ok = np.abs(d) > 1e-12
+    d = np.where(ok, d, 1.0)
+    a2, b2, c2 = (a**2).sum(1), (b**2).sum(1), (c**2).sum(1)
+    ux = (a2 * (b[:, 1] - c[:, 1]) + b2 * (c[:, 1] - a[:, 1]) + c2 * (a[:, 1] - b[:, 1])) / d
+    uy = (a2 * (c[:, 0] - b[:, 0]) + b2 * (a[:, 0] - c[:, 0]) + c2 * (b[:, 0] - a[:, 0])) / d
+    r = np.hypot(a[:, 0] - ux, a[:, 1] - uy)
+    ok &= (r >= 0.003) & (r <= max_radius)
+    if not ok.any():
+        return 0.0, 0.0, 0.0
+    ux, uy, r = ux[ok], uy[ok], r[ok]
+    resid = np.abs(np.hypot(uv[None, :, 0] - ux[:, None], uv[None, :, 1] - uy[:, None]) - r[:, None])
+    k = int((resid <= _section_tol(r)[:, None]).sum(axis=1).argmax())
+    cx, cy, rad = float(ux[k]), float(uy[k]), float(r[k])
+    inl = resid[k] <= _section_tol(rad)
+    if inl.sum() >= 5:
+        q = uv[inl]
+        sol, *_ = np.linalg.lstsq(np.column_stack([2.0 * q, np.ones(len(q))]), (q**2).sum(axis=1), rcond=None)
+        r2 = float(sol[2] + sol[0] ** 2 + sol[1] ** 2)
+        if np.isfinite(r2) and 0.003**2 <= r2 <= max_radius**2:
+            cx, cy, rad = float(sol[0]), float(sol[1]), float(np.sqrt(r2))
+            inl = np.abs(np.hypot(uv[:, 0] - cx, uv[:, 1] - cy) - rad) <= _section_tol(rad)
+    if inl.sum() < 3:
+        return 0.0, 0.0, 0.0
+    ang = np.sort(np.arctan2(uv[inl, 1] - cy, uv[inl, 0] - cx))
+    gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
+    return rad, float(inl.mean()), float(np.degrees(2 * np.pi - gaps.max()))
 
 
 def _walls_array(walls: Any) -> np.ndarray:
@@ -185,6 +235,8 @@ def segment_features(
     out["cylinder_radius_m"] = radius if np.isfinite(rmse) else 0.0
     out["cylinder_rmse_m"] = rmse if np.isfinite(rmse) else -1.0
     out["cylindricity"] = float(out["linearity"] * quality * depth) if 0 < radius < out["length_m"] else 0.0
+    sr, sf, sa = _robust_section(proj[:, 1:3], max_radius=max(0.003, 0.5 * out["length_m"]))
+    out["section_radius_m"], out["section_inlier_fraction"], out["section_arc_deg"] = sr, sf, sa
     out["touches_floor"] = bool(out["height_above_floor_m"] <= contact_tol_m)
     out["touches_ceiling"] = bool(out["below_ceiling_m"] <= contact_tol_m)
     if walls is not None:

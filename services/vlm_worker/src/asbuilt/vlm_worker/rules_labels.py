@@ -83,6 +83,13 @@ def _wall_factor(f: dict[str, Any], on: float, off: float, unknown: float) -> fl
     return on if f.get("touches_wall") else off
 
 
+def _near_wall(f: dict[str, Any], b: float, a: float, unknown: float) -> float:
+    """1 when the segment lies within b metres of a wall plane, 0 beyond a; `unknown` without walls."""
+    if "wall_distance_m" not in f:
+        return unknown
+    return low(_get(f, "wall_distance_m"), b, a)
+
+
 def _pipe_factor(f: dict[str, Any], on: float, off: float, unknown: float) -> float:
     if "touches_pipe" not in f:
         return unknown
@@ -108,7 +115,6 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     hsv = f.get("color_hsv")
     sat = float(hsv[1]) if hsv else None
     val = float(hsv[2]) if hsv else None
-    bright = ramp(val, 0.6, 0.8) * low(sat, 0.25, 0.45) if hsv else 0.5
     dark_or_grey = low(val, 0.65, 0.85) if hsv else 0.6
     white = ramp(val, 0.6, 0.8) * low(sat, 0.2, 0.4) if hsv else 0.7
     reaches_ceiling = low(bc, 0.1, 0.25)
@@ -119,7 +125,13 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
 
     s: dict[str, float] = {}
     s["floor"] = is_h * flat * low(top, 0.1, 0.3) * ramp(e1, 0.2, 0.6)
-    s["light"] = is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.8, 2.6) * low(e2, 0.9, 1.3) * bright
+    # A luminaire is a bounded panel (0.3-1.5 m by 0.15-0.7 m) flush with the ceiling whose diffuser is near
+    # white: brighter than the painted ceiling around it. Large bright patches are the ceiling itself.
+    glowing = ramp(val, 0.94, 0.975) * low(sat, 0.1, 0.25) if hsv else 0.5
+    s["light"] = (
+        is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.3, 1.7) * trap(e2, 0.08, 0.15, 0.7, 0.95)
+        * glowing
+    )
     vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey
     vent_wall = is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8) * dark_or_grey
     s["vent"] = max(vent_ceiling, vent_wall)
@@ -127,14 +139,19 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         is_v * flat * trap(vs, 1.8, 1.95, 2.25, 2.45) * trap(hs, 0.6, 0.75, 1.1, 1.3)
         * low(hf, 0.08, 0.2) * (1.0 - reaches_ceiling)
     )
+    # Glazing sits in the wall's thickness, up to ~0.25 m behind its face; sills from 0.3 m (living spaces) to
+    # 1.8 m (high washroom windows); a partial view of a pane starts higher.
     s["window"] = (
-        is_v * flat * trap(hf, 0.3, 0.6, 1.5, 1.9) * trap(vs, 0.3, 0.5, 1.8, 2.2)
-        * trap(hs, 0.3, 0.5, 2.5, 4.0) * _wall_factor(f, 1.0, 0.3, 0.8) * (1.0 - 0.8 * reaches_ceiling)
+        is_v * flat * trap(hf, 0.3, 0.6, 1.85, 2.2) * trap(vs, 0.3, 0.5, 1.8, 2.2)
+        * trap(hs, 0.3, 0.5, 2.5, 4.0) * _near_wall(f, 0.25, 0.4, 0.8) * (1.0 - 0.8 * reaches_ceiling)
     )
     on_wall = bool(f.get("on_wall_plane"))
+    # A cubicle partition is a 1.5-2.05 m plate raised 0.1-0.35 m off the floor and well below the ceiling; a
+    # wall reaches both. A plate with both gaps is free-standing even where it lines up with a wall plane.
+    free_standing = trap(hf, 0.05, 0.1, 0.35, 0.5) * ramp(bc, 0.25, 0.45)
     s["partition"] = (
-        is_v * flat * trap(vs, 1.2, 1.5, 1.95, 2.05) * trap(hs, 0.3, 0.6, 3.0, 5.0)
-        * low(hf, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (0.2 if on_wall else 1.0)
+        is_v * flat * trap(vs, 1.2, 1.5, 1.95, 2.1) * trap(hs, 0.3, 0.6, 3.0, 5.0)
+        * low(hf, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (max(0.2, free_standing) if on_wall else 1.0)
     )
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
     s["urinal"] = (
@@ -146,7 +163,16 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         * trap(e1, 0.3, 0.4, 0.75, 0.9) * not_plate * white
     )
     slender = ramp(length / radius, 3.0, 6.0) if length is not None and radius else 0.0
-    s["pipe"] = cyl * trap(radius, 0.008, 0.012, 0.08, 0.15) * ramp(length, 0.08, 0.25) * slender
+    pipe_fit = cyl * trap(radius, 0.008, 0.012, 0.08, 0.15) * slender
+    # The robust section circle ignores hangers, brackets and the wall behind the pipe: most points on one
+    # 8-120 mm circle that the visible side covers over a wide arc.
+    sec_r = _get(f, "section_radius_m")
+    sec_slender = ramp(length / sec_r, 4.0, 8.0) if length is not None and sec_r else 0.0
+    section = (
+        ramp(_get(f, "section_inlier_fraction"), 0.4, 0.65) * ramp(_get(f, "section_arc_deg"), 60.0, 110.0)
+        * trap(sec_r, 0.006, 0.01, 0.08, 0.12) * sec_slender * ramp(_get(f, "linearity"), 0.5, 0.75)
+    )
+    s["pipe"] = max(pipe_fit, section) * ramp(length, 0.08, 0.25)
     end_d = _get(f, "pipe_end_distance_m")
     along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
@@ -164,7 +190,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     full_wall = ramp(hs, 1.2, 2.0) * ramp(vs, 1.5, 2.2) * max(ramp(span_ratio, 0.7, 0.9), on_wall)
     specific = max(s["door"], s["window"], s["vent"], s["partition"], s["urinal"], s["basin"])
     wall_patch = on_wall * ramp(e1, 0.3, 0.8) * (1.0 - specific)
-    s["wall"] = is_v * flat * max(full_wall, wall_patch)
+    s["wall"] = is_v * flat * max(full_wall, wall_patch) * (1.0 - 0.9 * free_standing * ramp(vs, 1.2, 1.5))
     return {k: float(min(1.0, max(0.0, v))) for k, v in s.items()}
 
 
