@@ -149,3 +149,28 @@ def test_segment_scores_in_range_and_clean_room_objects_scored_high(seed):
         assert iou > 0.9, (gt_id, ious)
     best = [int(np.argmax([(m & (v.faces == g)).sum() for m in masks])) for g in ious]
     assert (scores[best] >= 0.7).all(), scores
+
+
+def _soft(v):
+    """The view with its colours blurred like a splat render (soft edges of about two pixels)."""
+    v.rgb = cv2.GaussianBlur(v.rgb, (0, 0), 1.2)
+    return v
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_bright_panel_flush_with_the_ceiling_is_its_own_mask(seed):
+    rng = np.random.default_rng(seed)
+    ceiling = tuple(int(c) for c in rng.integers(195, 210, 3))
+    panel = tuple(min(255, c + int(rng.integers(16, 22))) for c in ceiling)
+    x, z = float(rng.uniform(-0.6, 0.6)), float(rng.uniform(3.4, 3.8))
+    shapes = room(ceiling=ceiling, above_m=1.3) + [
+        Rect((x, -1.2999, z), (1, 0, 0), (0, 0, 1), (0.4, 0.4), colour=panel),
+    ]
+    v = _soft(render(shapes, W, H, seed=seed, light=(0.3, 0.8, -0.5)))
+    masks, _ = _segment(v)
+    ious = best_match_ious(masks, v.instance, min_gt_px=100)
+    assert ious[5] > 0.75, ious
+    assert ious[1] > 0.85, ious
+    _assert_partition(masks, v.depth_m > 0)
+    off = ClassicalSegmenter(patch_delta_e=0).segment(_view(v))
+    assert best_match_ious(off.masks, v.instance, min_gt_px=100)[5] < ious[5]

@@ -16,12 +16,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", default="classical", help="segmenter backend (settings from ASBUILT_SEGMENTER_*)")
     parser.add_argument("--normals", choices=["depth", "rendered"], default="depth",
                         help="normals from depth + intrinsics (default) or rendered from Gaussian orientations")
+    parser.add_argument("--up-views", type=int, default=2,
+                        help="extra views per site tilted 55 degrees up, so ceiling fixtures are seen (default 2)")
     parser.add_argument("--min-gt-px", type=int, default=400, help="smallest GT object counted, pixels")
+    parser.add_argument("--small-gt-px", type=int, default=100,
+                        help="a second table counts GT objects down to this many pixels (lights, vents, pipes)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for rendering")
 
 
-def _cameras(site, n_views: int, width: int, height: int, hfov_deg: float):
-    """Cameras in the splat frame: at each scanner, `n_views` spread headings, pitched 15 degrees down."""
+def _cameras(site, n_views: int, width: int, height: int, hfov_deg: float, up_views: int = 0):
+    """Cameras in the splat frame: at each scanner, `n_views` spread headings pitched 15 degrees down,
+    then `up_views` headings pitched 55 degrees up (towards lights, vents, sprinklers and pipes)."""
     import numpy as np
 
     from asbuilt.core.messages import Camera
@@ -33,10 +38,12 @@ def _cameras(site, n_views: int, width: int, height: int, hfov_deg: float):
     rot, trans = m[:3, :3] / scale, m[:3, 3]
     scanners = [np.asarray(s, float) for s in site.gt["scanners"]]
     out = []
-    for k in range(n_views):
+    looks = [(k, 20.0 + 360.0 * k / n_views + 45.0 * (k % len(scanners)), -15.0) for k in range(n_views)]
+    looks += [(k, 65.0 + 360.0 * k / max(1, up_views) + 45.0 * (k % len(scanners)), 55.0) for k in range(up_views)]
+    for k, yaw_deg, pitch_deg in looks:
         centre = scanners[k % len(scanners)]
-        yaw = np.radians(20.0 + 360.0 * k / n_views + 45.0 * (k % len(scanners)))
-        pitch = np.radians(-15.0)
+        yaw = np.radians(yaw_deg)
+        pitch = np.radians(pitch_deg)
         fwd = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
         right = np.cross(fwd, [0.0, 0.0, 1.0])
         right /= np.linalg.norm(right)
@@ -67,12 +74,13 @@ def run(args: argparse.Namespace) -> int:
     service = SegmenterService(create_backend(settings), min_score=0.0, max_masks=settings.max_masks)
     renderer = TorchCpuBackend()
     report = QualityReport()
+    small = QualityReport()
     seg_ms: list[float] = []
     scores: list[float] = []
     mask_ious: list[float] = []
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     print(f"segmenter bench: backend={args.backend}, {len(seeds)} sites x {args.views} views, "
-          f"{args.width}x{args.height}, normals from {args.normals}")
+          f"{args.width}x{args.height} (+{args.up_views} looking up), normals from {args.normals}")
     for seed in seeds:
         site = generate_site(seed)
         category_of = {int(i["id"]): str(i["category"]) for i in site.gt["instances"]}
@@ -81,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         if args.normals == "rendered":
             rotm = quat_to_rotmat(torch.from_numpy(np.asarray(site.splat.quats, np.float32))).numpy()
             axes = rotm[np.arange(len(rotm)), :, np.argmin(np.asarray(site.splat.scales), axis=1)]
-        for k, cam in enumerate(_cameras(site, args.views, args.width, args.height, args.hfov)):
+        for k, cam in enumerate(_cameras(site, args.views, args.width, args.height, args.hfov, args.up_views)):
             attrs = None
             if axes is not None:
                 w2c = cam.world_to_camera_array
@@ -106,10 +114,14 @@ def run(args: argparse.Namespace) -> int:
             mask_ious.extend(float(x) for x in mask_best_ious(dense, gt))
             ious = best_match_ious(dense, gt, min_gt_px=args.min_gt_px)
             report.add(ious, category_of)
+            small.add(best_match_ious(dense, gt, min_gt_px=args.small_gt_px), category_of)
             mean = float(np.mean(list(ious.values()))) if ious else float("nan")
             print(f"  site {seed} view {k}: {len(masks)} masks, {len(ious)} GT objects, "
                   f"mean best IoU {mean:.3f}, {seg_ms[-1]:.0f} ms")
+    print(f"GT objects of at least {args.min_gt_px} px:")
     print(report.table())
+    print(f"GT objects of at least {args.small_gt_px} px (small fixtures included):")
+    print(small.table())
     if seg_ms:
         print(f"segment time per view: median {np.median(seg_ms):.0f} ms, max {max(seg_ms):.0f} ms")
     if scores:

@@ -50,6 +50,7 @@ class ClassicalSegmenter:
         wide_span_px: int = 3,
         wide_factor: float = 1.0,
         merge_strong_frac: float = 0.3,
+        patch_delta_e: float = 5.0,
     ) -> None:
         """depth_break: relative depth jump that separates surfaces; crease_deg: normal change across a
         pixel pair that marks a crease; colour_delta_e: CIELAB difference of a colour edge; min_area_frac:
@@ -59,7 +60,10 @@ class ClassicalSegmenter:
         convex_creases: convex creases (a box's edges, the corners of partition panels) cut too, not only
         concave ones; wide_span_px / wide_factor: a second, blurred colour comparison this far out, its
         difference divided by wide_factor, catches wide or textured colour transitions;
-        merge_strong_frac: neighbours whose shared boundary has less than this share of strong pairs merge."""
+        merge_strong_frac: neighbours whose shared boundary has less than this share of strong pairs merge;
+        patch_delta_e: a compact patch inside a large region that departs from the region's smooth colour
+        field by this CIELAB difference (a light panel flush with the ceiling, a grille on a wall) becomes a
+        region of its own even without a crisp edge, depth step or crease (0 turns this off)."""
         if not (0 < depth_break < 1):
             raise ValueError("depth_break must be in (0, 1)")
         if not (0 < crease_deg < 90):
@@ -82,6 +86,8 @@ class ClassicalSegmenter:
         self.wide_span = int(wide_span_px)
         self.wide_factor = float(wide_factor)
         self.merge_strong_frac = float(merge_strong_frac)
+        self.patch_delta_e = float(patch_delta_e)
+        self.max_patches = 48
 
     # ------------------------------------------------------------------ public
 
@@ -107,6 +113,8 @@ class ClassicalSegmenter:
         labels = self._grow(f, labels, strict=False)
         for _ in range(2):
             labels = self._merge(f, labels, pairs)
+        if self.patch_delta_e > 0:
+            labels = self._carve_patches(f, labels, min_area)
         labels = self._absorb_tiny(f, labels, pairs, min_area)
         labels = _relabel_by_area(labels, self.max_masks)
         scores = self._scores(f, labels, pairs)
@@ -333,6 +341,69 @@ class ClassicalSegmenter:
         roots[0] = 0
         return roots[labels].astype(np.int32)
 
+    def _carve_patches(self, f: "_Features", labels: np.ndarray, min_area: int) -> np.ndarray:
+        """Carve compact patches out of large regions where the colour departs from the region's own smooth
+        field (a robust quadratic in image position per CIELAB channel): cores over patch_delta_e grow to
+        the connected pixels departing the same way by over half the core's mean departure, holes filled;
+        thin residue (texture lines) is ignored."""
+        r = int(labels.max())
+        area = np.bincount(labels.reshape(-1), minlength=r + 1)
+        big = area >= 10 * min_area
+        big[0] = False
+        if not big.any():
+            return labels
+        h, w = labels.shape
+        vec = _colour_residual(f, labels, big)
+        res = np.sqrt((vec**2).sum(-1))
+        inside = big[labels] & f.valid
+        edge = np.zeros((h, w), bool)
+        edge[:, 1:] |= labels[:, 1:] != labels[:, :-1]
+        edge[:, :-1] |= labels[:, 1:] != labels[:, :-1]
+        edge[1:] |= labels[1:] != labels[:-1]
+        edge[:-1] |= labels[1:] != labels[:-1]
+        ok = inside & ~edge
+        k3 = np.ones((3, 3), np.uint8)
+        core = cv2.morphologyEx((ok & (res > self.patch_delta_e)).astype(np.uint8), cv2.MORPH_OPEN, k3)
+        core = cv2.morphologyEx(core, cv2.MORPH_CLOSE, k3).astype(bool) & ok
+        count, comp, stats, _ = cv2.connectedComponentsWithStats(core.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+        out = labels.copy()
+        nxt = r + 1
+        sizes = stats[:, cv2.CC_STAT_AREA].copy()
+        sizes[0] = 0
+        for c in np.argsort(-sizes)[:self.max_patches]:
+            x, y, bw, bh, n = stats[c]
+            if n < max(4, min_area // 4):
+                break
+            m = max(4, int(np.sqrt(n)))
+            y0, y1, x0, x1 = max(0, y - m), min(h, y + bh + m), max(0, x - m), min(w, x + bw + m)
+            seed = comp[y0:y1, x0:x1] == c
+            lab_win = labels[y0:y1, x0:x1]
+            parent = int(np.bincount(lab_win[seed]).argmax())
+            d = vec[y0:y1, x0:x1][seed].mean(0)
+            strength = float(np.linalg.norm(d))
+            if strength < self.patch_delta_e:
+                continue
+            along = vec[y0:y1, x0:x1] @ (d / strength)
+            cand = (along > 0.5 * strength) & ok[y0:y1, x0:x1] & (lab_win == parent) & (out[y0:y1, x0:x1] == parent)
+            cand = cv2.morphologyEx(cand.astype(np.uint8), cv2.MORPH_CLOSE, k3).astype(bool) & (lab_win == parent)
+            cl, _ = ndimage.label(cand | seed)
+            hit = np.unique(cl[seed & (cl > 0)])
+            filled = ndimage.binary_fill_holes(np.isin(cl, hit)) & (lab_win == parent) & (out[y0:y1, x0:x1] == parent)
+            k = int(filled.sum())
+            if k < min_area or k > 0.3 * area[parent]:
+                continue
+            thick = cv2.erode(filled.astype(np.uint8), k3, borderType=cv2.BORDER_CONSTANT, borderValue=0).sum()
+            if thick < 0.35 * k:
+                continue
+            k5 = np.ones((5, 5), np.uint8)
+            inner = filled & ~cv2.erode(filled.astype(np.uint8), k5, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+            outer = cv2.dilate(filled.astype(np.uint8), k5).astype(bool) & ~filled & (lab_win == parent) & ok[y0:y1, x0:x1]
+            if not outer.any() or along[inner].mean() - along[outer].mean() < max(0.4 * strength, 0.5 * self.patch_delta_e):
+                continue
+            out[y0:y1, x0:x1][filled] = nxt
+            nxt += 1
+        return out
+
     def _absorb_tiny(self, f: "_Features", labels: np.ndarray, pairs: list[dict[str, np.ndarray]], min_area: int) -> np.ndarray:
         """Regions under min_area: dropped when a depth break surrounds them, else absorbed by neighbours."""
         r = int(labels.max())
@@ -536,6 +607,42 @@ class _RegionStats:
         gap = self.centroid[b] - self.centroid[a]
         tol = rel * max(self.depth[a], self.depth[b])
         return abs(float(gap @ na)) < tol and abs(float(gap @ nb)) < tol
+
+
+def _colour_residual(f: _Features, labels: np.ndarray, sel: np.ndarray, step: int = 2) -> np.ndarray:
+    """Per selected region (sel (R+1,) bool), a robust quadratic colour field over image position fitted on
+    every `step`-th pixel (three passes, the later ones without outliers); returns each pixel's CIELAB departure
+    (H, W, 3) from its region's field (0 outside selected regions)."""
+    h, w = labels.shape
+    r1 = sel.size
+    sub = labels[::step, ::step]
+    yy, xx = np.mgrid[0:h:step, 0:w:step]
+    u, v = xx.reshape(-1) / w - 0.5, yy.reshape(-1) / h - 0.5
+    lbl = sub.reshape(-1)
+    use = sel[lbl] & f.valid[::step, ::step].reshape(-1)
+    lab = f.lab[::step, ::step].reshape(-1, 3).astype(np.float64)
+    basis = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], 1)
+    coef = np.zeros((r1, 6, 3))
+    weight = use.astype(np.float64)
+    for _ in range(3):
+        ata = np.empty((r1, 6, 6))
+        for i in range(6):
+            for j in range(i, 6):
+                ata[:, i, j] = ata[:, j, i] = np.bincount(lbl, weights=weight * basis[:, i] * basis[:, j], minlength=r1)
+        atb = np.stack([np.stack([np.bincount(lbl, weights=weight * basis[:, i] * lab[:, c], minlength=r1)
+                                  for c in range(3)], 1) for i in range(6)], 1)
+        coef = np.linalg.solve(ata + np.eye(6)[None] * 1e-6, atb)
+        res = np.sqrt(((lab - np.einsum("nk,nkc->nc", basis, coef[lbl])) ** 2).sum(1))
+        typical = np.bincount(lbl, weights=res * use, minlength=r1) / np.maximum(np.bincount(lbl, weights=use.astype(float), minlength=r1), 1)
+        weight = (use & (res < np.maximum(2.0 * typical[lbl], 2.0))).astype(np.float64)
+    full = np.zeros((h, w, 3), np.float32)
+    ys, xs = np.nonzero(sel[labels] & f.valid)
+    if ys.size:
+        b = np.stack([np.ones(ys.size), xs / w - 0.5, ys / h - 0.5, (xs / w - 0.5) ** 2,
+                      (xs / w - 0.5) * (ys / h - 0.5), (ys / h - 0.5) ** 2], 1)
+        pred = np.einsum("nk,nkc->nc", b, coef[labels[ys, xs]])
+        full[ys, xs] = f.lab[ys, xs] - pred
+    return full
 
 
 def _mark(shape: tuple[int, int], cuts: list[np.ndarray]) -> np.ndarray:
