@@ -181,11 +181,26 @@ def test_raised_plate_on_a_wall_line_is_a_partition_and_a_floor_to_ceiling_plate
     assert _label(backend, _features(full, (60, 80, 150)))[0] == "wall"
 
 
-def test_only_a_panel_sized_glowing_patch_on_the_ceiling_is_a_light(backend):
+def test_only_a_panel_sized_bright_patch_on_the_ceiling_is_a_light(backend):
     rng = np.random.default_rng(12)
     lamp = _features(plane(rng, [1.0, 1.0, 2.97], [1, 0, 0], [0, 1, 0], 1.2, 0.3), LAMP)
-    assert _label(backend, lamp)[0] == "light"
-    painted = _features(plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.6, 0.6), WHITE)
-    assert _label(backend, painted)[0] == "ceiling"
+    assert _label(backend, lamp) >= ("light", 0.9)
+    strip = _features(plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.8, 0.06), LAMP)
+    assert _label(backend, strip)[0] == "ceiling"
     bright_field = _features(plane(rng, [1.5, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 2.0, 0.9), LAMP)
     assert _label(backend, bright_field)[0] == "ceiling"
+
+
+def test_raised_urinal_screen_across_a_wall_is_a_partition(backend):
+    rng = np.random.default_rng(13)
+    screen = plane(rng, [1.0, 2.0 - 0.225, 0.9], [0, 1, 0], [0, 0, 1], 0.45, 0.9)
+    assert _label(backend, _features(screen, (200, 200, 205)))[0] == "partition"
+
+
+def test_slender_strip_hugging_a_wall_below_the_service_zone_is_not_a_confident_pipe(backend):
+    rng = np.random.default_rng(14)
+    riser = cylinder(rng, [1.0, 2.0 - 0.03, 0.3], [1.0, 2.0 - 0.03, 1.6], 0.03)
+    label, p = _label(backend, _features(riser, GREY))
+    assert label in ("pipe", "unknown") and p < 0.9
+    service = _features(cylinder(rng, [0.0, 1.0, 2.6], [3.0, 1.0, 2.6], 0.03), GREY)
+    assert _label(backend, service) >= ("pipe", 0.9)

@@ -125,9 +125,10 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
 
     s: dict[str, float] = {}
     s["floor"] = is_h * flat * low(top, 0.1, 0.3) * ramp(e1, 0.2, 0.6)
-    # A luminaire is a bounded panel (0.3-1.5 m by 0.15-0.7 m) flush with the ceiling whose diffuser is near
-    # white: brighter than the painted ceiling around it. Large bright patches are the ceiling itself.
-    glowing = ramp(val, 0.94, 0.975) * low(sat, 0.1, 0.25) if hsv else 0.5
+    # A luminaire is a bounded panel (0.3-1.3 m by 0.15-0.7 m) flush with the ceiling with a bright, neutral
+    # diffuser (scanner colour exposure varies between sites, so no tighter brightness bound holds); larger
+    # bright patches and narrow strips are the ceiling itself.
+    glowing = ramp(val, 0.75, 0.88) * low(sat, 0.15, 0.3) if hsv else 0.5
     s["light"] = (
         is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.3, 1.7) * trap(e2, 0.08, 0.15, 0.7, 0.95)
         * glowing
@@ -149,10 +150,18 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A cubicle partition is a 1.5-2.05 m plate raised 0.1-0.35 m off the floor and well below the ceiling; a
     # wall reaches both. A plate with both gaps is free-standing even where it lines up with a wall plane.
     free_standing = trap(hf, 0.05, 0.1, 0.35, 0.5) * ramp(bc, 0.25, 0.45)
-    s["partition"] = (
+    cubicle = (
         is_v * flat * trap(vs, 1.2, 1.5, 1.95, 2.1) * trap(hs, 0.3, 0.6, 3.0, 5.0)
-        * low(hf, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (max(0.2, free_standing) if on_wall else 1.0)
+        * trap(hf, 0.03, 0.08, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (max(0.2, free_standing) if on_wall else 1.0)
     )
+    # A urinal screen: a 0.8-1.1 m tall, 0.4-0.7 m deep plate mounted 0.3-0.7 m up, standing out from a wall
+    # (it touches the wall without lying on its plane).
+    across_wall = 1.0 if f.get("touches_wall") and not on_wall else (0.5 if "touches_wall" not in f else 0.0)
+    screen = (
+        is_v * flat * trap(vs, 0.6, 0.75, 1.1, 1.3) * trap(hs, 0.3, 0.4, 0.7, 0.9) * trap(hf, 0.25, 0.35, 0.65, 0.8)
+        * across_wall
+    )
+    s["partition"] = max(cubicle, screen)
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
     s["urinal"] = (
         _wall_factor(f, 1.0, 0.3, 0.7) * trap(hf, -0.15, -0.05, 0.7, 0.85) * trap(vs, 0.35, 0.45, 1.2, 1.35)
@@ -172,7 +181,10 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         ramp(_get(f, "section_inlier_fraction"), 0.4, 0.65) * ramp(_get(f, "section_arc_deg"), 60.0, 110.0)
         * trap(sec_r, 0.006, 0.01, 0.08, 0.12) * sec_slender * ramp(_get(f, "linearity"), 0.5, 0.75)
     )
-    s["pipe"] = max(pipe_fit, section) * ramp(length, 0.08, 0.25)
+    # Below the service zone under the ceiling, a slender element hugging a wall plane is as likely a door
+    # frame, a reveal or a wall edge as a pipe (a pipe stands off on its clips): leave it for a closer look.
+    hugs_wall = low(_get(f, "wall_distance_m"), 0.015, 0.03) * ramp(bc, 0.5, 0.8) if "wall_distance_m" in f else 0.0
+    s["pipe"] = max(pipe_fit, section) * ramp(length, 0.08, 0.25) * (1.0 - 0.5 * hugs_wall)
     end_d = _get(f, "pipe_end_distance_m")
     along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
@@ -185,7 +197,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # Surfaces last: a patch of the floor, of the ceiling or on a wall plane is that surface unless a
     # specific element on it explains the patch better.
     ceiling_like = is_h * flat * low(ceil_gap, 0.1, 0.3)
-    s["ceiling"] = ceiling_like * max(ramp(e2, 1.0, 1.5), ramp(e1, 0.3, 0.8) * (1.0 - max(s["light"], s["vent"])))
+    s["ceiling"] = ceiling_like * max(ramp(e2, 1.0, 1.5), ramp(e1, 0.3, 0.8) * (1.0 - 0.9 * max(s["light"], s["vent"])))
     on_wall = 1.0 if f.get("on_wall_plane") else 0.0
     full_wall = ramp(hs, 1.2, 2.0) * ramp(vs, 1.5, 2.2) * max(ramp(span_ratio, 0.7, 0.9), on_wall)
     specific = max(s["door"], s["window"], s["vent"], s["partition"], s["urinal"], s["basin"])
