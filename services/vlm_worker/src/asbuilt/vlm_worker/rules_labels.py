@@ -190,7 +190,8 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
     not_pipe = low(_get(f, "cylindricity"), 0.7, 0.9)
     valve_size = trap(e1, 0.04, 0.06, 0.45, 0.6) if f.get("touches_pipe") else trap(e1, 0.04, 0.06, 0.3, 0.45)
-    s["valve"] = valve_size * _pipe_factor(f, 1.0, 0.15, 0.5) * along_run * not_pipe * not_plate
+    # A valve is known by the pipe it sits on: without any known pipe a small lump (a handle, a bracket) is not one.
+    s["valve"] = valve_size * _pipe_factor(f, 1.0, 0.15, 0.3) * along_run * not_pipe * not_plate
     s["sprinkler"] = (
         trap(e1, 0.02, 0.04, 0.15, 0.25) * low(bc, 0.6, 1.0) * _pipe_factor(f, 1.0, 0.2, 0.6) * at_end * not_pipe * not_plate
     )
