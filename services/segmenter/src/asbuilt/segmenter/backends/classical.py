@@ -381,7 +381,7 @@ class ClassicalSegmenter:
             parent = int(np.bincount(lab_win[seed]).argmax())
             d = vec[y0:y1, x0:x1][seed].mean(0)
             strength = float(np.linalg.norm(d))
-            if strength < self.patch_delta_e:
+            if strength < 0.8 * self.patch_delta_e:
                 continue
             along = vec[y0:y1, x0:x1] @ (d / strength)
             cand = (along > 0.5 * strength) & ok[y0:y1, x0:x1] & (lab_win == parent) & (out[y0:y1, x0:x1] == parent)
@@ -609,40 +609,46 @@ class _RegionStats:
         return abs(float(gap @ na)) < tol and abs(float(gap @ nb)) < tol
 
 
-def _colour_residual(f: _Features, labels: np.ndarray, sel: np.ndarray, step: int = 2) -> np.ndarray:
-    """Per selected region (sel (R+1,) bool), a robust quadratic colour field over image position fitted on
-    every `step`-th pixel (three passes, the later ones without outliers); returns each pixel's CIELAB departure
-    (H, W, 3) from its region's field (0 outside selected regions)."""
+def _colour_residual(f: _Features, labels: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """Per selected region (sel (R+1,) bool), a robust quadratic colour field over image position, fitted on
+    a grid of about 160 x 120 pixels (three passes, the later ones without outliers); returns each pixel's
+    CIELAB departure (H, W, 3) float32 from its region's field (0 outside selected regions)."""
     h, w = labels.shape
     r1 = sel.size
-    sub = labels[::step, ::step]
+    step = max(1, int(round(max(h, w) / 160)))
+    lbl = labels[::step, ::step].reshape(-1)
     yy, xx = np.mgrid[0:h:step, 0:w:step]
     u, v = xx.reshape(-1) / w - 0.5, yy.reshape(-1) / h - 0.5
-    lbl = sub.reshape(-1)
     use = sel[lbl] & f.valid[::step, ::step].reshape(-1)
     lab = f.lab[::step, ::step].reshape(-1, 3).astype(np.float64)
     basis = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], 1)
-    coef = np.zeros((r1, 6, 3))
+    prods = [(i, j, basis[:, i] * basis[:, j]) for i in range(6) for j in range(i, 6)]
+    rhs = [(i, c, basis[:, i] * lab[:, c]) for i in range(6) for c in range(3)]
     weight = use.astype(np.float64)
+    coef = np.zeros((r1, 6, 3))
     for _ in range(3):
         ata = np.empty((r1, 6, 6))
-        for i in range(6):
-            for j in range(i, 6):
-                ata[:, i, j] = ata[:, j, i] = np.bincount(lbl, weights=weight * basis[:, i] * basis[:, j], minlength=r1)
-        atb = np.stack([np.stack([np.bincount(lbl, weights=weight * basis[:, i] * lab[:, c], minlength=r1)
-                                  for c in range(3)], 1) for i in range(6)], 1)
+        for i, j, p in prods:
+            ata[:, i, j] = ata[:, j, i] = np.bincount(lbl, weights=weight * p, minlength=r1)
+        atb = np.empty((r1, 6, 3))
+        for i, c, p in rhs:
+            atb[:, i, c] = np.bincount(lbl, weights=weight * p, minlength=r1)
         coef = np.linalg.solve(ata + np.eye(6)[None] * 1e-6, atb)
         res = np.sqrt(((lab - np.einsum("nk,nkc->nc", basis, coef[lbl])) ** 2).sum(1))
-        typical = np.bincount(lbl, weights=res * use, minlength=r1) / np.maximum(np.bincount(lbl, weights=use.astype(float), minlength=r1), 1)
+        typical = np.bincount(lbl, weights=res * use, minlength=r1) / np.maximum(np.bincount(lbl, weights=use.astype(np.float64), minlength=r1), 1)
         weight = (use & (res < np.maximum(2.0 * typical[lbl], 2.0))).astype(np.float64)
-    full = np.zeros((h, w, 3), np.float32)
-    ys, xs = np.nonzero(sel[labels] & f.valid)
-    if ys.size:
-        b = np.stack([np.ones(ys.size), xs / w - 0.5, ys / h - 0.5, (xs / w - 0.5) ** 2,
-                      (xs / w - 0.5) * (ys / h - 0.5), (ys / h - 0.5) ** 2], 1)
-        pred = np.einsum("nk,nkc->nc", b, coef[labels[ys, xs]])
-        full[ys, xs] = f.lab[ys, xs] - pred
-    return full
+    coef32 = np.where(sel[:, None, None], coef, 0.0).astype(np.float32)
+    uf = (np.arange(w, dtype=np.float32) / w - 0.5)[None, :]
+    vf = (np.arange(h, dtype=np.float32) / h - 0.5)[:, None]
+    terms = [None, uf, vf, uf * uf, None, vf * vf]
+    pred = np.broadcast_to(coef32[:, 0, :][labels], (h, w, 3)).copy()
+    for k, t in enumerate(terms):
+        if k == 0:
+            continue
+        t = uf * vf if k == 4 else t
+        pred += np.broadcast_to(t, (h, w))[..., None] * coef32[:, k, :][labels]
+    inside = sel[labels] & f.valid
+    return np.where(inside[..., None], f.lab - pred, 0.0).astype(np.float32)
 
 
 def _mark(shape: tuple[int, int], cuts: list[np.ndarray]) -> np.ndarray:
