@@ -250,7 +250,8 @@ class SegmentJob:
         L = self.loop
         looks, stations = initial_looks(xyz[in_block], lo, hi, self.doc["site"]["floor_z"], self.doc["site"]["ceiling_z"],
                                         self.sim, width=L.image_width, height=L.image_height, fov_deg=L.fov_deg,
-                                        around=L.looks_around, up_looks=L.looks_up, max_stations=L.max_stations)
+                                        around=L.looks_around, up_looks=L.looks_up, max_stations=L.max_stations,
+                                        ceiling=L.ceiling_looks > 0, max_ceiling_looks=L.ceiling_looks)
         self.doc["site"]["walls"] = site_walls(xyz[in_block])
         self.doc["site"]["stations"] = stations
         for cam in looks:
@@ -299,19 +300,32 @@ class SegmentJob:
         cam = camera_from(spec["camera"])
         L = self.loop
         t0 = time.perf_counter()
-        rr = self.ports.render(self.scene_ref, cam)
+        gauss = self._gaussians() if L.render_normals else None
+        if gauss is not None:
+            from .normals import NORMAL_CHANNELS, camera_normals
+
+            attrs = camera_normals(gauss[1], gauss[0], cam.world_to_camera_array)
+            rr = self.ports.render(self.scene_ref, cam, attrs, NORMAL_CHANNELS)
+        else:
+            rr = self.ports.render(self.scene_ref, cam)
         self._timed("render", t0)
         rgb = np.asarray(rr.rgb, np.uint8)
         depth = np.asarray(rr.depth_m, np.float32)
         alpha = np.asarray(rr.alpha, np.float32)
         depth = np.where(alpha > 0.5, depth, np.nan).astype(np.float32)
+        normals = None
+        if gauss is not None and rr.attributes is not None:
+            from .normals import pixel_normals
+
+            normals = pixel_normals(np.asarray(rr.attributes, np.float32)[..., :3], alpha)
+            normals[~np.isfinite(depth)] = 0.0
         rgb_path = self.ckpt.asset(f"views/{vid:03d}_rgb.png")
         atomic_write_bytes(rgb_path, overlay.png_bytes(rgb))
         self.trace("view", f"view {vid} ({spec['kind']}): {spec['reason']}", view=vid, kind=spec["kind"],
                    camera=self._cam_cloud(cam), target_key=spec["target_key"], operation=spec["operation"])
 
         t0 = time.perf_counter()
-        ms = self.ports.segment(rgb, np.nan_to_num(depth, nan=0.0), cam)
+        ms = self.ports.segment(rgb, np.nan_to_num(depth, nan=0.0), cam, normals)
         self._timed("segment", t0)
         masks = ms.dense()
         scores = np.asarray(ms.scores, float)
@@ -398,6 +412,22 @@ class SegmentJob:
         })
         for q in spec.get("questions") or []:
             self._ask(q, vid)
+
+    def _gaussians(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(means (N, 3), unit normals (N, 3)) of the splat's Gaussians in the splat frame, read once per job;
+        None when the splat cannot be read here (the renderer then renders without normals)."""
+        if not hasattr(self, "_gauss"):
+            from asbuilt.core.scene import read_splat
+
+            from .normals import gaussian_normals
+
+            try:
+                splat = read_splat(self.scene_ref.splat_path)
+                self._gauss = (np.asarray(splat.means, np.float32), gaussian_normals(splat.quats, splat.scales))
+            except (AsbuiltError, OSError) as exc:
+                log.warning("no rendered normals for job %s: %s", self.doc["job_id"], exc)
+                self._gauss = None
+        return self._gauss
 
     def _known_pipes(self) -> list[dict]:
         """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""

@@ -71,10 +71,65 @@ def station_looks(eye_cloud: np.ndarray, sim: Similarity, width: int, height: in
     return out
 
 
+def ceiling_looks(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z: float, ceiling_z: float,
+                  sim: Similarity, width: int, height: int, fov_deg: float, *, eye_share: float = 0.4,
+                  overlap: float = 0.85, cell_m: float = 0.1, min_clearance_m: float = 0.3,
+                  min_ceiling_points: int = 50, max_looks: int = 12) -> tuple[list[Camera], list[dict]]:
+    """Splat-frame cameras looking straight up at the ceiling from a grid of free points at
+    floor + eye_share · room height, spaced so neighbouring footprints overlap (`overlap` of a footprint's
+    side): ceiling fixtures (lights, vents, sprinkler heads) seen face on instead of at a grazing angle.
+
+    xyz (N, 3) cloud-frame block points; a grid point needs `min_clearance_m` of free space around it and
+    at least `min_ceiling_points` ceiling points inside its footprint. Returns (cameras, their grid info)."""
+    eye_z = floor_z + eye_share * (ceiling_z - floor_z)
+    dist_up = max(0.3, ceiling_z - eye_z)
+    half_w = dist_up * math.tan(math.radians(fov_deg) / 2)
+    half_h = half_w * height / width
+    step_x, step_y = 2 * half_h * overlap, 2 * half_w * overlap
+    shape = np.maximum(1, np.ceil((hi[:2] - lo[:2]) / cell_m).astype(int))
+    counts = np.zeros(shape, np.int64)
+    sl = xyz[np.abs(xyz[:, 2] - eye_z) <= 0.6]
+    if len(sl):
+        ij = np.clip(((sl[:, :2] - lo[:2]) / cell_m).astype(int), 0, shape - 1)
+        np.add.at(counts, (ij[:, 0], ij[:, 1]), 1)
+    free = ndimage.distance_transform_edt(np.pad(counts < 3, 1, constant_values=False))[1:-1, 1:-1] * cell_m
+    top = xyz[xyz[:, 2] >= ceiling_z - 0.4]
+    nx = max(1, int(math.ceil((hi[0] - lo[0]) / step_x)))
+    ny = max(1, int(math.ceil((hi[1] - lo[1]) / step_y)))
+    xs = lo[0] + (hi[0] - lo[0]) * (np.arange(nx) + 0.5) / nx
+    ys = lo[1] + (hi[1] - lo[1]) * (np.arange(ny) + 0.5) / ny
+    up_s = sim.rotation.T @ np.array([0.0, 0.0, 1.0])
+    x_s = sim.rotation.T @ np.array([1.0, 0.0, 0.0])
+    cams, info = [], []
+    for x in xs:
+        for y in ys:
+            i0, j0 = ((np.array([x, y]) - lo[:2]) / cell_m).astype(int)
+            r = int(0.5 * min(step_x, step_y) / cell_m)
+            a0, a1 = max(0, i0 - r), min(shape[0], i0 + r + 1)
+            b0, b1 = max(0, j0 - r), min(shape[1], j0 + r + 1)
+            win = free[a0:a1, b0:b1]
+            if win.size == 0 or win.max() < min_clearance_m:
+                continue
+            ii, jj = np.nonzero(win >= min_clearance_m)
+            d2 = (ii + a0 - i0) ** 2 + (jj + b0 - j0) ** 2
+            k = int(np.argmin(d2))
+            xy = lo[:2] + (np.array([ii[k] + a0, jj[k] + b0]) + 0.5) * cell_m
+            inside = (np.abs(top[:, 0] - xy[0]) <= half_h) & (np.abs(top[:, 1] - xy[1]) <= half_w)
+            if int(inside.sum()) < min_ceiling_points:
+                continue
+            eye_s = sim.to_splat(np.array([[xy[0], xy[1], eye_z]]))[0]
+            cams.append(cameras.look_at(eye_s, eye_s + up_s, up=x_s, width=width, height=height, fov_deg=fov_deg))
+            info.append({"eye": [float(xy[0]), float(xy[1]), float(eye_z)], "ceiling_points": int(inside.sum())})
+            if len(cams) >= max_looks:
+                return cams, info
+    return cams, info
+
+
 def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z: float, ceiling_z: float,
                   sim: Similarity, *, width: int, height: int, fov_deg: float, around: int, up_looks: int,
-                  max_stations: int) -> tuple[list[Camera], list[dict]]:
-    """The initial looks of a job and the stations they come from; falls back to `cameras.initial_looks`
+                  max_stations: int, ceiling: bool = False, max_ceiling_looks: int = 12) -> tuple[list[Camera], list[dict]]:
+    """The initial looks of a job and the stations they come from (with `ceiling`, also the straight-up
+    looks of `ceiling_looks`); falls back to `cameras.initial_looks`
     around the block when it has no free interior space (a scan of an object from outside)."""
     eye_z = floor_z + 0.55 * (ceiling_z - floor_z)
     stations = free_stations(xyz_block, lo, hi, eye_z, max_stations=max_stations)
@@ -84,6 +139,11 @@ def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z
         cams = station_looks(eye, sim, width, height, fov_deg, around, up_looks, phase_deg=30.0 * s)
         looks.extend(cams)
         info.append({"eye": eye.tolist(), "clearance_m": clearance, "looks": len(cams)})
+    if looks and ceiling:
+        up_cams, up_info = ceiling_looks(xyz_block, lo, hi, floor_z, ceiling_z, sim, width, height, fov_deg,
+                                         max_looks=max_ceiling_looks)
+        looks.extend(up_cams)
+        info.extend({"mode": "ceiling", **u, "looks": 1} for u in up_info)
     if not looks:
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         cs = sim.to_splat(corners)

@@ -33,9 +33,11 @@ class Ports(Protocol):
 
     def align(self, scene: SceneRef, anchors: list[AnchorPair]) -> AlignResult: ...
 
-    def render(self, scene: SceneRef, camera: Camera) -> RenderResult: ...
+    def render(self, scene: SceneRef, camera: Camera, attributes: np.ndarray | None = None,
+               attribute_names: list[str] | None = None) -> RenderResult: ...
 
-    def segment(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera) -> MaskSet: ...
+    def segment(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera,
+                normals: np.ndarray | None = None) -> MaskSet: ...
 
     def label(self, task: LabelMasksTask, deadline_s: float) -> LabelMasksAnswer: ...
 
@@ -63,12 +65,15 @@ class BusPorts:
     def align(self, scene: SceneRef, anchors: list[AnchorPair]) -> AlignResult:
         return self.bus.request(keys.ALIGN, AlignRequest(scene=scene, anchors=anchors), timeout_s=self.align_timeout_s)
 
-    def render(self, scene: SceneRef, camera: Camera) -> RenderResult:
-        return self.bus.request(keys.RENDER, RenderRequest(scene=scene, camera=camera, want_ids=False),
-                                timeout_s=self.render_timeout_s)
+    def render(self, scene: SceneRef, camera: Camera, attributes: np.ndarray | None = None,
+               attribute_names: list[str] | None = None) -> RenderResult:
+        req = RenderRequest(scene=scene, camera=camera, want_ids=False, attributes=attributes,
+                            attribute_names=list(attribute_names or []))
+        return self.bus.request(keys.RENDER, req, timeout_s=self.render_timeout_s)
 
-    def segment(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera) -> MaskSet:
-        return self.bus.request(keys.SEGMENT, SegmentRequest(rgb=rgb, depth_m=depth_m, camera=camera),
+    def segment(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera,
+                normals: np.ndarray | None = None) -> MaskSet:
+        return self.bus.request(keys.SEGMENT, SegmentRequest(rgb=rgb, depth_m=depth_m, camera=camera, normals=normals),
                                 timeout_s=self.segment_timeout_s)
 
     def label(self, task: LabelMasksTask, deadline_s: float) -> LabelMasksAnswer:

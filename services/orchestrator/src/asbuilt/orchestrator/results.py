@@ -70,7 +70,9 @@ def write_results(job: "SegmentJob") -> list[str]:
     reason = job.doc.get("reason") or {}
     final_label = {}
     for inst in imap.instances.values():
-        weak = inst.probability < L.report_min_probability and _flag_reasons(job, inst, reason)
+        confidence = inst.probability * min(1.0, inst.best_score)
+        low = inst.probability < L.report_min_probability or confidence < L.report_min_confidence
+        weak = low and _flag_reasons(job, inst, reason)
         final_label[inst.id] = "unknown" if weak else inst.label
     labels = list(vocab)
     if "unknown" in final_label.values():

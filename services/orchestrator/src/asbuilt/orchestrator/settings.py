@@ -31,8 +31,10 @@ class LoopSettings(BaseModel):
     looks_around: int = Field(4, ge=1, le=16, description="initial looks per station around the horizon")
     looks_up: int = Field(2, ge=0, le=8, description="initial looks per station tilted toward the ceiling")
     max_stations: int = Field(4, ge=1, le=32, description="most camera stations for the initial looks")
+    ceiling_looks: int = Field(8, ge=0, le=64, description="most initial looks straight up at the ceiling (0: none)")
     max_views: int = Field(60, ge=1, le=1000, description="hard cap on rendered views per job")
     max_rounds: int = Field(8, ge=1, le=100, description="most reasoning rounds")
+    render_normals: bool = Field(True, description="render per-Gaussian normals and send them to the segmenter")
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
     min_instance_points: int = Field(15, ge=1)
     max_ops_per_round: int = Field(12, ge=1)
@@ -40,6 +42,9 @@ class LoopSettings(BaseModel):
     min_gap_points: int = Field(30, ge=1)
     report_min_probability: float = Field(0.6, ge=0.0, le=1.0,
                                           description="flagged instances below this label probability are reported as 'unknown'")
+    report_min_confidence: float = Field(0.6, ge=0.0, le=1.0,
+                                         description="flagged instances whose label probability x mask score is below "
+                                                     "this are reported as 'unknown' (kept for review, not a detection)")
     vlm_deadline_s: float = Field(60.0, gt=0.0)
     render_timeout_s: float = Field(120.0, gt=0.0)
 
@@ -123,6 +128,7 @@ class OrchestratorSettings(ServiceSettings):
     looks_around: int = Field(4, ge=1, le=16)
     looks_up: int = Field(2, ge=0, le=8)
     max_stations: int = Field(4, ge=1, le=32)
+    ceiling_looks: int = Field(8, ge=0, le=64)
     max_views: int = Field(60, ge=1, le=1000)
     n_max: int = Field(5, ge=0, le=50)
     coverage_threshold: float = Field(0.95, ge=0.0, le=1.0)
@@ -136,6 +142,7 @@ class OrchestratorSettings(ServiceSettings):
             looks_around=self.looks_around,
             looks_up=self.looks_up,
             max_stations=self.max_stations,
+            ceiling_looks=self.ceiling_looks,
             max_views=self.max_views,
             n_max=self.n_max,
             coverage_threshold=self.coverage_threshold,

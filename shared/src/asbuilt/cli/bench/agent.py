@@ -19,6 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("bench-agent"), help="working folder (default ./bench-agent)")
     parser.add_argument("--max-views", type=int, default=None, help="view cap per job (default: the orchestrator's)")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per-job limit in seconds")
+    parser.add_argument("--orchestrator-defaults", action="store_true",
+                        help="run with the orchestrator's own loop defaults instead of the demo's (views, stations)")
 
 
 def _run_job(client, scan_id: str, inputs: dict, out: Path, timeout_s: float) -> tuple[dict, float]:
@@ -54,8 +56,11 @@ def _run_job(client, scan_id: str, inputs: dict, out: Path, timeout_s: float) ->
 def run(args: argparse.Namespace) -> int:
     """Generate the sites, start the stack, run both modes per site, print and write bench.json."""
     import contextlib
+    import os
 
     import httpx
+
+    from asbuilt.cli.commands.demo import DEMO_LOOP
 
     from asbuilt.cli.commands.segment import _problem
     from asbuilt.core.net import free_port
@@ -69,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
     out = args.out.resolve()
     extra = {"max_views": args.max_views} if args.max_views else {}
     rows = []
-    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt") as stack:
+    env = {} if args.orchestrator_defaults else {k: os.environ.get(k, v) for k, v in DEMO_LOOP.items()}
+    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt",
+               env=env) as stack:
         with httpx.Client(base_url=stack.gateway_url, timeout=httpx.Timeout(30, write=600)) as client:
             for seed in seeds:
                 site = out / f"site-{seed}"
@@ -93,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
                                  "rounds": trace.get("rounds"), "dangling_left": stop.get("dangling"),
                                  "coverage": stop.get("coverage"), "stages_s": trace.get("timings_s", {}),
                                  "recall": {c: rep["categories"][c]["recall"] for c in COUNTED},
+                                 "precision": {c: rep["categories"][c]["precision"] for c in COUNTED},
+                                 "counts": {c: {k: rep["categories"][c][k] for k in ("tp", "fp", "fn")} for c in COUNTED},
                                  "total": rep["total"], "topology": rep["topology"]["accuracy"]})
     atomic_write_json(out / "bench.json", {"sites": seeds, "size": args.size, "rows": rows})
     _print(rows, COUNTED)
@@ -111,6 +120,18 @@ def _print(rows: list[dict], counted: list[str]) -> None:
         print(f"{r['seed']:>5} {r['mode']:<12}{_f(r['total']['precision']):>6}{_f(r['total']['recall']):>6}"
               f"{_f(r['topology']):>6}{r['dangling_left'] if r['dangling_left'] is not None else '-':>6}"
               f"{r['views']:>6}{r['wall_s']:>8.1f}  {stages}")
+    print("per-category TP/FP/FN summed over the sites:")
+    print(f"{'mode':<12}" + "".join(f"{c[:9]:>10}" for c in counted) + f"{'total':>11}")
+    for mode in dict.fromkeys(r["mode"] for r in rows):
+        mine = [r for r in rows if r["mode"] == mode]
+        cells, tot = [], [0, 0, 0]
+        for c in counted:
+            tp, fp, fn = (sum(r["counts"][c][k] for r in mine) for k in ("tp", "fp", "fn"))
+            tot = [tot[0] + tp, tot[1] + fp, tot[2] + fn]
+            cells.append(f"{tp}/{fp}/{fn}")
+        p = tot[0] / (tot[0] + tot[1]) if tot[0] + tot[1] else None
+        rc = tot[0] / (tot[0] + tot[2]) if tot[0] + tot[2] else None
+        print(f"{mode:<12}" + "".join(f"{x:>10}" for x in cells) + f"  P {_f(p)} R {_f(rc)}")
     print("per-category recall:")
     print(f"{'seed':>5} {'mode':<12}" + "".join(f"{c[:6]:>7}" for c in counted))
     for r in rows:

@@ -10,9 +10,10 @@ from pathlib import Path
 DEMO_LOOP = {
     "ASBUILT_ORCHESTRATOR_IMAGE_WIDTH": "320",
     "ASBUILT_ORCHESTRATOR_IMAGE_HEIGHT": "240",
-    "ASBUILT_ORCHESTRATOR_MAX_VIEWS": "24",
+    "ASBUILT_ORCHESTRATOR_MAX_VIEWS": "32",
     "ASBUILT_ORCHESTRATOR_MAX_STATIONS": "2",
-    "ASBUILT_ORCHESTRATOR_LOOKS_UP": "1",
+    "ASBUILT_ORCHESTRATOR_LOOKS_UP": "0",
+    "ASBUILT_ORCHESTRATOR_CEILING_LOOKS": "8",
 }
 """Loop settings that keep the demo within a few minutes on a 2-core CPU (any can be overridden in the env)."""
 
