@@ -163,13 +163,15 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     )
     s["partition"] = max(cubicle, screen)
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
+    # Wall-hung sanitary ware reaches up to its depth off the wall (a urinal bowl ~0.35 m, a basin ~0.5 m), so a
+    # view of its front edge alone is still near the wall.
     s["urinal"] = (
-        _wall_factor(f, 1.0, 0.3, 0.7) * trap(hf, -0.15, -0.05, 0.7, 0.85) * trap(vs, 0.35, 0.45, 1.2, 1.35)
+        max(_wall_factor(f, 1.0, 0.3, 0.7), _near_wall(f, 0.4, 0.6, 0.7)) * trap(hf, -0.15, -0.05, 0.7, 0.85) * trap(vs, 0.35, 0.45, 1.2, 1.35)
         * trap(e1, 0.35, 0.45, 1.2, 1.35) * not_plate * white
     )
     s["basin"] = (
-        _wall_factor(f, 1.0, 0.3, 0.7) * trap(top, 0.7, 0.78, 1.0, 1.1) * trap(vs, 0.04, 0.08, 0.6, 0.75)
-        * trap(e1, 0.3, 0.4, 0.75, 0.9) * not_plate * white
+        max(_wall_factor(f, 1.0, 0.3, 0.7), _near_wall(f, 0.55, 0.75, 0.7)) * trap(top, 0.7, 0.78, 1.0, 1.1)
+        * trap(vs, 0.03, 0.08, 0.6, 0.75) * trap(e1, 0.15, 0.3, 0.75, 0.9) * not_plate * white
     )
     slender = ramp(length / radius, 3.0, 6.0) if length is not None and radius else 0.0
     pipe_fit = cyl * trap(radius, 0.008, 0.012, 0.08, 0.15) * slender
