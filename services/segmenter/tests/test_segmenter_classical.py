@@ -174,3 +174,27 @@ def test_bright_panel_flush_with_the_ceiling_is_its_own_mask(seed):
     _assert_partition(masks, v.depth_m > 0)
     off = ClassicalSegmenter(patch_delta_e=0).segment(_view(v))
     assert best_match_ious(off.masks, v.instance, min_gt_px=100)[5] < ious[5]
+
+
+@pytest.mark.parametrize("seed", [31, 32])
+def test_thin_pipe_in_front_of_a_wall_is_one_mask(seed):
+    """A pipe whose colour shifts along its length (shading, grime) is one mask, and the wall behind it too."""
+    rng = np.random.default_rng(seed)
+    tilt = float(rng.uniform(-0.3, 0.3))
+    axis = np.array([np.cos(tilt), np.sin(tilt), 0.0])
+    radius = float(rng.uniform(0.05, 0.08))
+    centre = np.array([0.0, -0.2, 3.8])
+    pipe = rng.integers(100, 140, 3)
+    shades = (0, 16, -12)
+    shapes = room(wall=GREY) + [
+        Cylinder(tuple(centre + 1.0 * (k - 1) * axis), tuple(axis), radius, 0.5,
+                 colour=tuple(int(c + d) for c in pipe))
+        for k, d in enumerate(shades)
+    ]
+    v = _soft(render(shapes, W, H, seed=seed))
+    masks, _ = _segment(v)
+    gt = np.where(v.instance >= 5, 5, v.instance)
+    ious = best_match_ious(masks, gt, min_gt_px=100)
+    assert ious[5] > 0.7, ious
+    assert ious[2] > 0.85, ious
+    _assert_partition(masks, v.depth_m > 0)

@@ -88,6 +88,7 @@ class ClassicalSegmenter:
         self.merge_strong_frac = float(merge_strong_frac)
         self.patch_delta_e = float(patch_delta_e)
         self.max_patches = 48
+        self.min_run_ratio = 4.0
 
     # ------------------------------------------------------------------ public
 
@@ -337,9 +338,55 @@ class ClassicalSegmenter:
                         a, b = behind[i], behind[j]
                         if find(a) != find(b) and colour_ok(a, b) and stats.coplanar(a, b, self.depth_break):
                             parent[find(a)] = find(b)
+            self._join_runs(labels, rag, front, parent, find, colour_ok)
         roots = np.array([find(i) for i in range(r + 1)])
         roots[0] = 0
         return roots[labels].astype(np.int32)
+
+    def _join_runs(self, labels, rag: "_Rag", front, parent, find, colour_ok) -> None:
+        """Join touching fragments of one thin run (a pipe, a conduit, a rail): both stand in front of the
+        same region, look alike, meet without a depth break, and together stay elongated (major over minor
+        axis at least min_run_ratio) along a shared axis."""
+        r1 = int(labels.max()) + 1
+        yy, xx = np.nonzero(labels)
+        lbl = labels[yy, xx]
+        xf, yf = xx.astype(np.float64), yy.astype(np.float64)
+        mom = np.stack([np.bincount(lbl, weights=t, minlength=r1)
+                        for t in (np.ones_like(xf), xf, yf, xf * xf, xf * yf, yf * yf)], 1)
+        acc = {}
+
+        def moments(root: int) -> np.ndarray:
+            return acc.get(root, mom[root])
+
+        def shape(m: np.ndarray) -> tuple[float, np.ndarray]:
+            n = max(m[0], 1.0)
+            cx, cy = m[1] / n, m[2] / n
+            c = np.array([[m[3] / n - cx * cx, m[4] / n - cx * cy], [m[4] / n - cx * cy, m[5] / n - cy * cy]])
+            ev, evec = np.linalg.eigh(c)
+            return float(np.sqrt(max(ev[1], 0.0) / max(ev[0], 1e-6))), evec[:, 1]
+
+        behind_of = {c: set(b) for c, b in front.items()}
+        for k in np.argsort(-rag.length):
+            a, b = int(rag.a[k]), int(rag.b[k])
+            if a not in behind_of or b not in behind_of or not (behind_of[a] & behind_of[b]):
+                continue
+            if rag.a_front[k] + rag.b_front[k] > 0.2 or not colour_ok(a, b):
+                continue
+            ra, rb = find(a), find(b)
+            if ra == rb:
+                continue
+            ma, mb = moments(ra), moments(rb)
+            ratio, axis = shape(ma + mb)
+            if ratio < self.min_run_ratio:
+                continue
+            ok = True
+            for m in (ma, mb):
+                rr, ax = shape(m)
+                if rr >= 2.0 and abs(float(ax @ axis)) < np.cos(np.radians(20.0)):
+                    ok = False
+            if ok:
+                parent[ra] = rb
+                acc[rb] = ma + mb
 
     def _carve_patches(self, f: "_Features", labels: np.ndarray, min_area: int) -> np.ndarray:
         """Carve compact patches out of large regions where the colour departs from the region's own smooth
