@@ -222,3 +222,38 @@ def test_grazing_floor_points_are_assigned_but_points_behind_an_edge_are_not():
     step[:, 20:] = 5.0
     s = depth_slope(step)
     assert s.max() == 0.0, "a depth edge is not a slope"
+
+
+def _tube(rng, start, end, radius, n):
+    """(n, 3) points on the surface of a cylinder from start to end (metres)."""
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    d = (end - start) / np.linalg.norm(end - start)
+    u = np.cross(d, [0, 0, 1.0] if abs(d[2]) < 0.9 else [1.0, 0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    t = rng.uniform(0, 1, n)[:, None]
+    ang = rng.uniform(0, 2 * np.pi, n)[:, None]
+    return start + t * (end - start) + radius * (np.cos(ang) * u + np.sin(ang) * v)
+
+
+def test_a_main_pipe_is_cut_at_a_tee_and_its_segments_do_not_rejoin():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments, split_pipes_at_junctions
+
+    rng = np.random.default_rng(5)
+    main = _tube(rng, [0, 0, 2.8], [4, 0, 2.8], 0.05, 800)
+    branch = _tube(rng, [1.5, 0.0, 3.0], [1.5, 2.0, 3.0], 0.02, 300)
+    plain = _tube(rng, [0, 2.5, 2.8], [4, 2.5, 2.8], 0.05, 800)
+    xyz = np.vstack([main, branch, plain])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, 800), _ev(0, 0, "pipe"))
+    b, _ = m.add_observation(np.arange(800, 1100), _ev(0, 1, "pipe"))
+    c, _ = m.add_observation(np.arange(1100, 1900), _ev(0, 2, "pipe"))
+    cut = split_pipes_at_junctions(m, xyz)
+    assert [p[0] for p in cut] == [a]
+    new = cut[0][1]
+    xa, xn = xyz[m.points_of(a), 0], xyz[m.points_of(new), 0]
+    assert (xa.max() <= 1.5 + 1e-9 or xa.min() >= 1.5 - 1e-9) and (xn.max() <= 1.5 + 1e-9 or xn.min() >= 1.5 - 1e-9)
+    assert len(m.points_of(a)) + len(m.points_of(new)) == 800
+    assert len(m.points_of(c)) == 800 and len(m.points_of(b)) == 300
+    assert merge_coplanar_fragments(m, xyz) == []
+    assert {a, new, b, c} <= set(m.instances)

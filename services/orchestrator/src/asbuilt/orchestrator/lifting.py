@@ -376,6 +376,7 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
 
     rng = np.random.default_rng(0)
     merged: list[tuple[int, int]] = []
+    joints = junction_points(imap, xyz) if any(i.label in LINEAR_LABELS for i in imap.instances.values()) else []
     changed = True
     while changed:
         changed = False
@@ -406,6 +407,8 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                     tree = tree or cKDTree(pts[a])
                     if float(tree.query(pts[b], k=1)[0].min()) > gap_m:
                         continue
+                    if linear and joint_between(pts[a], pts[b], joints, {a, b}):
+                        continue
                     sel = imap.owner == b
                     imap.owner[sel] = a
                     imap.instances[a].evidence.extend(imap.instances[b].evidence)
@@ -418,3 +421,99 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
             if changed:
                 break
     return merged
+
+
+JUNCTION_LABELS = ("pipe", "sprinkler", "valve")
+"""Labels of the instances whose ends (pipes) or centres (devices) mark a joint on a pipe run."""
+
+
+def _pipe_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """(centre (3,), unit axis (3,), t_min, t_max, median radius) of a pipe's (N, 3) points, metres."""
+    c, d = _axis(points)
+    t = (points - c) @ d
+    radial = np.linalg.norm((points - c) - t[:, None] * d, axis=1)
+    return c, d, float(t.min()), float(t.max()), float(np.median(radial))
+
+
+def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
+    """Where pipe runs have joints: (instance id, point (3,), axis (3,) or None) for both axis ends of every pipe
+    instance and the centre of every sprinkler / valve instance. xyz (N, 3) metres."""
+    out: list[tuple[int, np.ndarray, np.ndarray | None]] = []
+    for inst in imap.instances.values():
+        if inst.label not in JUNCTION_LABELS:
+            continue
+        idx = imap.points_of(inst.id)
+        if len(idx) < min_points:
+            continue
+        p = xyz[idx]
+        if inst.label == "pipe":
+            c, d, t0, t1, _ = _pipe_axis(p)
+            out.append((inst.id, c + t0 * d, d))
+            out.append((inst.id, c + t1 * d, d))
+        else:
+            out.append((inst.id, p.mean(axis=0), None))
+    return out
+
+
+def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints, skip: set[int], *,
+               reach_m: float, collinear_cos: float = 0.5) -> list[float]:
+    """Axis parameters t of the joints (from `junction_points`) that sit beside a pipe axis: within
+    radius + reach_m of it, from an instance not in `skip` whose own axis (if any) crosses this one."""
+    c, d, _, _, r = axis
+    out = []
+    for inst_id, q, qd in joints:
+        if inst_id in skip or (qd is not None and abs(float(qd @ d)) >= collinear_cos):
+            continue
+        s = float((q - c) @ d)
+        if np.linalg.norm((q - c) - s * d) <= r + reach_m:
+            out.append(s)
+    return out
+
+
+def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: float = 0.3, end_margin_m: float = 0.15,
+                             min_points: int = 10) -> list[tuple[int, int]]:
+    """Cut pipe instances where another pipe branches off mid-run or a device sits on them (a tee, a drop to a
+    sprinkler): a pipe segment runs from joint to joint, as an as-built model counts it. xyz (N, 3) metres.
+    Returns (cut id, new id) pairs; the piece with most points keeps the old id, the others share its evidence."""
+    joints = junction_points(imap, xyz, min_points=min_points)
+    made: list[tuple[int, int]] = []
+    for inst in list(imap.instances.values()):
+        if inst.label != "pipe":
+            continue
+        idx = imap.points_of(inst.id)
+        if len(idx) < 2 * min_points:
+            continue
+        p = xyz[idx]
+        axis = _pipe_axis(p)
+        c, d, t0, t1, _ = axis
+        cuts = sorted(s for s in _joints_on(axis, joints, {inst.id}, reach_m=reach_m)
+                      if t0 + end_margin_m < s < t1 - end_margin_m)
+        if not cuts:
+            continue
+        t = (p - c) @ d
+        piece = np.searchsorted(np.asarray(cuts), t)
+        counts = np.bincount(piece, minlength=len(cuts) + 1)
+        keep = int(np.argmax(counts))
+        for k in range(len(cuts) + 1):
+            if k == keep or counts[k] < min_points:
+                continue
+            new = imap.next_id
+            imap.next_id += 1
+            imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in inst.evidence])
+            imap.owner[idx[piece == k]] = new
+            made.append((inst.id, new))
+    return made
+
+
+def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach_m: float = 0.3,
+                  slack_m: float = 0.15) -> bool:
+    """True when a joint (from `junction_points`) sits between two collinear pipe fragments' (N, 3) points:
+    they are two segments of a run, not one pipe seen twice."""
+    axis = _pipe_axis(np.concatenate([a, b]))
+    c, d = axis[0], axis[1]
+    ta, tb = (a - c) @ d, (b - c) @ d
+    if ta.mean() > tb.mean():
+        ta, tb = tb, ta
+    lo, hi = sorted((float(ta.max()), float(tb.min())))
+    return any(lo - slack_m <= s <= hi + slack_m for s in _joints_on(axis, joints, skip, reach_m=reach_m))
+

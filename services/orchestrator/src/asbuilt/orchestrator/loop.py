@@ -23,7 +23,7 @@ from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRe
 
 from . import overlay
 from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_coplanar_fragments,
-                      principal_direction, touches_border)
+                      principal_direction, split_pipes_at_junctions, touches_border)
 from .ports import Ports
 from .settings import LoopSettings, SegmentInputs, parse_inputs
 from .state import Checkpoint, atomic_write_bytes
@@ -532,6 +532,10 @@ class SegmentJob:
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",
                        pairs=[list(p) for p in joined])
+        cut = split_pipes_at_junctions(self.imap, self.scene.xyz)
+        if cut:
+            self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "
+                       "joint-to-joint run)", pairs=[list(p) for p in cut])
         res = self._reason()
         for _ in range(3):
             new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None
