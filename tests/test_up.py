@@ -75,3 +75,15 @@ def test_up_readiness_and_restart(stack):
     assert "restarting" in err and "segmenter" in err
     with pytest.raises(ProcessLookupError):
         os.kill(int(back[0].split("-")[1]), 0)
+
+
+def test_up_stops_with_the_reason_when_a_service_refuses_to_start(tmp_path):
+    env = {**os.environ, "ASBUILT_TOKENS": "short=projectA"}
+    res = subprocess.run(
+        [sys.executable, "-m", "asbuilt.cli.main", "up", "--port", str(free_port()), "--router-port", str(free_port()),
+         "--data-dir", str(tmp_path / "data")],
+        env=env, capture_output=True, text=True, timeout=120,
+    )
+    assert res.returncode == 1
+    assert "gateway cannot start" in res.stderr and "ASBUILT_TOKENS" in res.stderr
+    assert "restarted gateway" not in res.stderr

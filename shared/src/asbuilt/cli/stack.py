@@ -19,6 +19,8 @@ from asbuilt.core.errors import AsbuiltError
 from asbuilt.core.keys import SERVICES
 
 BACKOFF_START_S = 0.5
+STARTUP_FAILURE_CODE = 2
+"""Exit code of a service that refuses to start (bad settings, missing backend): on the first start, not restarted."""
 BACKOFF_MAX_S = 30.0
 HEALTHY_AFTER_S = 30.0
 
@@ -37,6 +39,7 @@ class Managed:
     backoff_s: float = BACKOFF_START_S
     next_start: float = 0.0
     history: list[dict] = field(default_factory=list)
+    fatal: str = ""
 
     def start(self) -> None:
         """Spawn the process, appending its output to its log file."""
@@ -137,6 +140,8 @@ class Stack:
             now = time.monotonic()
             with self._lock:
                 for m in self.processes:
+                    if m.fatal:
+                        continue
                     if m.proc is None:
                         if now >= m.next_start:
                             m.start()
@@ -148,6 +153,10 @@ class Stack:
                             m.backoff_s = BACKOFF_START_S
                         continue
                     m.history.append({"exit_code": code, "ran_s": round(now - m.started_at, 1)})
+                    if code == STARTUP_FAILURE_CODE and m.restarts == 0:
+                        m.fatal = _last_lines(m.log_path)
+                        self.on_event(f"{m.name} refused to start (exit code 2), not restarting: {m.fatal}")
+                        continue
                     m.proc = None
                     m.restarts += 1
                     m.next_start = now + m.backoff_s
@@ -167,6 +176,9 @@ class Stack:
         deadline = time.monotonic() + (timeout_s or self.ready_timeout_s)
         body: dict | None = None
         while time.monotonic() < deadline:
+            fatal = [m for m in self.processes if m.fatal]
+            if fatal:
+                raise AsbuiltError("; ".join(f"{m.name} cannot start: {m.fatal} (log: {m.log_path})" for m in fatal))
             body = self.readiness()
             if body and body.get("ready"):
                 return body
@@ -222,6 +234,15 @@ def _reap(m: Managed, deadline: float) -> None:
     except subprocess.TimeoutExpired:
         m.proc.kill()
         m.proc.wait(5)
+
+
+def _last_lines(path: Path, n: int = 3) -> str:
+    """The last non-empty lines of a log file, joined, for a one-line message."""
+    try:
+        lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "no log"
+    return " | ".join(lines[-n:])[-400:]
 
 
 def _wait_port(port: int, timeout_s: float, m: Managed) -> None:
