@@ -89,6 +89,7 @@ class ClassicalSegmenter:
         self.patch_delta_e = float(patch_delta_e)
         self.max_patches = 48
         self.min_run_ratio = 4.0
+        self.run_step_frac = 0.35
 
     # ------------------------------------------------------------------ public
 
@@ -370,7 +371,7 @@ class ClassicalSegmenter:
             a, b = int(rag.a[k]), int(rag.b[k])
             if a not in behind_of or b not in behind_of or not (behind_of[a] & behind_of[b]):
                 continue
-            if rag.a_front[k] + rag.b_front[k] > 0.2 or not colour_ok(a, b):
+            if rag.a_front[k] + rag.b_front[k] > self.run_step_frac or not colour_ok(a, b):
                 continue
             ra, rb = find(a), find(b)
             if ra == rb:
