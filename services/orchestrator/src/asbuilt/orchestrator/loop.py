@@ -607,10 +607,12 @@ class SegmentJob:
             if key not in covered_keys:
                 candidates.append({"key": key, "op": self._instance_op(inst_id, targets.get(key, {}).get("ops", 0)),
                                    "source": "ambiguity"})
+        candidates = self._interleave(candidates)
         if crit["coverage"] < L.coverage_threshold:
             for gap in self._gaps():
                 candidates.append({"key": gap["key"], "op": gap["op"], "source": "coverage"})
         n = 0
+        chosen_targets: list[np.ndarray] = []
         for c in candidates:
             if n >= min(L.max_ops_per_round, budget):
                 break
@@ -625,6 +627,11 @@ class SegmentJob:
             if any(p["target_key"] == c["key"] for p in self.doc["pending"]):
                 continue
             op = c["op"]
+            here = np.asarray(op["target"], float)
+            if any(np.linalg.norm(here - q) < L.op_merge_m for q in chosen_targets):
+                self.trace("operation_skipped", f"{c['key']}: {op['kind']} target lies within {L.op_merge_m} m of "
+                           "another operation of this round; that view covers it", target_key=c["key"])
+                continue
             try:
                 cam = self._camera_for(op, cameras)
             except AsbuiltError as exc:
@@ -632,6 +639,7 @@ class SegmentJob:
                 t["ops"] += 1
                 continue
             t["ops"] += 1
+            chosen_targets.append(here)
             t["history"].append({"round": self.doc["round"], "kind": op["kind"], "view": len(self.doc["views"]) + len(self.doc["pending"])})
             qs = [q.model_dump(mode="json") for q in res.questions
                   if q.after_operation == op.get("id") and q.id not in self.doc["verified"]]
@@ -641,6 +649,35 @@ class SegmentJob:
                        camera=self._cam_cloud(cam), count=t["ops"])
             n += 1
         return n
+
+    def _interleave(self, candidates: list[dict]) -> list[dict]:
+        """Candidates taken in turn from each kind of doubt (dangling pipe ends, truncated objects, ambiguous
+        labels), so one kind cannot spend a round's whole budget; within the ambiguous-label kind, objects of
+        the vocabulary's fixture categories come before walls, floors and ceilings."""
+        assert self.imap is not None
+        structure = {"wall", "floor", "ceiling", "unknown"}
+
+        def kind(c: dict) -> int:
+            k = str(c["key"])
+            if k.startswith("end:"):
+                return 0
+            op = c["op"] or {}
+            return 1 if op.get("kind") == "pan" else 2
+
+        def fixture_first(c: dict) -> int:
+            inst = self.imap.instances.get(int((c["op"] or {}).get("instance_id", -1)))
+            return 1 if inst is None or inst.label in structure else 0
+
+        groups: list[list[dict]] = [[], [], []]
+        for c in candidates:
+            groups[kind(c)].append(c)
+        groups[2].sort(key=fixture_first)
+        out: list[dict] = []
+        while any(groups):
+            for g in groups:
+                if g:
+                    out.append(g.pop(0))
+        return out
 
     def _instance_op(self, inst_id: int, done: int) -> dict | None:
         """The next operation for an ambiguous instance: pan when truncated first, then focus / orbit ± / focus."""

@@ -38,6 +38,7 @@ class LoopSettings(BaseModel):
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
     min_instance_points: int = Field(15, ge=1)
     max_ops_per_round: int = Field(12, ge=1)
+    op_merge_m: float = Field(0.3, ge=0.0, description="operations of one round aimed closer than this (m) share one view")
     gap_voxel_m: float = Field(0.5, gt=0.0, description="voxel size for clustering uncovered scan points")
     min_gap_points: int = Field(30, ge=1)
     report_min_probability: float = Field(0.6, ge=0.0, le=1.0,
