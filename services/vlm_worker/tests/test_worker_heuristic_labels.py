@@ -204,3 +204,14 @@ def test_slender_strip_hugging_a_wall_below_the_service_zone_is_not_a_confident_
     assert label in ("pipe", "unknown") and p < 0.9
     service = _features(cylinder(rng, [0.0, 1.0, 2.6], [3.0, 1.0, 2.6], 0.03), GREY)
     assert _label(backend, service) >= ("pipe", 0.9)
+
+
+def test_door_frame_strip_and_lower_leaf_are_doors_below_the_confident_level(backend):
+    rng = np.random.default_rng(15)
+    face = plane(rng, [1.0, 2.0 - 0.015, 1.08], [1, 0, 0], [0, 0, 1], 0.06, 2.16, n=500)
+    edge = plane(rng, [1.03, 2.0 - 0.0075, 1.08], [0, 1, 0], [0, 0, 1], 0.015, 2.16, n=150)
+    label, p = _label(backend, _features(np.concatenate([face, edge]), (77, 77, 82)))
+    assert label == "door" and p < 0.9
+    lower_leaf = plane(rng, [1.0, 2.07, 0.6], [1, 0, 0], [0, 0, 1], 0.9, 1.2)
+    label, p = _label(backend, _features(lower_leaf, (150, 110, 70)))
+    assert label == "door" and p < 0.9

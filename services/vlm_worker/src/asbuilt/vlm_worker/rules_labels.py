@@ -136,10 +136,26 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey
     vent_wall = is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8) * dark_or_grey
     s["vent"] = max(vent_ceiling, vent_wall)
-    s["door"] = (
+    full_door = (
         is_v * flat * trap(vs, 1.8, 1.95, 2.25, 2.45) * trap(hs, 0.6, 0.75, 1.1, 1.3)
         * low(hf, 0.08, 0.2) * (1.0 - reaches_ceiling)
     )
+    # Part of a door: a leaf-wide plate that stands on the floor or ends at door-head height (1.95-2.25 m) from
+    # below usual sill height (a higher plate ending there is a window), or a
+    # 5-15 cm architrave strip against the wall, upright from the floor or across at head height. Partial
+    # evidence, kept below the confident level.
+    on_floor = low(hf, 0.08, 0.2)
+    at_head = trap(top, 1.85, 1.95, 2.25, 2.4)
+    leaf_part = (
+        is_v * flat * trap(hs, 0.6, 0.75, 1.1, 1.3) * trap(vs, 0.3, 0.5, 2.45, 2.6)
+        * max(on_floor, at_head * low(hf, 0.7, 0.9)) * (1.0 - reaches_ceiling)
+    )
+    against_wall = low(_get(f, "wall_distance_m"), 0.03, 0.06) if "wall_distance_m" in f else 0.5
+    axis_v = f.get("axis_orientation") == "vertical"
+    axis_h = f.get("axis_orientation") == "horizontal"
+    jamb = (1.0 if axis_v else 0.0) * trap(hs, 0.03, 0.05, 0.15, 0.25) * ramp(vs, 0.2, 0.5) * max(on_floor, at_head)
+    head = (1.0 if axis_h else 0.0) * trap(hs, 0.5, 0.7, 1.1, 1.3) * low(vs, 0.2, 0.3) * at_head
+    s["door"] = max(full_door, 0.75 * leaf_part, 0.6 * against_wall * max(jamb, head))
     # Glazing sits in the wall's thickness, up to ~0.25 m behind its face; sills from 0.3 m (living spaces) to
     # 1.8 m (high washroom windows); a partial view of a pane starts higher.
     s["window"] = (
