@@ -257,3 +257,16 @@ def test_a_main_pipe_is_cut_at_a_tee_and_its_segments_do_not_rejoin():
     assert len(m.points_of(c)) == 800 and len(m.points_of(b)) == 300
     assert merge_coplanar_fragments(m, xyz) == []
     assert {a, new, b, c} <= set(m.instances)
+
+
+def test_unsure_close_ups_do_not_flip_a_label_a_clear_view_gave():
+    m = InstanceMap(50)
+    a, _ = m.add_observation(np.arange(0, 40), _ev(0, 0, "light", prob=0.95, score=0.9))
+    for v in (1, 2, 3):
+        m.add_observation(np.arange(0, 40), _ev(v, 0, "vent", prob=0.6, score=0.85))
+    assert m.instances[a].label == "light"
+    u = InstanceMap(50)
+    b, _ = u.add_observation(np.arange(0, 40), _ev(0, 0, "light", prob=0.7, score=0.9))
+    for v in (1, 2, 3):
+        u.add_observation(np.arange(0, 40), _ev(v, 0, "vent", prob=0.6, score=0.85))
+    assert u.instances[b].label == "vent"

@@ -187,11 +187,18 @@ class Instance:
     id: int
     evidence: list[Evidence] = field(default_factory=list)
 
+    CONFIDENT_SCORE = 0.7
+    CONFIDENT_PROBABILITY = 0.9
+
     def label_votes(self) -> dict[str, float]:
         """Summed score·probability per label over the evidence ('unknown' excluded); truncated observations
-        (mask touching the frame) count half, as they saw only part of the object."""
+        (mask touching the frame) count half, as they saw only part of the object. When some observations are
+        confident (mask score ≥ 0.7 and probability ≥ 0.9) only those vote: unsure looks (a close-up of a
+        fragment, a grazing view) cannot flip a label a clear view gave."""
         votes: dict[str, float] = {}
-        for e in self.evidence:
+        sure = [e for e in self.evidence if e.label != "unknown" and e.score >= self.CONFIDENT_SCORE
+                and e.probability >= self.CONFIDENT_PROBABILITY]
+        for e in sure or self.evidence:
             if e.label != "unknown":
                 w = 0.5 if e.truncated else 1.0
                 votes[e.label] = votes.get(e.label, 0.0) + w * e.score * e.probability
