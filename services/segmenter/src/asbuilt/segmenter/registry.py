@@ -30,6 +30,8 @@ def backend_kwargs(settings: "SegmenterSettings") -> dict[str, object]:
             "colour_delta_e": settings.colour_delta_e,
             "min_area_frac": settings.min_area_frac,
             "max_masks": settings.max_masks,
+            "patch_delta_e": settings.patch_delta_e,
+            "min_run_ratio": settings.min_run_ratio,
         }
     if settings.backend == "sam":
         return {

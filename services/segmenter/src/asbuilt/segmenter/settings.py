@@ -28,6 +28,12 @@ class SegmenterSettings(ServiceSettings):
     """classical: CIELAB colour difference of an edge between objects."""
     min_area_frac: float = Field(0.0005, ge=0.0, lt=0.5)
     """classical: smallest mask as a share of the image."""
+    patch_delta_e: float = Field(5.0, ge=0.0)
+    """classical: CIELAB departure from a large region's smooth colour that carves out a compact patch
+    (flush ceiling lights, grilles); 0 turns it off."""
+    min_run_ratio: float = Field(4.0, ge=0.0)
+    """classical: elongation (major / minor axis) above which touching look-alike fragments join into one
+    thin run such as a pipe; 0 turns it off."""
 
     sam_checkpoint: str = ""
     """sam: path of a segment-anything checkpoint (.pth state dict)."""

@@ -11,9 +11,12 @@ Pipeline for one (H, W) view:
 3. Seeds grow into the cut bands pixel by pixel, preferring the most similar neighbour (depth, normal,
    colour); band leftovers at least 3 px thick become regions of their own (thin objects).
 4. Neighbouring regions whose shared boundary is mostly free of depth breaks, creases and colour edges
-   merge; coplanar, similarly coloured regions split by nearer occluders merge; tiny regions are
-   absorbed by their neighbours, or dropped when a depth break isolates them.
-5. Each mask's score: 0.6 · boundary evidence (share of its contour, image border excluded, on strong
+   merge; coplanar, similarly coloured regions split by nearer occluders merge; touching look-alike
+   fragments in front of the same region join when together they form one elongated run (a pipe).
+5. Compact patches whose colour departs from their large region's smooth colour field (a robust
+   quadratic in image position) are carved out (flush light panels, grilles); tiny regions are absorbed
+   by their neighbours, or dropped when a depth break isolates them.
+6. Each mask's score: 0.6 · boundary evidence (share of its contour, image border excluded, on strong
    depth, normal or colour edges or against invalid pixels) + 0.4 · solidity (area over convex hull
    area, hull pixels covered by nearer surfaces counting as the mask's own).
 """
@@ -51,6 +54,9 @@ class ClassicalSegmenter:
         wide_factor: float = 1.0,
         merge_strong_frac: float = 0.3,
         patch_delta_e: float = 5.0,
+        max_patches: int = 48,
+        min_run_ratio: float = 4.0,
+        run_step_frac: float = 0.35,
     ) -> None:
         """depth_break: relative depth jump that separates surfaces; crease_deg: normal change across a
         pixel pair that marks a crease; colour_delta_e: CIELAB difference of a colour edge; min_area_frac:
@@ -63,7 +69,10 @@ class ClassicalSegmenter:
         merge_strong_frac: neighbours whose shared boundary has less than this share of strong pairs merge;
         patch_delta_e: a compact patch inside a large region that departs from the region's smooth colour
         field by this CIELAB difference (a light panel flush with the ceiling, a grille on a wall) becomes a
-        region of its own even without a crisp edge, depth step or crease (0 turns this off)."""
+        region of its own even without a crisp edge, depth step or crease (0 turns this off); max_patches:
+        most patch candidates examined per view (largest first); min_run_ratio: touching look-alike fragments
+        in front of one region join into a thin run (a pipe) when their union's major over minor axis is at
+        least this (0 turns this off); run_step_frac: largest share of their shared boundary with a depth step."""
         if not (0 < depth_break < 1):
             raise ValueError("depth_break must be in (0, 1)")
         if not (0 < crease_deg < 90):
@@ -74,6 +83,8 @@ class ClassicalSegmenter:
             raise ValueError("min_area_frac must be in [0, 0.5)")
         if max_masks < 1:
             raise ValueError("max_masks must be at least 1")
+        if patch_delta_e < 0 or min_run_ratio < 0:
+            raise ValueError("patch_delta_e and min_run_ratio must be >= 0 (0 turns the step off)")
         self.depth_break = float(depth_break)
         self.crease_deg = float(crease_deg)
         self.colour_delta_e = float(colour_delta_e)
@@ -87,9 +98,9 @@ class ClassicalSegmenter:
         self.wide_factor = float(wide_factor)
         self.merge_strong_frac = float(merge_strong_frac)
         self.patch_delta_e = float(patch_delta_e)
-        self.max_patches = 48
-        self.min_run_ratio = 4.0
-        self.run_step_frac = 0.35
+        self.max_patches = int(max_patches)
+        self.min_run_ratio = float(min_run_ratio)
+        self.run_step_frac = float(run_step_frac)
 
     # ------------------------------------------------------------------ public
 
@@ -339,7 +350,8 @@ class ClassicalSegmenter:
                         a, b = behind[i], behind[j]
                         if find(a) != find(b) and colour_ok(a, b) and stats.coplanar(a, b, self.depth_break):
                             parent[find(a)] = find(b)
-            self._join_runs(labels, rag, front, parent, find, colour_ok)
+            if self.min_run_ratio > 0:
+                self._join_runs(labels, rag, front, parent, find, colour_ok)
         roots = np.array([find(i) for i in range(r + 1)])
         roots[0] = 0
         return roots[labels].astype(np.int32)
