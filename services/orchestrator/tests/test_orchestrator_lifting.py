@@ -270,3 +270,24 @@ def test_unsure_close_ups_do_not_flip_a_label_a_clear_view_gave():
     for v in (1, 2, 3):
         u.add_observation(np.arange(0, 40), _ev(v, 0, "vent", prob=0.6, score=0.85))
     assert u.instances[b].label == "vent"
+
+
+def test_touching_parts_of_one_basin_join_but_neighbouring_basins_stay_apart():
+    from asbuilt.orchestrator.lifting import merge_compact_fragments
+
+    rng = np.random.default_rng(2)
+
+    def box(lo, hi, n):
+        return rng.uniform(lo, hi, (n, 3))
+
+    left = box([0.0, 0.0, 0.8], [0.25, 0.4, 0.9], 200)
+    right = box([0.26, 0.0, 0.8], [0.5, 0.4, 0.9], 200)
+    other = box([1.0, 0.0, 0.8], [1.5, 0.4, 0.9], 300)
+    xyz = np.vstack([left, right, other])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, 200), _ev(0, 0, "basin"))
+    b, _ = m.add_observation(np.arange(200, 400), _ev(1, 0, "basin"))
+    c, _ = m.add_observation(np.arange(400, 700), _ev(1, 1, "basin"))
+    pairs = merge_compact_fragments(m, xyz)
+    assert [set(p) for p in pairs] == [{a, b}]
+    assert c in m.instances and len(m.instances) == 2

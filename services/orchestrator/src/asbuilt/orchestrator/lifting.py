@@ -524,3 +524,51 @@ def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach
     lo, hi = sorted((float(ta.max()), float(tb.min())))
     return any(lo - slack_m <= s <= hi + slack_m for s in _joints_on(axis, joints, skip, reach_m=reach_m))
 
+
+
+COMPACT_SIZES_M = {"basin": 0.9, "urinal": 1.0, "light": 1.4, "vent": 0.8, "valve": 0.5, "sprinkler": 0.25}
+"""Largest plausible extent (AABB diagonal, metres) of one fixture of each compact label."""
+
+
+def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[str, float] = COMPACT_SIZES_M,
+                            gap_m: float = 0.06, sample: int = 1500) -> list[tuple[int, int]]:
+    """Join touching same-label instances of compact fixtures (basin, urinal, light, ...) when together they still
+    fit one fixture's size: the parts of one basin seen from different views. xyz (N, 3) metres. Returns
+    (kept id, absorbed id) pairs; the larger instance survives."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    merged: list[tuple[int, int]] = []
+    changed = True
+    while changed:
+        changed = False
+        groups: dict[str, list[int]] = {}
+        for inst in imap.instances.values():
+            if inst.label in sizes:
+                groups.setdefault(inst.label, []).append(inst.id)
+        for label, ids in groups.items():
+            idx = {i: imap.points_of(i) for i in ids}
+            order = sorted((i for i in ids if len(idx[i])), key=lambda i: -len(idx[i]))
+            for a_pos, a in enumerate(order):
+                pa = xyz[idx[a]]
+                sa = pa[rng.choice(len(pa), sample, replace=False)] if len(pa) > sample else pa
+                tree = None
+                for b in order[a_pos + 1:]:
+                    pb = xyz[idx[b]]
+                    both = np.concatenate([pa, pb])
+                    if float(np.linalg.norm(both.max(axis=0) - both.min(axis=0))) > sizes[label]:
+                        continue
+                    tree = tree or cKDTree(sa)
+                    if float(tree.query(pb, k=1)[0].min()) > gap_m:
+                        continue
+                    imap.owner[idx[b]] = a
+                    imap.instances[a].evidence.extend(imap.instances[b].evidence)
+                    del imap.instances[b]
+                    merged.append((a, b))
+                    changed = True
+                    break
+                if changed:
+                    break
+            if changed:
+                break
+    return merged

@@ -22,8 +22,8 @@ from asbuilt.core.messages import AnchorPair, Camera, LabelMasksTask, SceneRef, 
 from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRequest, ReasonResult, SiteContext
 
 from . import overlay
-from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_coplanar_fragments,
-                      principal_direction, split_pipes_at_junctions, touches_border)
+from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_compact_fragments,
+                      merge_coplanar_fragments, principal_direction, split_pipes_at_junctions, touches_border)
 from .ports import Ports
 from .settings import LoopSettings, SegmentInputs, parse_inputs
 from .state import Checkpoint, atomic_write_bytes
@@ -531,6 +531,10 @@ class SegmentJob:
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",
+                       pairs=[list(p) for p in joined])
+        joined = merge_compact_fragments(self.imap, self.scene.xyz)
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
                        pairs=[list(p) for p in joined])
         cut = split_pipes_at_junctions(self.imap, self.scene.xyz)
         if cut:
