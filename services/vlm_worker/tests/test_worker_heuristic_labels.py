@@ -215,3 +215,12 @@ def test_door_frame_strip_and_lower_leaf_are_doors_below_the_confident_level(bac
     lower_leaf = plane(rng, [1.0, 2.07, 0.6], [1, 0, 0], [0, 0, 1], 0.9, 1.2)
     label, p = _label(backend, _features(lower_leaf, (150, 110, 70)))
     assert label == "door" and p < 0.9
+
+
+def test_a_run_of_parallel_pipes_under_the_ceiling_is_pipework_but_a_ceiling_strip_is_not(backend):
+    rng = np.random.default_rng(16)
+    run = np.concatenate([hung_pipe(rng, 0.0, 2.0, 0.5, 2.7, 0.03, CEILING), hung_pipe(rng, 0.0, 2.0, 0.75, 2.75, 0.02, CEILING)])
+    label, p = _label(backend, _features(run, GREY))
+    assert label == "pipe"
+    strip = _features(plane(rng, [1.0, 0.6, 2.995], [1, 0, 0], [0, 1, 0], 2.0, 0.3), GREY)
+    assert _label(backend, strip)[0] != "pipe"

@@ -202,7 +202,16 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # Below the service zone under the ceiling, a slender element hugging a wall plane is as likely a door
     # frame, a reveal or a wall edge as a pipe (a pipe stands off on its clips): leave it for a closer look.
     hugs_wall = low(_get(f, "wall_distance_m"), 0.015, 0.03) * ramp(bc, 0.5, 0.8) if "wall_distance_m" in f else 0.0
-    s["pipe"] = max(pipe_fit, section) * ramp(length, 0.08, 0.25) * (1.0 - 0.5 * hugs_wall)
+    # A long run hanging in the service zone under the ceiling (pipes with their hangers, seen together) is most
+    # likely pipework, but a duct or cable tray looks alike: partial evidence. It must stand out of the
+    # ceiling plane (a flat strip of ceiling does not).
+    e3 = float(e[2])
+    service_run = (
+        (1.0 if f.get("axis_orientation") == "horizontal" else 0.0) * ramp(length, 0.8, 1.2)
+        * ramp(_get(f, "linearity"), 0.65, 0.8) * low(bc, 0.5, 0.7) * low(e2, 0.5, 0.7) * ramp(e3, 0.05, 0.08)
+        * ramp(vs, 0.05, 0.08) * ramp(hf, 1.8, 2.1)
+    )
+    s["pipe"] = max(max(pipe_fit, section) * ramp(length, 0.08, 0.25) * (1.0 - 0.7 * hugs_wall), 0.6 * service_run)
     end_d = _get(f, "pipe_end_distance_m")
     along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
