@@ -450,7 +450,7 @@ class ClassicalSegmenter:
             hit = np.unique(cl[seed & (cl > 0)])
             filled = ndimage.binary_fill_holes(np.isin(cl, hit)) & (lab_win == parent) & (out[y0:y1, x0:x1] == parent)
             k = int(filled.sum())
-            if k < min_area or k > 0.3 * area[parent]:
+            if k < min_area or k > 0.45 * area[parent]:
                 continue
             thick = cv2.erode(filled.astype(np.uint8), k3, borderType=cv2.BORDER_CONSTANT, borderValue=0).sum()
             if thick < 0.35 * k:
