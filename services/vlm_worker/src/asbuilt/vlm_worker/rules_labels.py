@@ -157,10 +157,10 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     head = (1.0 if axis_h else 0.0) * trap(hs, 0.5, 0.7, 1.1, 1.3) * low(vs, 0.2, 0.3) * at_head
     s["door"] = max(full_door, 0.75 * leaf_part, 0.6 * against_wall * max(jamb, head))
     # Glazing sits in the wall's thickness, up to ~0.25 m behind its face; sills from 0.3 m (living spaces) to
-    # 1.8 m (high washroom windows); a partial view of a pane starts higher.
+    # 1.8 m (high washroom windows); a partial view of a pane starts higher; mullions split panes to 0.25 m.
     s["window"] = (
         is_v * flat * trap(hf, 0.3, 0.6, 1.85, 2.2) * trap(vs, 0.3, 0.5, 1.8, 2.2)
-        * trap(hs, 0.3, 0.5, 2.5, 4.0) * _near_wall(f, 0.25, 0.4, 0.8) * (1.0 - 0.8 * reaches_ceiling)
+        * trap(hs, 0.15, 0.25, 2.5, 4.0) * _near_wall(f, 0.25, 0.4, 0.8) * (1.0 - 0.8 * reaches_ceiling)
     )
     on_wall = bool(f.get("on_wall_plane"))
     # A cubicle partition is a 1.5-2.05 m plate raised 0.1-0.35 m off the floor and well below the ceiling; a
