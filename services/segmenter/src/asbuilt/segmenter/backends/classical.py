@@ -361,9 +361,10 @@ class ClassicalSegmenter:
         same region, look alike, meet without a depth break, and together stay elongated (major over minor
         axis at least min_run_ratio) along a shared axis."""
         r1 = int(labels.max()) + 1
-        yy, xx = np.nonzero(labels)
-        lbl = labels[yy, xx]
-        xf, yf = xx.astype(np.float64), yy.astype(np.float64)
+        sub = labels[::2, ::2]
+        yy, xx = np.nonzero(sub)
+        lbl = sub[yy, xx]
+        xf, yf = 2.0 * xx, 2.0 * yy
         mom = np.stack([np.bincount(lbl, weights=t, minlength=r1)
                         for t in (np.ones_like(xf), xf, yf, xf * xf, xf * yf, yf * yf)], 1)
         acc = {}
@@ -672,7 +673,8 @@ class _RegionStats:
 def _colour_residual(f: _Features, labels: np.ndarray, sel: np.ndarray) -> np.ndarray:
     """Per selected region (sel (R+1,) bool), a robust quadratic colour field over image position, fitted on
     a grid of about 160 x 120 pixels (three passes, the later ones without outliers); returns each pixel's
-    CIELAB departure (H, W, 3) float32 from its region's field (0 outside selected regions)."""
+    CIELAB departure (H, W, 3) float32 from its region's field, evaluated every step // 2 pixels (0 outside
+    selected regions)."""
     h, w = labels.shape
     r1 = sel.size
     step = max(1, int(round(max(h, w) / 160)))
@@ -698,15 +700,16 @@ def _colour_residual(f: _Features, labels: np.ndarray, sel: np.ndarray) -> np.nd
         typical = np.bincount(lbl, weights=res * use, minlength=r1) / np.maximum(np.bincount(lbl, weights=use.astype(np.float64), minlength=r1), 1)
         weight = (use & (res < np.maximum(2.0 * typical[lbl], 2.0))).astype(np.float64)
     coef32 = np.where(sel[:, None, None], coef, 0.0).astype(np.float32)
-    uf = (np.arange(w, dtype=np.float32) / w - 0.5)[None, :]
-    vf = (np.arange(h, dtype=np.float32) / h - 0.5)[:, None]
-    terms = [None, uf, vf, uf * uf, None, vf * vf]
-    pred = np.broadcast_to(coef32[:, 0, :][labels], (h, w, 3)).copy()
-    for k, t in enumerate(terms):
-        if k == 0:
-            continue
-        t = uf * vf if k == 4 else t
-        pred += np.broadcast_to(t, (h, w))[..., None] * coef32[:, k, :][labels]
+    fine = max(1, step // 2)
+    lab_g = labels[::fine, ::fine]
+    gh, gw = lab_g.shape
+    uf = (np.arange(0, w, fine, dtype=np.float32) / w - 0.5)[None, :]
+    vf = (np.arange(0, h, fine, dtype=np.float32) / h - 0.5)[:, None]
+    pred = np.broadcast_to(coef32[:, 0, :][lab_g], (gh, gw, 3)).copy()
+    for k, t in enumerate((uf, vf, uf * uf, uf * vf, vf * vf), start=1):
+        pred += np.broadcast_to(t, (gh, gw))[..., None] * coef32[:, k, :][lab_g]
+    if fine > 1:
+        pred = np.repeat(np.repeat(pred, fine, axis=0), fine, axis=1)[:h, :w]
     inside = sel[labels] & f.valid
     return np.where(inside[..., None], f.lab - pred, 0.0).astype(np.float32)
 
