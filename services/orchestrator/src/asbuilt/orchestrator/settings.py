@@ -43,7 +43,7 @@ class LoopSettings(BaseModel):
     min_gap_points: int = Field(30, ge=1)
     report_min_probability: float = Field(0.6, ge=0.0, le=1.0,
                                           description="flagged instances below this label probability are reported as 'unknown'")
-    report_min_confidence: float = Field(0.6, ge=0.0, le=1.0,
+    report_min_confidence: float = Field(0.45, ge=0.0, le=1.0,
                                          description="flagged instances whose label probability x mask score is below "
                                                      "this are reported as 'unknown' (kept for review, not a detection)")
     vlm_deadline_s: float = Field(60.0, gt=0.0)
