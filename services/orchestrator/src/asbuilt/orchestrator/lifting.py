@@ -373,6 +373,13 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt[2]
 
 
+
+def _absorb(imap, a: int, b: int, points) -> None:
+    """Move instance b's scan points (a mask or index array) and evidence into instance a, then drop b."""
+    imap.owner[points] = a
+    imap.instances[a].evidence.extend(imap.instances[b].evidence)
+    del imap.instances[b]
+
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
                              sample: int = 2000) -> list[tuple[int, int]]:
@@ -416,10 +423,7 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                         continue
                     if linear and joint_between(pts[a], pts[b], joints, {a, b}):
                         continue
-                    sel = imap.owner == b
-                    imap.owner[sel] = a
-                    imap.instances[a].evidence.extend(imap.instances[b].evidence)
-                    del imap.instances[b]
+                    _absorb(imap, a, b, imap.owner == b)
                     merged.append((a, b))
                     changed = True
                     break
@@ -561,9 +565,7 @@ def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[s
                     tree = tree or cKDTree(sa)
                     if float(tree.query(pb, k=1)[0].min()) > gap_m:
                         continue
-                    imap.owner[idx[b]] = a
-                    imap.instances[a].evidence.extend(imap.instances[b].evidence)
-                    del imap.instances[b]
+                    _absorb(imap, a, b, idx[b])
                     merged.append((a, b))
                     changed = True
                     break
