@@ -373,7 +373,6 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt[2]
 
 
-
 def _absorb(imap, a: int, b: int, points) -> None:
     """Move instance b's scan points (a mask or index array) and evidence into instance a, then drop b."""
     imap.owner[points] = a
