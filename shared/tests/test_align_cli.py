@@ -5,15 +5,14 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from asbuilt.core.scene import Splat, read_cloud, write_splat
+from asbuilt.core.testing import DATA_DIR
 from scipy.spatial.transform import Rotation
 
-from asbuilt.core.scene import Splat, read_cloud, write_splat
-
-PUMP = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
+PUMP = DATA_DIR / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
 
 
 def _asbuilt(*args: str) -> subprocess.CompletedProcess:

@@ -2,20 +2,18 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import laspy
 import numpy as np
 import open3d as o3d
 import plyfile
 import pye57
 import pytest
-
 from asbuilt.core.errors import DataError
 from asbuilt.core.scene import probe_cloud, probe_splat, read_cloud
 from asbuilt.core.scene.pcd import lzf_decompress
+from asbuilt.core.testing import DATA_DIR
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+DATA = DATA_DIR
 OFFICE = DATA / "pcl_kinect_frames" / "office1.pcd"
 PUMP = DATA / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
 FRUIT = DATA / "supersplat_fruit_drops_3dgs" / "fruit_drops_minimal.ply"

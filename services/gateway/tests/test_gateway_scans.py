@@ -7,10 +7,10 @@ from pathlib import Path
 
 import httpx
 import pytest
-
+from asbuilt.core.testing import DATA_DIR
 from gateway_testkit import upload, write_cloud, write_splat
 
-DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
+DATA = DATA_DIR
 PCD = DATA / "pcl_kinect_frames" / "office1.pcd"
 E57 = DATA / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
 

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-
+from asbuilt.core.testing import DATA_DIR
 from asbuilt.reasoner.primitives import fit_plane
 
-SCAN = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
+SCAN = DATA_DIR / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
 
 
 def test_floor_of_the_pump_room_matches_open3d():

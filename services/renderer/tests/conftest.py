@@ -6,10 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from asbuilt.core.testing import (
+    DATA_DIR,
+    zenoh_router,  # noqa: F401
+)
 
-from asbuilt.core.testing import zenoh_router  # noqa: F401
-
-DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
+DATA = DATA_DIR
 FRUIT = (DATA / "supersplat_fruit_drops_3dgs" / "fruit_drops_minimal.ply").resolve()
 
 

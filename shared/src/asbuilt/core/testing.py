@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Iterator
 
 import pytest
@@ -15,7 +16,7 @@ from .bus import Bus
 from .net import free_port, wait_port
 from .settings import BusSettings
 
-__all__ = ["free_port", "service_process", "wait_port", "zenoh_router"]
+__all__ = ["DATA_DIR", "free_port", "service_process", "wait_port", "zenoh_router"]
 
 
 @pytest.fixture
@@ -67,3 +68,9 @@ def service_process(service: str, env: dict[str, str] | None = None, *, timeout_
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+REPO_ROOT = Path(__file__).resolve().parents[4]
+DATA_DIR = Path(os.environ.get("ASBUILT_TEST_DATA", REPO_ROOT / ".." / "shared" / "data"))
+"""The real captures for tests: `../shared/data` beside the checkout, or $ASBUILT_TEST_DATA."""
+
