@@ -191,13 +191,14 @@ def end_edges(edges: list[GraphEdge], pipe: int, end: int, relations: tuple[str,
     return out
 
 
-def _closest_between_lines(
-    p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray
+def closest_between_lines(
+    p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray, *, parallel_eps: float = 1e-6
 ) -> tuple[float, float] | None:
-    """Parameters (s, t) of the closest points p1 + s d1 and p2 + t d2 of two infinite lines; None if parallel."""
+    """Parameters (s, t) of the closest points p1 + s d1 and p2 + t d2 of two infinite lines (unit d1, d2);
+    None if parallel (1 - (d1·d2)² below parallel_eps)."""
     b = float(d1 @ d2)
     den = 1.0 - b * b
-    if den < 1e-6:
+    if den < parallel_eps:
         return None
     w = p1 - p2
     d, e = float(d1 @ w), float(d2 @ w)
@@ -223,7 +224,7 @@ def _pipe_pipe(a: Element, b: Element, s: ReasonerSettings) -> list[GraphEdge]:
             dist = float(np.linalg.norm(pa - pb))
             joint, kind = (pa + pb) / 2, "end_to_end"
             if dist > tol and angle > 20.0:
-                st = _closest_between_lines(pa, ca.outward(ea), pb, cb.outward(eb))
+                st = closest_between_lines(pa, ca.outward(ea), pb, cb.outward(eb))
                 reach = tol + 2 * (ca.radius + cb.radius)
                 if st is not None and -tol <= st[0] <= reach and -tol <= st[1] <= reach:
                     qa, qb = pa + st[0] * ca.outward(ea), pb + st[1] * cb.outward(eb)

@@ -22,6 +22,7 @@ from asbuilt.core.messages.reasoner import (
 
 from .graph import (
     Element,
+    closest_between_lines,
     connect_tolerance,
     end_edges,
     fmt,
@@ -244,7 +245,7 @@ def continuity_candidates(chain: Chain, e: Element, end: int) -> list[dict[str, 
         b_dir = cb.end - cb.start
         length = float(np.linalg.norm(b_dir))
         if length > 0 and line_angle_deg(out, b_dir / length) > 10.0:
-            sol = _ray_to_segment(p, out, cb.start, b_dir / length)
+            sol = closest_between_lines(p, out, cb.start, b_dir / length, parallel_eps=1e-9)
             if sol is not None:
                 t_ray, t_b = sol
                 q_ray, q_b = p + t_ray * out, cb.start + t_b * b_dir / length
@@ -260,17 +261,6 @@ def continuity_candidates(chain: Chain, e: Element, end: int) -> list[dict[str, 
             found.append(best)
     found.sort(key=lambda d: d["gap_m"])
     return found[: s.continuity_max_candidates]
-
-
-def _ray_to_segment(p: np.ndarray, d: np.ndarray, q: np.ndarray, u: np.ndarray) -> tuple[float, float] | None:
-    b = float(d @ u)
-    den = 1.0 - b * b
-    if den < 1e-9:
-        return None
-    w = p - q
-    dd, ee = float(d @ w), float(u @ w)
-    return (b * ee - dd) / den, (ee - b * dd) / den
-
 
 def _continuity_qid(a: int, ea: int, cand: dict[str, Any]) -> str:
     if cand["kind"] == "end_to_end":
