@@ -8,9 +8,10 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
+
 from asbuilt.core.scene import Splat, read_cloud, write_splat
 from asbuilt.core.testing import DATA_DIR
-from scipy.spatial.transform import Rotation
 
 PUMP = DATA_DIR / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
 

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
+
 from asbuilt.core.align import Similarity, align_splat_to_cloud, anchors_transform, umeyama
 from asbuilt.core.errors import InputError
 from asbuilt.core.messages import AlignResult, AnchorPair
 from asbuilt.core.scene import read_cloud
 from asbuilt.core.testing import DATA_DIR
-from scipy.spatial.transform import Rotation
 
 PUMP = DATA_DIR / "pye57_pumpA" / "pumpAVisualReferenceImage.e57"
 

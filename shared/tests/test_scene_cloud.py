@@ -8,6 +8,7 @@ import open3d as o3d
 import plyfile
 import pye57
 import pytest
+
 from asbuilt.core.errors import DataError
 from asbuilt.core.scene import probe_cloud, probe_splat, read_cloud
 from asbuilt.core.scene.pcd import lzf_decompress

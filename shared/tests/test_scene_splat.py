@@ -7,10 +7,11 @@ from pathlib import Path
 import numpy as np
 import plyfile
 import pytest
+from numpy.lib.recfunctions import repack_fields
+
 from asbuilt.core.errors import DataError
 from asbuilt.core.scene import SH_C0, Splat, read_splat, write_splat
 from asbuilt.core.testing import DATA_DIR
-from numpy.lib.recfunctions import repack_fields
 
 DATA = DATA_DIR
 FRUIT = DATA / "supersplat_fruit_drops_3dgs" / "fruit_drops_minimal.ply"

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from asbuilt.core.testing import DATA_DIR
 from gateway_testkit import upload, write_cloud, write_splat
+
+from asbuilt.core.testing import DATA_DIR
 
 DATA = DATA_DIR
 PCD = DATA / "pcl_kinect_frames" / "office1.pcd"

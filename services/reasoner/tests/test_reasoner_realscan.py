@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from asbuilt.core.testing import DATA_DIR
 from asbuilt.reasoner.primitives import fit_plane
 

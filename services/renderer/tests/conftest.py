@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from asbuilt.core.testing import (
     DATA_DIR,
     zenoh_router,  # noqa: F401
