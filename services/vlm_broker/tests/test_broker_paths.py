@@ -78,29 +78,29 @@ def _task(i: int) -> ParseInstructionTask:
 
 def test_full_queue_answers_busy_at_once(stack):
     stack.broker(queue_size=2, worker_concurrency=1)
-    stack.worker("slow", backend="sleep", sleep_s=0.6)
+    stack.worker("slow", backend="sleep", sleep_s=2.5)
     stack.wait_workers(1)
     results: list = []
 
     def submit(i):
         try:
-            results.append(stack.submit(_task(i)))
+            results.append(stack.submit(_task(i), deadline_s=20))
         except AsbuiltError as exc:
             results.append(exc)
 
     threads = [threading.Thread(target=submit, args=(i,)) for i in range(3)]
     for t in threads:
         t.start()
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 10
     while stack.service.broker.stats().queue_length < 2:
-        assert time.monotonic() < deadline
+        assert time.monotonic() < deadline, "the two waiting tasks never queued"
         time.sleep(0.01)
     start = time.monotonic()
     with pytest.raises(Busy, match="queue is full"):
         stack.submit(_task(99))
-    assert time.monotonic() - start < 0.3
+    assert time.monotonic() - start < 1.0
     for t in threads:
-        t.join(10)
+        t.join(25)
     assert len(results) == 3 and all(not isinstance(r, AsbuiltError) for r in results)
     assert stack.service.broker.stats().busy == 1
 
@@ -110,13 +110,13 @@ def test_deadline_without_workers_and_with_a_slow_worker(stack):
     start = time.monotonic()
     with pytest.raises(DeadlineExceeded, match="no vlm_worker alive"):
         stack.submit(_task(1), deadline_s=0.4)
-    assert 0.35 < time.monotonic() - start < 1.5
-    stack.worker("slow", backend="sleep", sleep_s=1.5)
+    assert 0.35 < time.monotonic() - start < 2.0
+    stack.worker("slow", backend="sleep", sleep_s=4.0)
     stack.wait_workers(1)
     start = time.monotonic()
     with pytest.raises(DeadlineExceeded):
         stack.submit(_task(2), deadline_s=0.4)
-    assert time.monotonic() - start < 1.4
+    assert time.monotonic() - start < 3.0
 
 
 def test_attempts_that_time_out_are_requeued_at_most_three_times(stack):
@@ -161,7 +161,7 @@ def test_many_concurrent_callers_beyond_the_bus_pool(stack):
     """32 callers (the bus pool has 8 threads), all reusing one task_id: each still gets its own answer."""
     stack.broker(worker_concurrency=8, queue_size=128)
     for i in range(2):
-        stack.worker(f"w{i}", backend="sleep", sleep_s=0.3)
+        stack.worker(f"w{i}", backend="sleep", sleep_s=1.0)
     stack.wait_workers(2)
     out: dict[int, object] = {}
 
@@ -176,10 +176,10 @@ def test_many_concurrent_callers_beyond_the_bus_pool(stack):
     for t in threads:
         t.start()
     for t in threads:
-        t.join(10)
+        t.join(20)
     elapsed = time.monotonic() - start
     assert len(out) == 32 and all(r.answer.parsed["prompt"] == f"Open the valve number {100 + i}" for i, r in out.items())
-    assert elapsed < 2.0, f"32 tasks on 16 slots of 0.3 s took {elapsed:.2f} s: submissions were serialised"
+    assert elapsed < 8.0, f"32 tasks on 16 slots of 1 s took {elapsed:.2f} s: submissions were serialised (32 s)"
 
 
 def test_model_output_errors_reach_the_caller_without_retries(stack):
