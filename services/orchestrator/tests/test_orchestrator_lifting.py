@@ -14,6 +14,7 @@ from asbuilt.orchestrator.lifting import (
     backproject_pixels,
     project_points,
     touches_border,
+    visible_pixels,
 )
 
 
@@ -54,7 +55,7 @@ def test_assignment_takes_visible_points_in_the_mask_and_skips_occluded_ones():
     depth = _plane_depth(cam, 2.0)
     mask = np.zeros((cam.height, cam.width), bool)
     mask[:, : cam.width // 2] = True
-    (pts,) = assign_mask_points(mask[None], cam.K_array, cam.world_to_camera_array, depth, scan, abs_tol=0.05)
+    (pts,) = assign_mask_points(mask[None], visible_pixels(cam.K_array, cam.world_to_camera_array, depth, scan, abs_tol=0.05))
     assert len(pts) > 0
     assert (pts < len(front)).all(), "points behind the visible surface must not be assigned"
     uv, _ = project_points(cam.K_array, cam.world_to_camera_array, scan[pts])
@@ -214,7 +215,7 @@ def test_grazing_floor_points_are_assigned_but_points_behind_an_edge_are_not():
     t = -cam.position[2] / rays_w[..., 2]
     depth = np.where(t > 0, t, np.nan).astype(np.float32)
     full = np.ones((1, cam.height, cam.width), bool)
-    (pts,) = assign_mask_points(full, K, T, depth, floor, abs_tol=0.01, rel_tol=0.0)
+    (pts,) = assign_mask_points(full, visible_pixels(K, T, depth, floor, abs_tol=0.01, rel_tol=0.0))
     uv, z = project_points(K, T, floor)
     inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
     assert len(pts) > 0.95 * inside.sum(), "slope slack keeps a grazing floor's points"

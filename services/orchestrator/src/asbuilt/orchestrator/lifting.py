@@ -119,25 +119,12 @@ def depth_slope(depth_m: np.ndarray) -> np.ndarray:
     return out
 
 
-def assign_mask_points(
-    masks: np.ndarray,
-    K: np.ndarray,
-    world_to_camera: np.ndarray,
-    depth_m: np.ndarray,
-    xyz: np.ndarray,
-    *,
-    abs_tol: float,
-    rel_tol: float = 0.02,
-) -> list[np.ndarray]:
-    """Scan-point indices per mask: the visible points (see `visible_pixels`) whose pixel lies in the mask.
-
-    masks (M, H, W) bool; xyz (N, 3) in the camera's world frame. Returns M sorted int64 index arrays.
+def assign_mask_points(masks: np.ndarray, visible: tuple[np.ndarray, np.ndarray, np.ndarray]) -> list[np.ndarray]:
+    """Scan-point indices per mask: the visible points (`visible_pixels`: indices, rows, cols) whose pixel lies in
+    the mask. masks (M, H, W) bool. Returns M sorted int64 index arrays.
     A point can fall in several masks when masks overlap; merging decides its one owner."""
-    idx, rows, cols = visible_pixels(K, world_to_camera, depth_m, xyz, abs_tol=abs_tol, rel_tol=rel_tol)
-    out = []
-    for m in masks:
-        out.append(np.sort(idx[m[rows, cols]]).astype(np.int64))
-    return out
+    idx, rows, cols = visible
+    return [np.sort(idx[m[rows, cols]]).astype(np.int64) for m in masks]
 
 
 def touches_border(mask: np.ndarray, margin: int = 1) -> bool:

@@ -22,7 +22,7 @@ from asbuilt.core.messages import AnchorPair, Camera, LabelMasksTask, SceneRef, 
 from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRequest, ReasonResult, SiteContext
 
 from . import overlay
-from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_compact_fragments,
+from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_compact_fragments, visible_pixels,
                       merge_coplanar_fragments, principal_direction, split_pipes_at_junctions, touches_border)
 from .ports import Ports
 from .settings import LoopSettings, SegmentInputs, parse_inputs
@@ -333,7 +333,8 @@ class SegmentJob:
         t0 = time.perf_counter()
         tol = L.point_tol_m / self.sim.scale
         pts_splat = self.scene.splat_xyz(self.sim)
-        per_mask = assign_mask_points(masks, cam.K_array, cam.world_to_camera_array, depth, pts_splat, abs_tol=tol)
+        per_mask = assign_mask_points(masks, visible_pixels(cam.K_array, cam.world_to_camera_array, depth, pts_splat,
+                                                            abs_tol=tol))
         self._timed("lift", t0)
         kept, records = [], []
         for i, (m, pts) in enumerate(zip(masks, per_mask)):
@@ -528,6 +529,16 @@ class SegmentJob:
         if dropped:
             self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
                        instances=dropped)
+        if L.resegment_pipes:
+            from .runs import resegment_pipes
+
+            site = self.doc["site"]
+            walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
+            planes = np.vstack([walls, [[0, 0, 1, -site["floor_z"]], [0, 0, 1, -site["ceiling_z"]]]])
+            runs = resegment_pipes(self.imap, self.scene.xyz, planes)
+            if runs:
+                self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "
+                           "to joint", runs=runs)
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",

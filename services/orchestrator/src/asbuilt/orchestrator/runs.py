@@ -1,0 +1,186 @@
+"""Re-cut the scan points of a job's pipe instances into straight runs from joint to joint, as an as-built model counts pipes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Thresholds of the straight-run decomposition (metres unless said)."""
+
+    tol_m: float = 0.04
+    """Largest distance of a run's point from its axis: pipe radius plus scan noise."""
+    min_points: int = 5
+    min_length_m: float = 0.1
+    gap_m: float = 0.3
+    """A run is contiguous along its axis: a larger gap between consecutive points ends it (a far pipe's scan
+    lines can lie 20 cm apart)."""
+    max_runs: int = 80
+    bend_deg: float = 30.0
+    """Runs meeting at a smaller angle are one straight run, not a bend."""
+    iterations: int = 200
+    attach_m: float = 0.15
+    """Leftover points (fittings, collars, clamps) within this of a run join it."""
+    surface_m: float = 0.02
+    """A run whose points lie this close (median) to a wall, floor or ceiling plane is a stripe of that surface."""
+
+
+def _fit_axis(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+    return c, vt[0]
+
+
+def _line_members(p: np.ndarray, c: np.ndarray, d: np.ndarray, s: RunSettings) -> np.ndarray:
+    """Indices of the largest contiguous stretch of (N, 3) points within tol of the line c + t·d."""
+    rel = p - c
+    t = rel @ d
+    near = np.nonzero(np.linalg.norm(rel - t[:, None] * d, axis=1) <= s.tol_m)[0]
+    if len(near) < s.min_points:
+        return near[:0]
+    order = near[np.argsort(t[near])]
+    ts = t[order]
+    breaks = np.nonzero(np.diff(ts) > s.gap_m)[0] + 1
+    pieces = np.split(order, breaks)
+    return max(pieces, key=len)
+
+
+def straight_runs(points: np.ndarray, s: RunSettings = RunSettings(), *, seed: int = 0) -> list[np.ndarray]:
+    """Straight, thin, contiguous runs in (N, 3) metre points by sequential RANSAC on lines; each run an index array.
+
+    A run has at least s.min_points points, is at least s.min_length_m long, and its points lie within s.tol_m
+    of its axis (refitted by PCA twice after the sample)."""
+    rng = np.random.default_rng(seed)
+    left = np.arange(len(points))
+    runs: list[np.ndarray] = []
+    while len(left) >= s.min_points and len(runs) < s.max_runs:
+        p = points[left]
+        best = left[:0]
+        for _ in range(s.iterations):
+            i, j = rng.choice(len(p), 2, replace=False)
+            d = p[j] - p[i]
+            n = float(np.linalg.norm(d))
+            if n < s.min_length_m / 2:
+                continue
+            members = _line_members(p, p[i], d / n, s)
+            if len(members) > len(best):
+                best = members
+        for _ in range(2):
+            if len(best) < s.min_points:
+                break
+            c, d = _fit_axis(p[best])
+            best = _line_members(p, c, d, s)
+        if len(best) < s.min_points:
+            break
+        c, d = _fit_axis(p[best])
+        t = (p[best] - c) @ d
+        if float(t.max() - t.min()) < s.min_length_m:
+            break
+        runs.append(left[best])
+        left = np.delete(left, best)
+    return runs
+
+
+def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> list[np.ndarray]:
+    """Runs cut where another, non-parallel run ends beside them mid-way (a tee): a pipe segment goes from joint
+    to joint. (N, 3) metre points; runs are index arrays into them."""
+    axes = []
+    for r in runs:
+        c, d = _fit_axis(points[r])
+        t = (points[r] - c) @ d
+        axes.append((c, d, t))
+    cos_bend = np.cos(np.deg2rad(s.bend_deg))
+    out = []
+    for k, r in enumerate(runs):
+        c, d, t = axes[k]
+        cuts = []
+        for j, (cj, dj, tj) in enumerate(axes):
+            if j == k or abs(float(d @ dj)) >= cos_bend:
+                continue
+            for end in (cj + tj.min() * dj, cj + tj.max() * dj):
+                u = float((end - c) @ d)
+                if np.linalg.norm(end - c - u * d) <= s.tol_m + s.gap_m and t.min() + s.gap_m < u < t.max() - s.gap_m:
+                    cuts.append(u)
+        piece = np.searchsorted(np.sort(cuts), t)
+        out.extend(r[piece == q] for q in np.unique(piece))
+    return out
+
+
+def _direction(p: np.ndarray) -> np.ndarray:
+    return _fit_axis(p)[1]
+
+
+
+
+def _plane_distance(p: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """(N,) distance of (N, 3) points to the nearest of (P, 4) planes a·x + b·y + c·z + d = 0 (unit normals)."""
+    if not len(planes):
+        return np.full(len(p), np.inf)
+    return np.abs(p @ planes[:, :3].T + planes[:, 3]).min(axis=1)
+
+
+def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: RunSettings = RunSettings()) -> list[dict]:
+    """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees (one instance per
+    run, with the evidence of the instances it took points from); xyz (N, 3) metres, planes (P, 4) the site's
+    walls, floor and ceiling. Runs lying on one of those planes are stripes of the surface, not pipes. Points no
+    run explains join the nearest run within s.attach_m, else the nearest other instance within that distance
+    (a wall the mask leaked onto), else nobody. The instance that gave a run most of its points keeps its id for
+    it. Returns one record per run: {"instance", "from", "points"}."""
+    from scipy.spatial import cKDTree
+
+    from .lifting import Evidence, Instance
+
+    planes = np.zeros((0, 4)) if planes is None else np.asarray(planes, float).reshape(-1, 4)
+    ids = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    if not ids:
+        return []
+    idx = np.nonzero(np.isin(imap.owner, ids))[0]
+    pts = xyz[idx]
+    runs = [r for r in cut_at_tees(pts, straight_runs(pts, s), s)
+            if len(r) >= s.min_points and float(np.median(_plane_distance(pts[r], planes))) > s.surface_m]
+    if not runs:
+        return []
+    piece = np.full(len(idx), -1)
+    for k, r in enumerate(runs):
+        piece[r] = k
+    rest = np.nonzero(piece < 0)[0]
+    taken = np.nonzero(piece >= 0)[0]
+    if len(rest):
+        dist, near = cKDTree(pts[taken]).query(pts[rest], k=1)
+        close = dist <= s.attach_m
+        piece[rest[close]] = piece[taken[near[close]]]
+    old_owner = imap.owner[idx].copy()
+    evidence = {i: imap.instances[i].evidence for i in ids}
+    stray = idx[piece < 0]
+    imap.owner[stray] = -1
+    imap.strength[stray] = 0.0
+    others = np.nonzero((imap.owner >= 0) & ~np.isin(imap.owner, ids))[0]
+    if len(stray) and len(others):
+        dist, near = cKDTree(xyz[others]).query(xyz[stray], k=1)
+        close = dist <= s.attach_m
+        imap.owner[stray[close]] = imap.owner[others[near[close]]]
+    kept_ids: set[int] = set()
+    out = []
+    for k in sorted(range(len(runs)), key=lambda k: -int((piece == k).sum())):
+        members = piece == k
+        if not members.any():
+            continue
+        src, counts = np.unique(old_owner[members], return_counts=True)
+        main = int(src[np.argmax(counts)])
+        if main in kept_ids:
+            new = imap.next_id
+            imap.next_id += 1
+        else:
+            new = main
+            kept_ids.add(main)
+        ev = [Evidence(**e.to_dict()) for i in src.tolist() for e in evidence[i]]
+        imap.instances[new] = Instance(new, ev)
+        imap.owner[idx[members]] = new
+        out.append({"instance": new, "from": [int(i) for i in src], "points": int(members.sum())})
+    for i in ids:
+        if i not in kept_ids and not (imap.owner == i).any():
+            del imap.instances[i]
+    return out

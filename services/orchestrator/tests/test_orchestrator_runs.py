@@ -1,0 +1,88 @@
+"""Straight-run decomposition of pipe networks on constructed scan points, and the re-cut of pipe instances."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from asbuilt.orchestrator.lifting import Evidence, InstanceMap
+from asbuilt.orchestrator.runs import resegment_pipes, straight_runs
+
+RNG = np.random.default_rng(3)
+
+
+def _pipe(a, b, r=0.025, step=0.02, noise=0.004):
+    """Scan points on the camera-facing half of a cylinder from a to b (metres)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = (b - a) / np.linalg.norm(b - a)
+    u = np.cross(d, [0, 0, 1] if abs(d[2]) < 0.9 else [1, 0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    t = np.arange(0, np.linalg.norm(b - a), step)
+    ang = np.linspace(-np.pi / 2, np.pi / 2, 5)
+    tt, aa = np.meshgrid(t, ang)
+    pts = a + tt.reshape(-1, 1) * d + r * (np.cos(aa).reshape(-1, 1) * u + np.sin(aa).reshape(-1, 1) * v)
+    return pts + RNG.normal(0, noise, pts.shape)
+
+
+def _imap(parts, labels, cut):
+    """An InstanceMap over the concatenated parts whose instances are cut at the wrong places: instance k owns
+    the points whose running index falls in the k-th slice of `cut`."""
+    pts = np.vstack(parts)
+    imap = InstanceMap(len(pts))
+    bounds = np.linspace(0, len(pts), cut + 1).astype(int)
+    for k in range(cut):
+        idx = np.arange(bounds[k], bounds[k + 1])
+        imap.add_observation(idx, Evidence(view=k, mask=0, score=0.8, label=labels, probability=0.9, n_points=len(idx)))
+    return pts, imap
+
+
+def _truth(parts):
+    return np.repeat(np.arange(len(parts)), [len(p) for p in parts])
+
+
+def _matched(imap, truth):
+    """How many true parts have an instance with point IoU ≥ 0.8."""
+    found = 0
+    for t in np.unique(truth):
+        T = truth == t
+        best = max(((imap.owner == i) & T).sum() / ((imap.owner == i) | T).sum() for i in imap.instances)
+        found += best >= 0.8
+    return found
+
+
+def test_a_bend_and_a_tee_are_recut_into_joint_to_joint_runs():
+    parts = [_pipe([0, 0, 2.5], [1.0, 0, 2.5]), _pipe([1.0, 0, 2.5], [2.0, 0, 2.5]),
+             _pipe([1.0, 0.04, 2.5], [1.0, 1.5, 2.5]), _pipe([2.0, 0, 2.5], [2.0, 0, 1.6])]
+    pts, imap = _imap(parts, "pipe", cut=2)
+    runs = resegment_pipes(imap, pts)
+    assert len(runs) == 4 and len(imap.instances) == 4
+    assert _matched(imap, _truth(parts)) == 4
+    assert all(len(imap.instances[r["instance"]].evidence) >= 1 for r in runs), "runs keep the evidence they came from"
+    assert (imap.owner >= 0).all(), "no point is lost"
+
+
+def test_only_pipe_instances_are_recut():
+    parts = [_pipe([0, 0, 2.5], [1.0, 0, 2.5]), _pipe([1.0, 0, 2.5], [1.0, 0, 1.5])]
+    pts, imap = _imap(parts, "partition", cut=3)
+    assert resegment_pipes(imap, pts) == [] and len(imap.instances) == 3
+
+
+def test_straight_runs_are_contiguous_and_thin():
+    a, b = _pipe([0, 0, 0], [1.0, 0, 0]), _pipe([1.5, 0, 0], [2.5, 0, 0])
+    runs = straight_runs(np.vstack([a, b]))
+    assert len(runs) == 2, "a gap along the axis ends a run"
+    assert {len(r) for r in runs} == {len(a), len(b)}
+
+
+def test_a_stripe_on_a_wall_is_not_a_pipe_and_goes_back_to_the_wall():
+    pipe = _pipe([0, 0.1, 2.0], [1.5, 0.1, 2.0])
+    stripe = np.column_stack([np.linspace(0, 1.5, 60), RNG.normal(0, 0.004, 60), np.full(60, 1.0)])
+    wall = np.array([[x, 0.0, z] for x in np.arange(0, 1.5, 0.05) for z in np.arange(1.1, 1.6, 0.05)])
+    pts = np.vstack([pipe, stripe, wall])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pipe) + len(stripe)), Evidence(0, 0, 0.8, "pipe", 0.9, 0))
+    imap.add_observation(np.arange(len(pipe) + len(stripe), len(pts)), Evidence(0, 1, 0.9, "wall", 0.9, 0))
+    runs = resegment_pipes(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]))
+    assert len(runs) == 1 and runs[0]["points"] == len(pipe)
+    wall_id = imap.owner[-1]
+    assert (imap.owner[len(pipe):len(pipe) + len(stripe)] == wall_id).mean() > 0.9
