@@ -529,8 +529,8 @@ class SegmentJob:
         if dropped:
             self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
                        instances=dropped)
-        if L.resegment_pipes:
-            from .runs import resegment_pipes
+        if L.recut_by_geometry:
+            from .recut import resegment_pipes, resegment_plates
 
             site = self.doc["site"]
             walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
@@ -539,6 +539,9 @@ class SegmentJob:
             if runs:
                 self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "
                            "to joint", runs=runs)
+            cut = resegment_plates(self.imap, self.scene.xyz)
+            if cut:
+                self.trace("plates", f"re-cut partition instances into {len(cut)} single plates", plates=cut)
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",

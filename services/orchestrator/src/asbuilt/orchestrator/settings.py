@@ -37,8 +37,8 @@ class LoopSettings(BaseModel):
     render_normals: bool = Field(True, description="render per-Gaussian normals and send them to the segmenter")
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
     min_instance_points: int = Field(15, ge=1)
-    resegment_pipes: bool = Field(True, description="re-cut the pipe instances' scan points into straight runs from "
-                                                    "joint to joint before each reasoning round")
+    recut_by_geometry: bool = Field(True, description="before each reasoning round, re-cut pipe instances into straight "
+                                                      "joint-to-joint runs and partitions into single plates")
     max_ops_per_round: int = Field(12, ge=1)
     op_merge_m: float = Field(0.3, ge=0.0, description="operations of one round aimed closer than this (m) share one view")
     gap_voxel_m: float = Field(0.5, gt=0.0, description="voxel size for clustering uncovered scan points")

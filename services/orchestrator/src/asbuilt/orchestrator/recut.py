@@ -1,4 +1,5 @@
-"""Re-cut the scan points of a job's pipe instances into straight runs from joint to joint, as an as-built model counts pipes."""
+"""Re-cut instances by their scan geometry: pipes into straight joint-to-joint runs, partitions into single plates,
+as an as-built model counts them."""
 
 from __future__ import annotations
 
@@ -109,10 +110,6 @@ def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> l
     return out
 
 
-def _direction(p: np.ndarray) -> np.ndarray:
-    return _fit_axis(p)[1]
-
-
 
 
 def _plane_distance(p: np.ndarray, planes: np.ndarray) -> np.ndarray:
@@ -122,17 +119,62 @@ def _plane_distance(p: np.ndarray, planes: np.ndarray) -> np.ndarray:
     return np.abs(p @ planes[:, :3].T + planes[:, 3]).min(axis=1)
 
 
-def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: RunSettings = RunSettings()) -> list[dict]:
-    """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees (one instance per
-    run, with the evidence of the instances it took points from); xyz (N, 3) metres, planes (P, 4) the site's
-    walls, floor and ceiling. Runs lying on one of those planes are stripes of the surface, not pipes. Points no
-    run explains join the nearest run within s.attach_m, else the nearest other instance within that distance
-    (a wall the mask leaked onto), else nobody. The instance that gave a run most of its points keeps its id for
-    it. Returns one record per run: {"instance", "from", "points"}."""
+def recut_instances(imap, ids: list[int], idx: np.ndarray, pieces: list[np.ndarray], xyz: np.ndarray, *,
+                    attach_m: float) -> list[dict]:
+    """Give the scan points idx (K,) of the instances `ids` new owners: one instance per piece (index arrays into
+    idx), with the evidence of the instances it took points from; the instance that gave a piece most of its
+    points keeps its id for it. Points in no piece join the nearest piece within attach_m, else the nearest other
+    instance within that distance (a wall a mask leaked onto), else nobody. xyz (N, 3) metres. Returns one record
+    per piece: {"instance", "from", "points"}."""
     from scipy.spatial import cKDTree
 
     from .lifting import Evidence, Instance
 
+    piece = np.full(len(idx), -1)
+    for k, p in enumerate(pieces):
+        piece[p] = k
+    rest, taken = np.nonzero(piece < 0)[0], np.nonzero(piece >= 0)[0]
+    if len(rest) and len(taken):
+        dist, near = cKDTree(xyz[idx[taken]]).query(xyz[idx[rest]], k=1)
+        close = dist <= attach_m
+        piece[rest[close]] = piece[taken[near[close]]]
+    old_owner = imap.owner[idx].copy()
+    evidence = {i: imap.instances[i].evidence for i in ids}
+    stray = idx[piece < 0]
+    imap.owner[stray] = -1
+    imap.strength[stray] = 0.0
+    others = np.nonzero((imap.owner >= 0) & ~np.isin(imap.owner, ids))[0]
+    if len(stray) and len(others):
+        dist, near = cKDTree(xyz[others]).query(xyz[stray], k=1)
+        close = dist <= attach_m
+        imap.owner[stray[close]] = imap.owner[others[near[close]]]
+    kept: set[int] = set()
+    out = []
+    for k in sorted(range(len(pieces)), key=lambda k: -int((piece == k).sum())):
+        members = piece == k
+        if not members.any():
+            continue
+        src, counts = np.unique(old_owner[members], return_counts=True)
+        main = int(src[np.argmax(counts)])
+        if main in kept:
+            new = imap.next_id
+            imap.next_id += 1
+        else:
+            new = main
+            kept.add(main)
+        imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for i in src.tolist() for e in evidence[i]])
+        imap.owner[idx[members]] = new
+        out.append({"instance": new, "from": [int(i) for i in src], "points": int(members.sum())})
+    for i in ids:
+        if i not in kept and not (imap.owner == i).any():
+            del imap.instances[i]
+    return out
+
+
+def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: RunSettings = RunSettings()) -> list[dict]:
+    """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees
+    (`recut_instances`); xyz (N, 3) metres, planes (P, 4) the site's walls, floor and ceiling. Runs lying on one
+    of those planes are stripes of the surface, not pipes."""
     planes = np.zeros((0, 4)) if planes is None else np.asarray(planes, float).reshape(-1, 4)
     ids = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
     if not ids:
@@ -143,44 +185,67 @@ def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: 
             if len(r) >= s.min_points and float(np.median(_plane_distance(pts[r], planes))) > s.surface_m]
     if not runs:
         return []
-    piece = np.full(len(idx), -1)
-    for k, r in enumerate(runs):
-        piece[r] = k
-    rest = np.nonzero(piece < 0)[0]
-    taken = np.nonzero(piece >= 0)[0]
-    if len(rest):
-        dist, near = cKDTree(pts[taken]).query(pts[rest], k=1)
-        close = dist <= s.attach_m
-        piece[rest[close]] = piece[taken[near[close]]]
-    old_owner = imap.owner[idx].copy()
-    evidence = {i: imap.instances[i].evidence for i in ids}
-    stray = idx[piece < 0]
-    imap.owner[stray] = -1
-    imap.strength[stray] = 0.0
-    others = np.nonzero((imap.owner >= 0) & ~np.isin(imap.owner, ids))[0]
-    if len(stray) and len(others):
-        dist, near = cKDTree(xyz[others]).query(xyz[stray], k=1)
-        close = dist <= s.attach_m
-        imap.owner[stray[close]] = imap.owner[others[near[close]]]
-    kept_ids: set[int] = set()
-    out = []
-    for k in sorted(range(len(runs)), key=lambda k: -int((piece == k).sum())):
-        members = piece == k
-        if not members.any():
+    return recut_instances(imap, ids, idx, runs, xyz, attach_m=s.attach_m)
+
+
+@dataclass(frozen=True)
+class PlateSettings:
+    """Thresholds of the plate decomposition (metres unless said)."""
+
+    tol_m: float = 0.025
+    """Largest distance of a plate's point from its plane: half the plate's thickness plus scan noise."""
+    min_points: int = 30
+    max_plates: int = 12
+    link_m: float = 0.15
+    """Points of one plate lie closer than this to each other; a larger gap separates two coplanar plates."""
+    attach_m: float = 0.1
+
+
+def _components(p: np.ndarray, link_m: float) -> np.ndarray:
+    """Connected-component id (N,) of (N, 3) points linked when closer than link_m."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(p).query_pairs(link_m, output_type="ndarray")
+    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(p), len(p)))
+    return connected_components(g, directed=False)[1]
+
+
+def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.ndarray]:
+    """Single flat, connected plates in (N, 3) metre points: sequential RANSAC planes, each split into its
+    connected parts; index arrays of at least s.min_points points."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(0)
+    left = np.arange(len(points))
+    out: list[np.ndarray] = []
+    for _ in range(s.max_plates):
+        if len(left) < s.min_points:
+            break
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[left]))
+        _, inl = pc.segment_plane(distance_threshold=s.tol_m, ransac_n=3, num_iterations=300)
+        inl = np.asarray(inl, np.int64)
+        if len(inl) < s.min_points:
+            break
+        members = left[inl]
+        comp = _components(points[members], s.link_m)
+        out.extend(members[comp == k] for k in np.unique(comp) if (comp == k).sum() >= s.min_points)
+        left = np.delete(left, inl)
+    return out
+
+
+def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSettings = PlateSettings()) -> list[dict]:
+    """Re-cut every `label` instance of an `InstanceMap` on its own into single plates (`plates`): a cubicle
+    side and the front it meets, or two fronts side by side, are separate elements. Instances that are already
+    one plate are left alone. xyz (N, 3) metres; returns the records of `recut_instances` for the cut ones."""
+    out: list[dict] = []
+    for inst_id in [i for i, inst in imap.instances.items() if inst.label == label]:
+        idx = imap.points_of(inst_id)
+        if len(idx) < 2 * s.min_points:
             continue
-        src, counts = np.unique(old_owner[members], return_counts=True)
-        main = int(src[np.argmax(counts)])
-        if main in kept_ids:
-            new = imap.next_id
-            imap.next_id += 1
-        else:
-            new = main
-            kept_ids.add(main)
-        ev = [Evidence(**e.to_dict()) for i in src.tolist() for e in evidence[i]]
-        imap.instances[new] = Instance(new, ev)
-        imap.owner[idx[members]] = new
-        out.append({"instance": new, "from": [int(i) for i in src], "points": int(members.sum())})
-    for i in ids:
-        if i not in kept_ids and not (imap.owner == i).any():
-            del imap.instances[i]
+        pieces = plates(xyz[idx], s)
+        if len(pieces) < 2:
+            continue
+        out.extend(recut_instances(imap, [inst_id], idx, pieces, xyz, attach_m=s.attach_m))
     return out

@@ -1,11 +1,11 @@
-"""Straight-run decomposition of pipe networks on constructed scan points, and the re-cut of pipe instances."""
+"""Re-cut of pipe and partition instances on constructed scan points: straight runs cut at tees, single plates."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.runs import resegment_pipes, straight_runs
+from asbuilt.orchestrator.recut import resegment_pipes, resegment_plates, straight_runs
 
 RNG = np.random.default_rng(3)
 
@@ -86,3 +86,23 @@ def test_a_stripe_on_a_wall_is_not_a_pipe_and_goes_back_to_the_wall():
     assert len(runs) == 1 and runs[0]["points"] == len(pipe)
     wall_id = imap.owner[-1]
     assert (imap.owner[len(pipe):len(pipe) + len(stripe)] == wall_id).mean() > 0.9
+
+
+def _plate(origin, u, v, step=0.04, noise=0.004):
+    """Scan points on a flat rectangle origin + a·u + b·v, a, b in [0, 1)."""
+    a, b = np.meshgrid(np.arange(0, 1, step / np.linalg.norm(u)), np.arange(0, 1, step / np.linalg.norm(v)))
+    pts = np.asarray(origin, float) + a.reshape(-1, 1) * np.asarray(u, float) + b.reshape(-1, 1) * np.asarray(v, float)
+    return pts + RNG.normal(0, noise, pts.shape)
+
+
+def test_touching_partitions_are_cut_into_single_plates_and_a_single_plate_is_left_alone():
+    side = _plate([1.0, 0, 0.1], [0, 1.5, 0], [0, 0, 1.8])
+    front_a = _plate([1.0, 1.52, 0.1], [0.85, 0, 0], [0, 0, 1.8])
+    front_b = _plate([1.0, 1.52, 0.1], [-0.85, 0, 0], [0, 0, 1.8])
+    front_b = front_b[front_b[:, 0] < 0.8]
+    parts = [side, front_a, front_b]
+    pts, imap = _imap(parts, "partition", cut=1)
+    made = resegment_plates(imap, pts)
+    assert len(made) == 3 and _matched(imap, _truth(parts)) == 3
+    lone, lone_map = _imap([side], "partition", cut=1)
+    assert resegment_plates(lone_map, lone) == [] and len(lone_map.instances) == 1
