@@ -106,3 +106,19 @@ def test_touching_partitions_are_cut_into_single_plates_and_a_single_plate_is_le
     assert len(made) == 3 and _matched(imap, _truth(parts)) == 3
     lone, lone_map = _imap([side], "partition", cut=1)
     assert resegment_plates(lone_map, lone) == [] and len(lone_map.instances) == 1
+
+
+def test_a_row_of_fronts_is_cut_where_the_cubicle_sides_abut_it():
+    fronts = [_plate([x, 1.52, 0.1], [0.9, 0, 0], [0, 0, 1.8]) for x in (0.0, 0.9, 1.8)]
+    sides = [_plate([x, 0.0, 0.1], [0, 1.5, 0], [0, 0, 1.8]) for x in (0.9, 1.8)]
+    row, row_map = _imap([np.vstack(fronts)], "partition", cut=1)
+    pts = np.vstack([row] + sides)
+    imap = InstanceMap(len(pts))
+    imap.instances, imap.owner[: len(row)], imap.next_id = dict(row_map.instances), 0, 1
+    start = len(row)
+    for k, side in enumerate(sides):
+        imap.add_observation(np.arange(start, start + len(side)), Evidence(9, k, 0.8, "partition", 0.9, len(side)))
+        start += len(side)
+    resegment_plates(imap, pts)
+    truth = np.repeat(np.arange(5), [len(f) for f in fronts] + [len(s) for s in sides])
+    assert _matched(imap, truth) == 5

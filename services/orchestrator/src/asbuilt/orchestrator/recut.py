@@ -235,17 +235,55 @@ def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.nd
     return out
 
 
+def _plane_fit(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (3,), unit normal (3,)) of (N, 3) points."""
+    c = p.mean(axis=0)
+    return c, np.linalg.svd(p - c, full_matrices=False)[2][2]
+
+
+def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list[np.ndarray],
+                     s: PlateSettings) -> list[np.ndarray]:
+    """Plates cut where a perpendicular plate abuts them mid-way (a cubicle side meeting a row of fronts): a plate
+    with points on both sides of the cutter's plane, beyond s.tol_m, that the cutter touches, is two plates.
+    pieces index (N, 3) metre points; cutters are (K, 3) point arrays of plates (parallel ones, the piece
+    itself included, never cut)."""
+    from scipy.spatial import cKDTree
+
+    out = list(pieces)
+    for q in cutters:
+        cq, nq = _plane_fit(q)
+        nxt = []
+        for piece in out:
+            p = points[piece]
+            cp, np_ = _plane_fit(p)
+            side = (p - cq) @ nq
+            near_q = q[np.abs((q - cp) @ np_) <= 2 * s.tol_m]
+            if (abs(float(np_ @ nq)) > 0.3 or not len(near_q) or (side < -s.tol_m).sum() < s.min_points
+                    or (side > s.tol_m).sum() < s.min_points
+                    or float(cKDTree(p).query(near_q, k=1)[0].min()) > s.link_m):
+                nxt.append(piece)
+                continue
+            nxt.extend([piece[side < 0], piece[side >= 0]])
+        out = nxt
+    return out
+
+
 def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSettings = PlateSettings()) -> list[dict]:
-    """Re-cut every `label` instance of an `InstanceMap` on its own into single plates (`plates`): a cubicle
-    side and the front it meets, or two fronts side by side, are separate elements. Instances that are already
-    one plate are left alone. xyz (N, 3) metres; returns the records of `recut_instances` for the cut ones."""
-    out: list[dict] = []
-    for inst_id in [i for i, inst in imap.instances.items() if inst.label == label]:
+    """Re-cut every `label` instance of an `InstanceMap` into single plates (`plates`, then `cut_at_abutments`
+    against every other plate): a cubicle side and the front it meets, or two fronts side by side, are separate
+    elements. Instances that are already one plate are left alone. xyz (N, 3) metres; returns the records of
+    `recut_instances` for the cut ones."""
+    ids = [i for i, inst in imap.instances.items() if inst.label == label]
+    found = {}
+    for inst_id in ids:
         idx = imap.points_of(inst_id)
-        if len(idx) < 2 * s.min_points:
-            continue
-        pieces = plates(xyz[idx], s)
-        if len(pieces) < 2:
-            continue
-        out.extend(recut_instances(imap, [inst_id], idx, pieces, xyz, attach_m=s.attach_m))
+        if len(idx) >= s.min_points:
+            found[inst_id] = (idx, plates(xyz[idx], s) if len(idx) >= 2 * s.min_points else [np.arange(len(idx))])
+    cutters = [xyz[idx[p]] for idx, pieces in found.values() for p in pieces if len(p) >= s.min_points]
+    out: list[dict] = []
+    for inst_id, (idx, pieces) in found.items():
+        pieces = cut_at_abutments(xyz[idx], pieces, cutters, s)
+        pieces = [p for p in pieces if len(p) >= s.min_points]
+        if len(pieces) >= 2:
+            out.extend(recut_instances(imap, [inst_id], idx, pieces, xyz, attach_m=s.attach_m))
     return out
