@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.recut import resegment_pipes, resegment_plates, straight_runs
+from asbuilt.orchestrator.recut import resegment_pipes, resegment_plates, split_off_runs, straight_runs
 
 RNG = np.random.default_rng(3)
 
@@ -122,3 +122,20 @@ def test_a_row_of_fronts_is_cut_where_the_cubicle_sides_abut_it():
     resegment_plates(imap, pts)
     truth = np.repeat(np.arange(5), [len(f) for f in fronts] + [len(s) for s in sides])
     assert _matched(imap, truth) == 5
+
+
+def test_an_unknown_pipe_with_the_wall_behind_it_is_cut_to_the_pipe_and_a_bowl_is_not():
+    pipe = _pipe([0, 0.08, 2.0], [1.5, 0.08, 2.0])
+    wall = np.array([[x, 0.0, z] for x in np.arange(0, 1.5, 0.03) for z in np.arange(1.85, 2.15, 0.03)])
+    pts = np.vstack([pipe, wall])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.8, "unknown", 0.3, len(pts)))
+    made = split_off_runs(imap, 0, pts, np.array([[0.0, 1.0, 0.0, 0.0]]))
+    assert len(made) == 1 and abs(made[0]["points"] - len(pipe)) <= 3
+    assert (imap.owner[len(pipe):] == -1).mean() > 0.9, "the wall patch leaves the run"
+    th, ph = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0.2, np.pi / 2, 12))
+    bowl = np.column_stack([0.25 * np.sin(ph.ravel()) * np.cos(th.ravel()), 0.3 + 0.25 * np.sin(ph.ravel()) * np.sin(th.ravel()),
+                            0.85 - 0.2 * np.cos(ph.ravel())])
+    bmap = InstanceMap(len(bowl))
+    bmap.add_observation(np.arange(len(bowl)), Evidence(0, 0, 0.8, "unknown", 0.3, len(bowl)))
+    assert split_off_runs(bmap, 0, bowl, np.array([[0.0, 1.0, 0.0, 0.0]])) == []

@@ -352,10 +352,6 @@ class SegmentJob:
         labels: dict[int, tuple[str, float]] = {}
         if kept:
             t0 = time.perf_counter()
-            from asbuilt.core.features import segment_features
-
-            site = self.doc["site"]
-            walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
             pipes = self._known_pipes()
             features = {}
             context = {}
@@ -366,10 +362,7 @@ class SegmentJob:
                     # The mask continues an instance seen before: describe the whole object, not the fragment.
                     pts = np.union1d(pts, self.imap.points_of(prior))
                     context[n] = prior
-                features[n] = _plain(segment_features(
-                    self.scene.xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
-                    walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=records[i]["pixels"],
-                    mask_bbox=records[i]["bbox"]))
+                features[n] = self._features(pts, pipes, records[i]["pixels"], records[i]["bbox"])
             marked = overlay.draw_marks(rgb, masks[kept], list(range(1, len(kept) + 1)))
             atomic_write_bytes(self.ckpt.asset(f"views/{vid:03d}_marks.png"), overlay.png_bytes(marked))
             task = LabelMasksTask(image=marked, mask_ids=list(range(1, len(kept) + 1)),
@@ -429,6 +422,103 @@ class SegmentJob:
                 log.warning("no rendered normals for job %s: %s", self.doc["job_id"], exc)
                 self._gauss = None
         return self._gauss
+
+    def _features(self, pts: np.ndarray, pipes: list[dict], area_px: int, bbox) -> dict:
+        """The geometry and appearance features of scan points `pts` that the VLM labels a mask from."""
+        from asbuilt.core.features import segment_features
+
+        site = self.doc["site"]
+        walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
+        return _plain(segment_features(
+            self.scene.xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
+            walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=area_px, mask_bbox=bbox))
+
+    def _site_planes(self) -> np.ndarray:
+        """(P, 4) planes of the block's walls, floor and ceiling (unit normals, cloud frame)."""
+        site = self.doc["site"]
+        walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
+        return np.vstack([walls, [[0, 0, 1, -site["floor_z"]], [0, 0, 1, -site["ceiling_z"]]]])
+
+    def _relabel(self, inst_ids: list[int], why: str) -> None:
+        """Ask the VLM to label instances again, each drawn as a numbered mask (its scan points projected) on the
+        view that saw most of it; the answers join their evidence."""
+        import cv2
+
+        from .lifting import project_points
+
+        assert self.imap is not None
+        seen = {v["id"] for v in self.doc["views"]}
+        by_view: dict[int, list[int]] = {}
+        for i in inst_ids:
+            ev = [e for e in self.imap.instances[i].evidence if e.view in seen]
+            if ev:
+                by_view.setdefault(max(ev, key=lambda e: e.n_points).view, []).append(i)
+        pipes = self._known_pipes()
+        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+        for vid, ids in sorted(by_view.items()):
+            view = next(v for v in self.doc["views"] if v["id"] == vid)
+            cam = Camera(**view["camera_cloud"])
+            masks, kept, features = [], [], {}
+            for i in ids:
+                pts = self.imap.points_of(i)
+                uv, z = project_points(cam.K_array, cam.world_to_camera_array, self.scene.xyz[pts])
+                ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+                if ok.sum() < 3:
+                    continue
+                m = np.zeros((cam.height, cam.width), np.uint8)
+                m[uv[ok, 1].astype(int), uv[ok, 0].astype(int)] = 1
+                m = cv2.dilate(m, disk).astype(bool)
+                masks.append(m)
+                kept.append(i)
+                features[len(kept)] = self._features(pts, pipes, int(m.sum()), list(mask_bbox(m)))
+            if not kept:
+                continue
+            rgb = overlay.read_png(self.ckpt.dir / view["rgb"])
+            marked = overlay.draw_marks(rgb, np.stack(masks), list(range(1, len(kept) + 1)))
+            task = LabelMasksTask(image=marked, mask_ids=list(range(1, len(kept) + 1)),
+                                  vocabulary=list(self.inputs.vocabulary), features=features)
+            t0 = time.perf_counter()
+            ans = self.ports.label(task, self.loop.vlm_deadline_s)
+            self._timed("label", t0)
+            vocab = set(self.inputs.vocabulary)
+            got = []
+            for ml in ans.labels:
+                if 1 <= ml.mask_id <= len(kept):
+                    inst = self.imap.instances[kept[ml.mask_id - 1]]
+                    lab = ml.label if ml.label in vocab else "unknown"
+                    m = masks[ml.mask_id - 1]
+                    rec = {"mask": len(view["masks"]), "score": max((e.score for e in inst.evidence), default=0.0),
+                           "pixels": int(m.sum()), "n_points": int(len(self.imap.points_of(inst.id))),
+                           "bbox": list(mask_bbox(m)), "touches_border": touches_border(m), "label": lab,
+                           "probability": float(ml.probability), "instance": inst.id,
+                           "decision": "projected instance labelled again"}
+                    view["masks"].append(rec)
+                    inst.evidence.append(Evidence(view=vid, mask=rec["mask"], score=rec["score"], label=lab,
+                                                  probability=rec["probability"], n_points=rec["n_points"],
+                                                  truncated=rec["touches_border"]))
+                    got.append({"instance": inst.id, "label": lab, "probability": ml.probability})
+            self.trace("relabel", f"view {vid}: asked {ans.model} to label {len(kept)} instances again ({why})",
+                       view=vid, model=ans.model, labels=got)
+
+    def _recut_runs(self) -> None:
+        """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
+        surface behind it cut to their runs and labelled again."""
+        from .recut import resegment_pipes, split_off_runs
+
+        assert self.imap is not None
+        planes = self._site_planes()
+        fresh: list[int] = []
+        for inst in [i for i in self.imap.instances.values() if i.label == "unknown"]:
+            made = split_off_runs(self.imap, inst.id, self.scene.xyz, planes)
+            fresh.extend(r["instance"] for r in made if r["points"] >= self.loop.min_instance_points)
+        if fresh:
+            self.trace("pipe_runs", f"cut {len(fresh)} straight runs out of unknown instances that held a pipe and the "
+                       "surface behind it", instances=fresh)
+            self._relabel(fresh, "straight runs cut out of an unknown instance")
+        runs = resegment_pipes(self.imap, self.scene.xyz, planes)
+        if runs:
+            self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "
+                       "to joint", runs=runs)
 
     def _known_pipes(self) -> list[dict]:
         """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""
@@ -530,15 +620,9 @@ class SegmentJob:
             self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
                        instances=dropped)
         if L.recut_by_geometry:
-            from .recut import resegment_pipes, resegment_plates
+            from .recut import resegment_plates
 
-            site = self.doc["site"]
-            walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
-            planes = np.vstack([walls, [[0, 0, 1, -site["floor_z"]], [0, 0, 1, -site["ceiling_z"]]]])
-            runs = resegment_pipes(self.imap, self.scene.xyz, planes)
-            if runs:
-                self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "
-                           "to joint", runs=runs)
+            self._recut_runs()
             cut = resegment_plates(self.imap, self.scene.xyz)
             if cut:
                 self.trace("plates", f"re-cut partition instances into {len(cut)} single plates", plates=cut)

@@ -3,7 +3,7 @@ as an as-built model counts them."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -186,6 +186,26 @@ def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: 
     if not runs:
         return []
     return recut_instances(imap, ids, idx, runs, xyz, attach_m=s.attach_m)
+
+
+def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: RunSettings = RunSettings(), *,
+                   explained: float = 0.8, max_runs: int = 4, min_surface: float = 0.35) -> list[dict]:
+    """Cut an instance that is a pipe run and a patch of the wall or ceiling behind it (a mask that leaked) into
+    its straight runs: at most max_runs straight runs must explain `explained` of the points off the site's
+    planes (P, 4) (a bowl or a box needs many more), and at least min_surface of the points must lie on a plane
+    (a window's mullions or a door's frame, also straight bars, come with little of the wall). The
+    surface points go to the nearest other instance close by, or to nobody; the runs keep the instance's evidence
+    until they are labelled again. xyz (N, 3) metres; returns the records of `recut_instances`, [] when the
+    instance is not such a run."""
+    idx = imap.points_of(inst_id)
+    off = np.nonzero(_plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > s.surface_m)[0]
+    if len(off) < 2 * s.min_points or len(off) > (1.0 - min_surface) * len(idx):
+        return []
+    found = straight_runs(xyz[idx[off]], replace(s, max_runs=max_runs))
+    runs = [off[r] for r in cut_at_tees(xyz[idx[off]], found, s) if len(r) >= s.min_points]
+    if sum(len(r) for r in runs) < explained * len(off):
+        return []
+    return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
 
 
 @dataclass(frozen=True)
