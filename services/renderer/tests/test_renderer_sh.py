@@ -12,13 +12,13 @@ from asbuilt.renderer import torch_cpu
 from asbuilt.renderer.gaussians import Gaussians
 
 
-def _real_sh_3dgs(l: int, m: int, d: np.ndarray) -> np.ndarray:
+def _real_sh_3dgs(deg: int, m: int, d: np.ndarray) -> np.ndarray:
     """3DGS's real SH: Condon-Shortley phase kept, sqrt(2) Im Y_l^|m| for m < 0, sqrt(2) Re Y_l^m for m > 0."""
     theta = np.arccos(np.clip(d[:, 2], -1, 1))
     phi = np.arctan2(d[:, 1], d[:, 0])
     if m == 0:
-        return sph_harm_y(l, 0, theta, phi).real
-    y = sph_harm_y(l, abs(m), theta, phi)
+        return sph_harm_y(deg, 0, theta, phi).real
+    y = sph_harm_y(deg, abs(m), theta, phi)
     return np.sqrt(2) * (y.imag if m < 0 else y.real)
 
 
@@ -29,9 +29,9 @@ def test_sh_basis_matches_direct_evaluation(degree):
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     basis = torch_cpu.sh_basis(torch.from_numpy(d), degree).numpy()
     k = 0
-    for l in range(degree + 1):
-        for m in range(-l, l + 1):
-            np.testing.assert_allclose(basis[:, k], _real_sh_3dgs(l, m, d), atol=1e-10, err_msg=f"l={l} m={m}")
+    for deg in range(degree + 1):
+        for m in range(-deg, deg + 1):
+            np.testing.assert_allclose(basis[:, k], _real_sh_3dgs(deg, m, d), atol=1e-10, err_msg=f"l={deg} m={m}")
             k += 1
     assert basis.shape[1] == (degree + 1) ** 2
 
@@ -53,9 +53,9 @@ def test_rendered_colour_depends_on_view(degree):
         d = (centre - eye) / np.linalg.norm(centre - eye)
         colour = np.zeros(3)
         i = 0
-        for l in range(degree + 1):
-            for m in range(-l, l + 1):
-                colour += _real_sh_3dgs(l, m, d[None])[0] * sh[0, i].astype(np.float64)
+        for deg in range(degree + 1):
+            for m in range(-deg, deg + 1):
+                colour += _real_sh_3dgs(deg, m, d[None])[0] * sh[0, i].astype(np.float64)
                 i += 1
         colour = np.maximum(colour + 0.5, 0.0)
         # The centre projects onto the centre of pixel (16, 16): alpha there is the opacity.

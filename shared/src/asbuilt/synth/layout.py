@@ -324,7 +324,8 @@ def _branch(sb: SceneBuilder, rng, room: Room, tee, left: int, right: int, r_mai
         drop_ys = drop_ys[1:]
     start = top
     prev = riser
-    for k, yd in enumerate(drop_ys):
+    drop_prev = None
+    for yd in drop_ys:
         p1 = np.array([top[0], yd, zb])
         bid = sb.new("pipe", room.id, role="branch")
         n_h = max(1, int((yd - start[1]) / 1.2))
@@ -332,7 +333,7 @@ def _branch(sb: SceneBuilder, rng, room: Room, tee, left: int, right: int, r_mai
                    for y in np.linspace(start[1], yd, n_h + 2)[1:-1] if not room.under_ceiling_item(top[0], y)]
         c.build_pipe(sb, start, p1, r_branch, bid, joints=[start, p1], hangers=hangers)
         sb.relate(prev, bid, "connects", start)
-        if k > 0:
+        if drop_prev is not None:
             sb.relate(drop_prev, bid, "connects", start)
         sb.relate(bid, room.ceiling, "attached_to", (top[0], 0.5 * (start[1] + yd), h))
         drop_len = _u(rng, 0.12, 0.22)
@@ -340,8 +341,7 @@ def _branch(sb: SceneBuilder, rng, room: Room, tee, left: int, right: int, r_mai
         bottom = p1 - Z * drop_len
         c.build_pipe(sb, p1, bottom, r_drop, did, joints=[p1])
         sb.relate(bid, did, "connects", p1)
-        if k < len(drop_ys) - 1:
-            drop_prev = did
+        drop_prev = did
         spr = sb.new("sprinkler", room.id)
         c.build_sprinkler(sb, bottom, spr)
         sb.relate(did, spr, "ends_with", bottom)

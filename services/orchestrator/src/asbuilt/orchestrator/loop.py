@@ -22,8 +22,9 @@ from asbuilt.core.messages import AnchorPair, Camera, LabelMasksTask, SceneRef, 
 from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRequest, ReasonResult, SiteContext
 
 from . import overlay
-from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_compact_fragments, visible_pixels,
-                      merge_coplanar_fragments, principal_direction, split_pipes_at_junctions, touches_border)
+from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_compact_fragments,
+                      merge_coplanar_fragments, principal_direction, split_pipes_at_junctions, touches_border,
+                      visible_pixels)
 from .ports import Ports
 from .settings import LoopSettings, SegmentInputs, parse_inputs
 from .state import Checkpoint, atomic_write_bytes
@@ -928,28 +929,24 @@ class SegmentJob:
 
 def site_walls(xyz: np.ndarray, *, max_planes: int = 10, min_share: float = 0.02, dist_m: float = 0.03) -> list[list[float]]:
     """Vertical planes (a, b, c, d with a·x + b·y + c·z + d = 0, unit normal) holding ≥ min_share of the (N, 3)
-    block points: the room's walls, found by repeated RANSAC on a subsample."""
-    import open3d as o3d
+    block points: the room's walls, found by repeated seeded RANSAC on a subsample."""
+    from asbuilt.core.planes import ransac_plane
 
     pts = xyz[np.isfinite(xyz).all(axis=1)]
     if len(pts) > 40000:
         pts = pts[np.random.default_rng(0).choice(len(pts), 40000, replace=False)]
     n0 = len(pts)
     walls: list[list[float]] = []
-    o3d.utility.random.seed(0)
-    for _ in range(max_planes):
+    for k in range(max_planes):
         if len(pts) < max(50, min_share * n0):
             break
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        plane, inl = pc.segment_plane(distance_threshold=dist_m, ransac_n=3, num_iterations=300)
+        plane, inl = ransac_plane(pts, dist_m, seed=k)
         if len(inl) < min_share * n0:
             break
-        a, b, c, d = (float(v) for v in plane)
-        n = float(np.linalg.norm([a, b, c]))
-        if abs(c) / n < 0.2:
-            walls.append([a / n, b / n, c / n, d / n])
+        if abs(float(plane[2])) < 0.2:
+            walls.append([float(v) for v in plane])
         keep = np.ones(len(pts), bool)
-        keep[np.asarray(inl)] = False
+        keep[inl] = False
         pts = pts[keep]
     return walls
 

@@ -235,17 +235,14 @@ def _components(p: np.ndarray, link_m: float) -> np.ndarray:
 def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.ndarray]:
     """Single flat, connected plates in (N, 3) metre points: sequential RANSAC planes, each split into its
     connected parts; index arrays of at least s.min_points points."""
-    import open3d as o3d
+    from asbuilt.core.planes import ransac_plane
 
-    o3d.utility.random.seed(0)
     left = np.arange(len(points))
     out: list[np.ndarray] = []
-    for _ in range(s.max_plates):
+    for k in range(s.max_plates):
         if len(left) < s.min_points:
             break
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[left]))
-        _, inl = pc.segment_plane(distance_threshold=s.tol_m, ransac_n=3, num_iterations=300)
-        inl = np.asarray(inl, np.int64)
+        _, inl = ransac_plane(points[left], s.tol_m, seed=k)
         if len(inl) < s.min_points:
             break
         members = left[inl]
