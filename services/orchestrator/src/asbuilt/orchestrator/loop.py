@@ -476,6 +476,8 @@ class SegmentJob:
                 continue
             rgb = overlay.read_png(self.ckpt.dir / view["rgb"])
             marked = overlay.draw_marks(rgb, np.stack(masks), list(range(1, len(kept) + 1)))
+            image = f"views/{vid:03d}_relabel_r{self.doc['round']}.png"
+            atomic_write_bytes(self.ckpt.asset(image), overlay.png_bytes(marked))
             task = LabelMasksTask(image=marked, mask_ids=list(range(1, len(kept) + 1)),
                                   vocabulary=list(self.inputs.vocabulary), features=features)
             t0 = time.perf_counter()
@@ -499,7 +501,7 @@ class SegmentJob:
                                                   truncated=rec["touches_border"]))
                     got.append({"instance": inst.id, "label": lab, "probability": ml.probability})
             self.trace("relabel", f"view {vid}: asked {ans.model} to label {len(kept)} instances again ({why})",
-                       view=vid, model=ans.model, labels=got)
+                       view=vid, model=ans.model, labels=got, image=image)
 
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the

@@ -103,16 +103,20 @@ def write_report(job: "SegmentJob", entries: list[dict], labels: list[str], path
                      f"{rows}</table></div>")
     parts.append("</div>")
 
-    parts.append("<h2>Checks, questions and operations</h2><table><tr><th>#</th><th>step</th><th>decision</th><th>image</th></tr>")
+    parts.append("<h2>Checks, questions, geometric re-cuts and operations</h2>"
+                 "<table><tr><th>#</th><th>step</th><th>decision</th><th>image</th></tr>")
     by_view = {v["id"]: v for v in doc["views"]}
     for t in doc["trace"]:
         if t["step"] not in ("check", "verify", "hypothesis", "operation", "n_max", "stop_check", "stop",
-                             "operation_skipped", "align", "plan", "resume"):
+                             "operation_skipped", "align", "plan", "resume", "pipe_runs", "plates", "relabel",
+                             "merge_fragments", "split_pipes"):
             continue
         img = ""
         d = t.get("data", {})
         vid = d.get("view")
-        if t["step"] == "verify" and vid in by_view:
+        if t["step"] == "relabel" and d.get("image"):
+            img = _img(state_dir / d["image"])
+        elif t["step"] == "verify" and vid in by_view:
             img = _img(state_dir / by_view[vid]["rgb"])
         if t["step"] == "operation":
             vlist = [v for v in doc["views"] if v.get("target_key") == d.get("target_key")]
