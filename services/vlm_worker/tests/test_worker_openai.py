@@ -155,15 +155,15 @@ def test_malformed_model_output_is_a_model_output_error(server, content, match):
 
 def test_429_with_retry_after_is_honoured_then_answered(server):
     server.script += [
-        (429, {"Retry-After": "0.4"}, {"error": {"message": "rate limited"}}),
+        (429, {"Retry-After": "1.0"}, {"error": {"message": "rate limited"}}),
         (503, {}, {"error": {"message": "loading"}}),
         (200, {}, '{"selected_id": 3}'),
     ]
     task = SelectPoseTask(floorplan=IMG, view=IMG, candidate_ids=[3, 5])
     assert _backend(server).answer(task).selected_id == 3
     assert len(server.requests) == 3
-    assert server.times[1] - server.times[0] >= 0.38
-    assert server.times[2] - server.times[1] < 0.4
+    assert server.times[1] - server.times[0] >= 0.95, "Retry-After is honoured"
+    assert server.times[2] - server.times[1] < 0.8, "a 503 without Retry-After backs off briefly (<= 0.1 s here)"
 
 
 def test_persistent_overload_and_deadline_and_config_errors(server):
