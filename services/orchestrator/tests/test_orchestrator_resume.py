@@ -61,6 +61,7 @@ def test_killed_orchestrator_resumes_the_job_from_its_checkpoint(backing_service
             orch.wait(10)
             before = _state(out)
             assert before["status"] == "running" and before["phase"] in ("views", "reason")
+            assert before["message"] != "accepted", "a running job's state says what it is doing"
             n_before = len(before["views"])
             seq_before = before["seq"]
 

@@ -77,31 +77,34 @@ def _task(i: int) -> ParseInstructionTask:
 
 
 def test_full_queue_answers_busy_at_once(stack):
+    """One task holds the only worker slot for longer than any deadline here and two more wait in the queue of
+    two: a fourth submission is refused with Busy at once, and each of the three gets exactly one reply (its
+    deadline error), however slowly the machine runs."""
     stack.broker(queue_size=2, worker_concurrency=1)
-    stack.worker("slow", backend="sleep", sleep_s=2.5)
+    stack.worker("slow", backend="sleep", sleep_s=20)
     stack.wait_workers(1)
     results: list = []
 
     def submit(i):
         try:
-            results.append(stack.submit(_task(i), deadline_s=20))
+            results.append(stack.submit(_task(i), deadline_s=8))
         except AsbuiltError as exc:
             results.append(exc)
 
     threads = [threading.Thread(target=submit, args=(i,)) for i in range(3)]
     for t in threads:
         t.start()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 6
     while stack.service.broker.stats().queue_length < 2:
-        assert time.monotonic() < deadline, "the two waiting tasks never queued"
+        assert time.monotonic() < deadline, f"the two waiting tasks never queued: {stack.service.broker.stats()}"
         time.sleep(0.01)
     start = time.monotonic()
     with pytest.raises(Busy, match="queue is full"):
         stack.submit(_task(99))
     assert time.monotonic() - start < 1.0
     for t in threads:
-        t.join(25)
-    assert len(results) == 3 and all(not isinstance(r, AsbuiltError) for r in results)
+        t.join(20)
+    assert len(results) == 3 and all(isinstance(r, DeadlineExceeded) for r in results), results
     assert stack.service.broker.stats().busy == 1
 
 

@@ -148,6 +148,7 @@ class SegmentJob:
 
     def progress(self, value: float, message: str) -> None:
         self.doc["progress"] = float(max(self.doc["progress"], min(100.0, value)))
+        self.doc["message"] = message
         self.emit("progress", message)
 
     def checkpoint(self) -> None:

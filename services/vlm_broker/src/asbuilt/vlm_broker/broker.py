@@ -176,7 +176,7 @@ class Broker:
         with self._cv:
             if self._closed:
                 busy: AsbuiltError | None = Busy("vlm_broker is shutting down")
-            elif len(self._queue) >= self.settings.queue_size:
+            elif self._waiting_locked() >= self.settings.queue_size:
                 busy = Busy(
                     f"vlm_broker queue is full ({self.settings.queue_size} tasks waiting, "
                     f"{len(self._workers)} workers); try again later",
@@ -194,6 +194,12 @@ class Broker:
             reply(busy)
 
     # -- dispatch --------------------------------------------------------------------------------
+
+    def _waiting_locked(self) -> int:
+        """Queued tasks that no free worker slot will take: those the dispatcher has not moved yet do not count."""
+        limit = self.settings.worker_concurrency
+        free = sum(max(0, limit - len(s.inflight)) for s in self._workers.values())
+        return max(0, len(self._queue) - free)
 
     def _free_worker_locked(self) -> str | None:
         limit = self.settings.worker_concurrency

@@ -13,7 +13,7 @@ class VlmBrokerSettings(ServiceSettings):
 
     model_config = SettingsConfigDict(env_prefix="ASBUILT_VLM_BROKER_", extra="ignore")
 
-    queue_size: int = Field(256, ge=1)
+    queue_size: int = Field(256, ge=1, description="most tasks waiting for a worker slot; beyond it a submission gets Busy")
     """Most tasks waiting for a worker; one more is answered Busy at once."""
     worker_concurrency: int = Field(2, ge=1)
     """Most tasks in flight to one worker instance at a time."""
