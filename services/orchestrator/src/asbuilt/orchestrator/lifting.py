@@ -350,11 +350,13 @@ LINEAR_LABELS = ("pipe",)
 """Labels whose fragments join when on one axis and touching."""
 
 
-def _axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fit_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (3,), unit direction (3,)) of the line through (N, 3) points (PCA)."""
     return points.mean(axis=0), principal_direction(points)
 
 
-def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (3,), unit normal (3,)) of the least-squares plane through (N, 3) points."""
     c = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - c, full_matrices=False)
     return c, vt[2]
@@ -394,10 +396,10 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
             order = sorted(pts, key=lambda i: -len(imap.points_of(i)))
             linear = imap.instances[order[0]].label in LINEAR_LABELS if order else False
             for a_pos, a in enumerate(order):
-                ca, na = _axis(pts[a]) if linear else _plane(pts[a])
+                ca, na = fit_axis(pts[a]) if linear else fit_plane(pts[a])
                 tree = None
                 for b in order[a_pos + 1:]:
-                    cb, nb = _axis(pts[b]) if linear else _plane(pts[b])
+                    cb, nb = fit_axis(pts[b]) if linear else fit_plane(pts[b])
                     if abs(float(na @ nb)) < np.cos(np.deg2rad(angle_deg)):
                         continue
                     d = cb - ca
@@ -426,7 +428,7 @@ JUNCTION_LABELS = ("pipe", "sprinkler", "valve")
 
 def _pipe_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """(centre (3,), unit axis (3,), t_min, t_max, median radius) of a pipe's (N, 3) points, metres."""
-    c, d = _axis(points)
+    c, d = fit_axis(points)
     t = (points - c) @ d
     radial = np.linalg.norm((points - c) - t[:, None] * d, axis=1)
     return c, d, float(t.min()), float(t.max()), float(np.median(radial))

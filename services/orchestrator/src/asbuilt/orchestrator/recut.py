@@ -7,6 +7,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .lifting import Evidence, Instance, fit_axis, fit_plane
+
 
 @dataclass(frozen=True)
 class RunSettings:
@@ -27,12 +29,6 @@ class RunSettings:
     """Leftover points (fittings, collars, clamps) within this of a run join it."""
     surface_m: float = 0.02
     """A run whose points lie this close (median) to a wall, floor or ceiling plane is a stripe of that surface."""
-
-
-def _fit_axis(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
-    return c, vt[0]
 
 
 def _line_members(p: np.ndarray, c: np.ndarray, d: np.ndarray, s: RunSettings) -> np.ndarray:
@@ -72,11 +68,11 @@ def straight_runs(points: np.ndarray, s: RunSettings = RunSettings(), *, seed: i
         for _ in range(2):
             if len(best) < s.min_points:
                 break
-            c, d = _fit_axis(p[best])
+            c, d = fit_axis(p[best])
             best = _line_members(p, c, d, s)
         if len(best) < s.min_points:
             break
-        c, d = _fit_axis(p[best])
+        c, d = fit_axis(p[best])
         t = (p[best] - c) @ d
         if float(t.max() - t.min()) < s.min_length_m:
             break
@@ -90,7 +86,7 @@ def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> l
     to joint. (N, 3) metre points; runs are index arrays into them."""
     axes = []
     for r in runs:
-        c, d = _fit_axis(points[r])
+        c, d = fit_axis(points[r])
         t = (points[r] - c) @ d
         axes.append((c, d, t))
     cos_bend = np.cos(np.deg2rad(s.bend_deg))
@@ -128,7 +124,6 @@ def recut_instances(imap, ids: list[int], idx: np.ndarray, pieces: list[np.ndarr
     per piece: {"instance", "from", "points"}."""
     from scipy.spatial import cKDTree
 
-    from .lifting import Evidence, Instance
 
     piece = np.full(len(idx), -1)
     for k, p in enumerate(pieces):
@@ -252,12 +247,6 @@ def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.nd
     return out
 
 
-def _plane_fit(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(centre (3,), unit normal (3,)) of (N, 3) points."""
-    c = p.mean(axis=0)
-    return c, np.linalg.svd(p - c, full_matrices=False)[2][2]
-
-
 def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list[np.ndarray],
                      s: PlateSettings) -> list[np.ndarray]:
     """Plates cut where a perpendicular plate abuts them mid-way (a cubicle side meeting a row of fronts): a plate
@@ -268,11 +257,11 @@ def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list
 
     out = list(pieces)
     for q in cutters:
-        cq, nq = _plane_fit(q)
+        cq, nq = fit_plane(q)
         nxt = []
         for piece in out:
             p = points[piece]
-            cp, np_ = _plane_fit(p)
+            cp, np_ = fit_plane(p)
             side = (p - cq) @ nq
             near_q = q[np.abs((q - cp) @ np_) <= 2 * s.tol_m]
             if (abs(float(np_ @ nq)) > 0.3 or not len(near_q) or (side < -s.tol_m).sum() < s.min_points
