@@ -430,16 +430,19 @@ class SegmentJob:
         from asbuilt.core.features import segment_features
 
         site = self.doc["site"]
-        walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
+        walls = self._site_walls()
         return _plain(segment_features(
             self.scene.xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
             walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=area_px, mask_bbox=bbox))
 
+    def _site_walls(self) -> np.ndarray:
+        """(W, 4) wall planes of the block found at planning (unit normals, cloud frame)."""
+        return np.asarray(self.doc["site"].get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
+
     def _site_planes(self) -> np.ndarray:
         """(P, 4) planes of the block's walls, floor and ceiling (unit normals, cloud frame)."""
         site = self.doc["site"]
-        walls = np.asarray(site.get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
-        return np.vstack([walls, [[0, 0, 1, -site["floor_z"]], [0, 0, 1, -site["ceiling_z"]]]])
+        return np.vstack([self._site_walls(), [[0, 0, 1, -site["floor_z"]], [0, 0, 1, -site["ceiling_z"]]]])
 
     def _relabel(self, inst_ids: list[int], why: str) -> None:
         """Ask the VLM to label instances again, each drawn as a numbered mask (its scan points projected) on the

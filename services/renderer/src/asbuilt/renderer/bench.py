@@ -59,15 +59,22 @@ def room_camera(width: int, height: int):
     return look_at((1.5, 1.0, 1.4), (-3.0, -2.0, 1.0), (0, 0, 1), width, height, 70.0)
 
 
-def composite_per_tile(proj: torch_cpu.Projected, bins: torch_cpu.Bins, feats: torch.Tensor) -> torch.Tensor:
-    """Baseline compositor: a Python loop over tiles; each tile composites its sorted list in one go.
-    Returns acc (tiles, 256, F + 1) with the final transmittance in the last channel."""
+def _tile_setup(bins: torch_cpu.Bins, feats: torch.Tensor) -> tuple[int, int, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What both baseline compositors start from: (tile count, feature count F, output (tiles, 256, F + 1) with
+    transmittance 1, in-tile pixel-centre x and y (16, 16))."""
     n_tiles = bins.tiles_x * bins.tiles_y
     F = feats.shape[1]
     out = torch.zeros(n_tiles, TILE * TILE, F + 1)
     out[:, :, F] = 1.0
     pix = torch.arange(TILE, dtype=torch.float32) + 0.5
     yy, xx = torch.meshgrid(pix, pix, indexing="ij")
+    return n_tiles, F, out, xx, yy
+
+
+def composite_per_tile(proj: torch_cpu.Projected, bins: torch_cpu.Bins, feats: torch.Tensor) -> torch.Tensor:
+    """Baseline compositor: a Python loop over tiles; each tile composites its sorted list in one go.
+    Returns acc (tiles, 256, F + 1) with the final transmittance in the last channel."""
+    n_tiles, F, out, xx, yy = _tile_setup(bins, feats)
     counts = bins.count.tolist()
     starts = bins.start.tolist()
     for t in range(n_tiles):
@@ -98,12 +105,7 @@ def composite_per_tile_sequential(proj: torch_cpu.Projected, bins: torch_cpu.Bin
 
     Tiles are visited in a random order; when `budget_s` runs out the rest is skipped. Returns (acc as in
     composite_per_tile, share of the (tile, Gaussian) pairs that were visited or skipped as done)."""
-    n_tiles = bins.tiles_x * bins.tiles_y
-    F = feats.shape[1]
-    out = torch.zeros(n_tiles, TILE * TILE, F + 1)
-    out[:, :, F] = 1.0
-    pix = torch.arange(TILE, dtype=torch.float32) + 0.5
-    yy, xx = torch.meshgrid(pix, pix, indexing="ij")
+    n_tiles, F, out, xx, yy = _tile_setup(bins, feats)
     xx, yy = xx.reshape(-1), yy.reshape(-1)
     counts = bins.count.tolist()
     starts = bins.start.tolist()
