@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.recut import resegment_pipes, resegment_plates, split_off_runs, straight_runs
+from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
+from asbuilt.orchestrator.recut import (resegment_pipes, resegment_plates, seam_between, split_off_runs,
+                                       straight_runs)
 
 RNG = np.random.default_rng(3)
 
@@ -122,6 +123,29 @@ def test_a_row_of_fronts_is_cut_where_the_cubicle_sides_abut_it():
     resegment_plates(imap, pts)
     truth = np.repeat(np.arange(5), [len(f) for f in fronts] + [len(s) for s in sides])
     assert _matched(imap, truth) == 5
+
+
+def test_coplanar_fronts_are_cut_at_the_joint_where_the_side_behind_shows_and_scan_stripes_are_no_joint():
+    step = 0.012
+    fronts = [_plate([x0, 1.52, 0.1], [x1 - x0, 0, 0], [0, 0, 1.8], step=step) for x0, x1 in ((0.0, 0.88), (0.92, 1.8))]
+    joint = _plate([0.9, 1.545, 0.1], [0.02, 0, 0], [0, 0, 1.8], step=step)
+    parts = [fronts[0], fronts[1], joint]
+    pts, imap = _imap(parts, "partition", cut=1)
+    resegment_plates(imap, pts)
+    assert _matched(imap, _truth(parts)[: len(pts)]) >= 2
+    assert len({int(imap.owner[i]) for i in range(len(fronts[0]) + len(fronts[1]))} - {-1}) == 2
+
+    def apart(a, b):
+        return seam_between(pts[imap.owner == a], pts[imap.owner == b])
+
+    merge_coplanar_fragments(imap, pts, apart=apart)
+    assert imap.owner[0] != imap.owner[len(fronts[0])]
+    merge_coplanar_fragments(imap, pts)
+    assert imap.owner[0] == imap.owner[len(fronts[0])]
+    striped = _plate([0.0, 1.52, 0.1], [1.8, 0, 0], [0, 0, 1.8], step=step)
+    striped = striped[(np.floor(striped[:, 0] / 0.1) % 2 == 0) | (striped[:, 0] > 1.0)]
+    plain, plain_map = _imap([striped], "partition", cut=1)
+    assert resegment_plates(plain_map, plain) == [] and len(plain_map.instances) == 1
 
 
 def test_an_unknown_pipe_with_the_wall_behind_it_is_cut_to_the_pipe_and_a_bowl_is_not():

@@ -370,10 +370,11 @@ def _absorb(imap, a: int, b: int, points) -> None:
 
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
-                             sample: int = 2000) -> list[tuple[int, int]]:
+                             sample: int = 2000, apart=None) -> list[tuple[int, int]]:
     """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
-    parts of one door, wall or pipe run seen from different views. xyz (N, 3) metres. Returns
-    (kept id, absorbed id) pairs; the larger instance survives."""
+    parts of one door, wall or pipe run seen from different views. xyz (N, 3) metres; apart(a, b) -> bool, when
+    given, vetoes joining instances a and b (two plates with a seam between them). Returns (kept id, absorbed id)
+    pairs; the larger instance survives."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
@@ -410,6 +411,8 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                     if float(tree.query(pts[b], k=1)[0].min()) > gap_m:
                         continue
                     if linear and joint_between(pts[a], pts[b], joints, {a, b}):
+                        continue
+                    if apart is not None and apart(a, b):
                         continue
                     _absorb(imap, a, b, imap.owner == b)
                     merged.append((a, b))

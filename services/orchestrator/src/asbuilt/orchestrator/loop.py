@@ -444,9 +444,24 @@ class SegmentJob:
         site = self.doc["site"]
         return np.vstack([self._site_walls(), [[0, 0, 1, -site["floor_z"]], [0, 0, 1, -site["ceiling_z"]]]])
 
-    def _relabel(self, inst_ids: list[int], why: str) -> None:
+    def _best_view(self, pts: np.ndarray) -> int | None:
+        """The view whose frame holds most of scan points `pts` (K,), nearest first on ties; None when none does."""
+        from .lifting import project_points
+
+        best, key = None, None
+        for view in self.doc["views"]:
+            cam = Camera(**view["camera_cloud"])
+            uv, z = project_points(cam.K_array, cam.world_to_camera_array, self.scene.xyz[pts])
+            ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+            if ok.sum() >= 3 and (key is None or (int(ok.sum()), -float(np.median(z[ok]))) > key):
+                best, key = view["id"], (int(ok.sum()), -float(np.median(z[ok])))
+        return best
+
+    def _relabel(self, inst_ids: list[int], why: str, scores: dict[int, float] | None = None) -> list[dict]:
         """Ask the VLM to label instances again, each drawn as a numbered mask (its scan points projected) on the
-        view that saw most of it; the answers join their evidence."""
+        view that saw most of it (for an instance without observations, the view whose frame holds most of it,
+        its mask score taken from `scores`); the answers join their evidence and are returned as
+        {instance, label, probability}."""
         import cv2
 
         from .lifting import project_points
@@ -456,8 +471,10 @@ class SegmentJob:
         by_view: dict[int, list[int]] = {}
         for i in inst_ids:
             ev = [e for e in self.imap.instances[i].evidence if e.view in seen]
-            if ev:
-                by_view.setdefault(max(ev, key=lambda e: e.n_points).view, []).append(i)
+            vid = max(ev, key=lambda e: e.n_points).view if ev else self._best_view(self.imap.points_of(i))
+            if vid is not None:
+                by_view.setdefault(vid, []).append(i)
+        got: list[dict] = []
         pipes = self._known_pipes()
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
         for vid, ids in sorted(by_view.items()):
@@ -488,13 +505,13 @@ class SegmentJob:
             ans = self.ports.label(task, self.loop.vlm_deadline_s)
             self._timed("label", t0)
             vocab = set(self.inputs.vocabulary)
-            got = []
             for ml in ans.labels:
                 if 1 <= ml.mask_id <= len(kept):
                     inst = self.imap.instances[kept[ml.mask_id - 1]]
                     lab = ml.label if ml.label in vocab else "unknown"
                     m = masks[ml.mask_id - 1]
-                    rec = {"mask": len(view["masks"]), "score": max((e.score for e in inst.evidence), default=0.0),
+                    score = max((e.score for e in inst.evidence), default=(scores or {}).get(inst.id, 0.0))
+                    rec = {"mask": len(view["masks"]), "score": score,
                            "pixels": int(m.sum()), "n_points": int(len(self.imap.points_of(inst.id))),
                            "bbox": list(mask_bbox(m)), "touches_border": touches_border(m), "label": lab,
                            "probability": float(ml.probability), "instance": inst.id,
@@ -505,7 +522,55 @@ class SegmentJob:
                                                   truncated=rec["touches_border"]))
                     got.append({"instance": inst.id, "label": lab, "probability": ml.probability})
             self.trace("relabel", f"view {vid}: asked {ans.model} to label {len(kept)} instances again ({why})",
-                       view=vid, model=ans.model, labels=got, image=image)
+                       view=vid, model=ans.model, labels=[g for g in got if g["instance"] in kept], image=image)
+        return got
+
+    def _surface_handover(self) -> None:
+        """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
+        over become candidate objects, labelled on the view that frames them best and kept only when the VLM
+        names a fixture with confidence (else they go back to the surface)."""
+        from .lifting import Instance
+        from .surfaces import SURFACES, off_surface_candidates, reclaim_off_surface
+
+        assert self.imap is not None
+        planes = self._site_planes()
+        gained = reclaim_off_surface(self.imap, self.scene.xyz, planes)
+        if gained:
+            self.trace("surfaces", f"handed {sum(gained.values())} points standing off the walls, floor and ceiling to "
+                       f"the {len(gained)} objects beside them", gained={str(k): v for k, v in gained.items()})
+        before: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        scores: dict[int, float] = {}
+        for idx in off_surface_candidates(self.imap, self.scene.xyz, planes):
+            src = int(np.bincount(self.imap.owner[idx]).argmax())
+            new = self.imap.next_id
+            self.imap.next_id += 1
+            self.imap.instances[new] = Instance(new)
+            before[new] = (idx, self.imap.owner[idx].copy(), self.imap.strength[idx].copy())
+            scores[new] = self.imap.instances[src].best_score
+            self.imap.owner[idx] = new
+        if not before:
+            return
+        got = {g["instance"]: g for g in self._relabel(list(before), "points standing off a wall, floor or ceiling",
+                                                        scores)}
+        kept = []
+        for new, (idx, owner, strength) in before.items():
+            g = got.get(new)
+            if g and g["label"] not in SURFACES and g["label"] != "unknown" and g["probability"] >= self.loop.label_prob_min:
+                kept.append(new)
+                continue
+            self.imap.owner[idx], self.imap.strength[idx] = owner, strength
+            del self.imap.instances[new]
+        self.trace("surfaces", f"{len(before)} clusters stood off the walls, floor and ceiling; kept {len(kept)} the VLM "
+                   "named with confidence, the rest went back to the surface", candidates=list(before), kept=kept)
+
+    def _seam_apart(self, a: int, b: int) -> bool:
+        """Two partition instances with a seam between them stay two plates."""
+        from .recut import seam_between
+
+        assert self.imap is not None
+        if not self.loop.recut_by_geometry or self.imap.instances[a].label != "partition":
+            return False
+        return seam_between(self.scene.xyz[self.imap.points_of(a)], self.scene.xyz[self.imap.points_of(b)])
 
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
@@ -633,7 +698,8 @@ class SegmentJob:
             cut = resegment_plates(self.imap, self.scene.xyz)
             if cut:
                 self.trace("plates", f"re-cut partition instances into {len(cut)} single plates", plates=cut)
-        joined = merge_coplanar_fragments(self.imap, self.scene.xyz)
+            self._surface_handover()
+        joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",
                        pairs=[list(p) for p in joined])

@@ -1,0 +1,73 @@
+"""Walls, floor and ceiling give up the scan points that stand off their plane: to the object beside them (a
+luminaire's frame, a grille's rim), or as candidate objects of their own to be labelled (a luminaire the ceiling
+masks swallowed whole)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .recut import connected_parts, plane_distance
+
+SURFACES = ("wall", "floor", "ceiling")
+
+
+@dataclass(frozen=True)
+class SurfaceSettings:
+    """Thresholds of the off-surface hand-over (metres unless said)."""
+
+    off_m: float = 0.02
+    """A point farther than this from every wall, floor and ceiling plane is not part of the surface."""
+    reach_m: float = 0.05
+    """Off-surface points this close to an object's points join that object, hop by hop."""
+    hops: int = 3
+    link_m: float = 0.05
+    """Off-surface points left over and linked closer than this form one candidate object."""
+    min_points: int = 30
+
+
+def _off_surface(imap, xyz: np.ndarray, planes: np.ndarray, s: SurfaceSettings) -> np.ndarray:
+    """Indices of the points owned by surface instances that lie beyond s.off_m of every site plane (P, 4)."""
+    surface_ids = [i for i, inst in imap.instances.items() if inst.label in SURFACES]
+    owned = np.nonzero(np.isin(imap.owner, surface_ids))[0]
+    return owned[plane_distance(xyz[owned], np.asarray(planes, float).reshape(-1, 4)) > s.off_m]
+
+
+def reclaim_off_surface(imap, xyz: np.ndarray, planes: np.ndarray, s: SurfaceSettings = SurfaceSettings()) -> dict[int, int]:
+    """Hand the off-plane points of surface instances to the nearest object instance within s.reach_m, growing
+    s.hops times so that a rim reaches its fixture; xyz (N, 3) metres, planes (P, 4). Returns {instance: points
+    gained}."""
+    from scipy.spatial import cKDTree
+
+    cand = _off_surface(imap, xyz, planes, s)
+    objects = [i for i, inst in imap.instances.items() if inst.label not in SURFACES]
+    targets = np.nonzero(np.isin(imap.owner, objects))[0]
+    gained: dict[int, int] = {}
+    for _ in range(s.hops):
+        if not len(cand) or not len(targets):
+            break
+        dist, near = cKDTree(xyz[targets]).query(xyz[cand], k=1)
+        take = dist <= s.reach_m
+        if not take.any():
+            break
+        new_owner = imap.owner[targets[near[take]]]
+        imap.owner[cand[take]] = new_owner
+        imap.strength[cand[take]] = imap.strength[targets[near[take]]]
+        for i, c in zip(*np.unique(new_owner, return_counts=True)):
+            gained[int(i)] = gained.get(int(i), 0) + int(c)
+        targets = np.concatenate([targets, cand[take]])
+        cand = cand[~take]
+    return gained
+
+
+def off_surface_candidates(imap, xyz: np.ndarray, planes: np.ndarray,
+                           s: SurfaceSettings = SurfaceSettings()) -> list[np.ndarray]:
+    """Clusters (index arrays of at least s.min_points, points linked closer than s.link_m) of the off-plane points
+    that surface instances still own; xyz (N, 3) metres, planes (P, 4)."""
+    cand = _off_surface(imap, xyz, planes, s)
+    if len(cand) < s.min_points:
+        return []
+    comp = connected_parts(xyz[cand], s.link_m)
+    ids, counts = np.unique(comp, return_counts=True)
+    return [cand[comp == k] for k, c in zip(ids, counts) if c >= s.min_points]

@@ -1,0 +1,63 @@
+"""Off-surface hand-over on constructed scan points: a luminaire's rim goes from the ceiling to the luminaire, a
+luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from asbuilt.orchestrator.lifting import Evidence, InstanceMap
+from asbuilt.orchestrator.surfaces import off_surface_candidates, reclaim_off_surface
+
+RNG = np.random.default_rng(5)
+CEILING_Z = 2.6
+PLANES = np.array([[0.0, 0.0, 1.0, -CEILING_Z], [0.0, 0.0, 1.0, 0.0]])
+
+
+def _grid(x0, x1, y0, y1, z, step=0.02, noise=0.003):
+    """Scan points on a horizontal rectangle at height z (metres)."""
+    x, y = np.meshgrid(np.arange(x0, x1, step), np.arange(y0, y1, step))
+    pts = np.stack([x.ravel(), y.ravel(), np.full(x.size, z)], 1)
+    return pts + RNG.normal(0, noise, pts.shape)
+
+
+def _scene():
+    """Ceiling 3 x 3 m with two 0.6 m luminaires hanging 44 mm below it: (points, ceiling, light a, light b)."""
+    ceiling = _grid(0, 3, 0, 3, CEILING_Z)
+    keep = ~(((ceiling[:, 0] > 0.5) & (ceiling[:, 0] < 1.1) & (ceiling[:, 1] > 0.5) & (ceiling[:, 1] < 1.1))
+             | ((ceiling[:, 0] > 1.9) & (ceiling[:, 0] < 2.5) & (ceiling[:, 1] > 1.9) & (ceiling[:, 1] < 2.5)))
+    ceiling = ceiling[keep]
+    light_a = _grid(0.5, 1.1, 0.5, 1.1, CEILING_Z - 0.044)
+    light_b = _grid(1.9, 2.5, 1.9, 2.5, CEILING_Z - 0.044)
+    pts = np.vstack([ceiling, light_a, light_b])
+    n0, n1 = len(ceiling), len(ceiling) + len(light_a)
+    return pts, np.arange(n0), np.arange(n0, n1), np.arange(n1, len(pts))
+
+
+def _map(n, parts):
+    imap = InstanceMap(n)
+    for k, (idx, label) in enumerate(parts):
+        imap.add_observation(idx, Evidence(view=k, mask=0, score=0.8, label=label, probability=0.95, n_points=len(idx)))
+    return imap
+
+
+def test_a_luminaires_rim_goes_from_the_ceiling_to_the_luminaire():
+    pts, ceiling, light_a, light_b = _scene()
+    centre = light_a[np.abs(pts[light_a, :2] - [0.8, 0.8]).max(axis=1) < 0.24]
+    imap = _map(len(pts), [(np.concatenate([ceiling, light_a, light_b]), "ceiling"), (centre, "light")])
+    light_id = int(imap.owner[centre[0]])
+    gained = reclaim_off_surface(imap, pts, PLANES)
+    assert (imap.owner[light_a] == light_id).all()
+    assert gained[light_id] == len(light_a) - len(centre)
+    assert (imap.owner[ceiling] != light_id).all()
+    assert not (imap.owner[light_b] == light_id).any()
+
+
+def test_a_luminaire_swallowed_by_the_ceiling_is_a_candidate_and_the_ceiling_is_not():
+    pts, ceiling, light_a, light_b = _scene()
+    imap = _map(len(pts), [(np.arange(len(pts)), "ceiling")])
+    found = off_surface_candidates(imap, pts, PLANES)
+    assert sorted(len(c) for c in found) == sorted([len(light_a), len(light_b)])
+    assert {frozenset(c.tolist()) for c in found} == {frozenset(light_a.tolist()), frozenset(light_b.tolist())}
+    flat = _map(len(ceiling), [(np.arange(len(ceiling)), "ceiling")])
+    assert off_surface_candidates(flat, pts[ceiling], PLANES) == []
+    assert reclaim_off_surface(flat, pts[ceiling], PLANES) == {}
