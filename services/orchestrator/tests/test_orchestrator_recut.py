@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
-from asbuilt.orchestrator.recut import (resegment_pipes, resegment_plates, seam_between, split_off_runs,
-                                       straight_runs)
+from asbuilt.orchestrator.recut import (resegment_pipes, resegment_plates, seam_between, split_off_fixtures,
+                                       split_off_runs, straight_runs)
 
 RNG = np.random.default_rng(3)
 
@@ -163,3 +163,21 @@ def test_an_unknown_pipe_with_the_wall_behind_it_is_cut_to_the_pipe_and_a_bowl_i
     bmap = InstanceMap(len(bowl))
     bmap.add_observation(np.arange(len(bowl)), Evidence(0, 0, 0.8, "unknown", 0.3, len(bowl)))
     assert split_off_runs(bmap, 0, bowl, np.array([[0.0, 1.0, 0.0, 0.0]])) == []
+
+
+def test_an_unknown_holding_two_basins_and_the_wall_between_is_cut_into_the_basins_and_one_basin_is_not():
+    wall = _plate([0.0, 0.0, 0.6], [1.6, 0, 0], [0, 0, 0.5], step=0.02)
+    basins = [RNG.normal(0, 0.05, (150, 3)) * [2.0, 1.0, 0.6] + [x, 0.2, 0.8] for x in (0.35, 1.25)]
+    parts = [wall] + basins
+    pts, imap = _imap(parts, "unknown", cut=1)
+    planes = np.array([[0.0, 1.0, 0.0, 0.0]])
+    made = split_off_fixtures(imap, 0, pts, planes)
+    assert len(made) == 2
+    truth = _truth(parts)
+    for b in (1, 2):
+        owners = imap.owner[truth == b]
+        assert (owners == np.bincount(owners[owners >= 0]).argmax()).mean() > 0.9
+    assert imap.owner[truth == 1][0] != imap.owner[truth == 2][0]
+    assert (imap.owner[truth == 0] < 0).mean() > 0.8
+    one, one_map = _imap([wall, basins[0]], "unknown", cut=1)
+    assert split_off_fixtures(one_map, 0, one, planes) == []

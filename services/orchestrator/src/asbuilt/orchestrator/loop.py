@@ -575,18 +575,26 @@ class SegmentJob:
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
         surface behind it cut to their runs and labelled again."""
-        from .recut import resegment_pipes, split_off_runs
+        from .recut import resegment_pipes, split_off_fixtures, split_off_runs
 
         assert self.imap is not None
         planes = self._site_planes()
         fresh: list[int] = []
+        parts: list[int] = []
         for inst in [i for i in self.imap.instances.values() if i.label == "unknown"]:
             made = split_off_runs(self.imap, inst.id, self.scene.xyz, planes)
             fresh.extend(r["instance"] for r in made if r["points"] >= self.loop.min_instance_points)
+            if not made:
+                made = split_off_fixtures(self.imap, inst.id, self.scene.xyz, planes)
+                parts.extend(r["instance"] for r in made if r["points"] >= self.loop.min_instance_points)
         if fresh:
             self.trace("pipe_runs", f"cut {len(fresh)} straight runs out of unknown instances that held a pipe and the "
                        "surface behind it", instances=fresh)
             self._relabel(fresh, "straight runs cut out of an unknown instance")
+        if parts:
+            self.trace("fixtures", f"cut {len(parts)} separate fixtures out of unknown instances that held several and "
+                       "the surface between them", instances=parts)
+            self._relabel(parts, "fixtures cut out of an unknown instance")
         runs = resegment_pipes(self.imap, self.scene.xyz, planes)
         if runs:
             self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "

@@ -201,6 +201,25 @@ def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: R
     return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
 
 
+def split_off_fixtures(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
+                       link_m: float = 0.08, min_points: int = 30) -> list[dict]:
+    """Cut an instance that holds several fixtures apart (a row of basins and the wall between them, seen as one
+    mask) into its parts: the points off the site's planes (P, 4) beyond surface_m, split where they lie farther
+    than link_m apart; at least two parts of min_points are needed. The points on the planes go to the nearest
+    other instance close by, or to nobody. xyz (N, 3) metres; returns the records of `recut_instances`, [] when
+    the instance is one piece."""
+    idx = imap.points_of(inst_id)
+    off = np.nonzero(plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > surface_m)[0]
+    if len(off) < 2 * min_points:
+        return []
+    comp = connected_parts(xyz[idx[off]], link_m)
+    ids, counts = np.unique(comp, return_counts=True)
+    parts = [off[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+    if len(parts) < 2:
+        return []
+    return recut_instances(imap, [inst_id], idx, parts, xyz, attach_m=surface_m)
+
+
 @dataclass(frozen=True)
 class PlateSettings:
     """Thresholds of the plate decomposition (metres unless said)."""

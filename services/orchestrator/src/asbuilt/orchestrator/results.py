@@ -18,9 +18,28 @@ if TYPE_CHECKING:
 RESULT_FILES = ["labelled.ply", "segments.json", "scene_graph.json", "trace.json", "alignment.json", "report.html"]
 
 
-def _flag_reasons(job: "SegmentJob", inst, reason: dict) -> list[str]:
+def off_pipe_valves(imap, xyz: np.ndarray, reach_m: float) -> dict[int, str]:
+    """Valve instances that the scan geometry contradicts: a valve sits on a pipe, so one with no pipe instance's
+    point within reach_m (metres) of its points is not reported as a valve. xyz (N, 3) metres; {id: reason}."""
+    from scipy.spatial import cKDTree
+
+    pipe = np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "pipe"])
+    tree = cKDTree(xyz[pipe]) if pipe.any() else None
+    out = {}
+    for inst in imap.instances.values():
+        idx = imap.points_of(inst.id)
+        if inst.label != "valve" or not len(idx):
+            continue
+        gap = float(tree.query(xyz[idx], k=1)[0].min()) if tree is not None else np.inf
+        if gap > reach_m:
+            out[inst.id] = (f"'valve' but no pipe within {reach_m:.2f} m (nearest {gap:.2f} m): a valve sits on a pipe"
+                            if np.isfinite(gap) else "'valve' but no pipe was found: a valve sits on a pipe")
+    return out
+
+
+def _flag_reasons(job: "SegmentJob", inst, reason: dict, implausible: dict[int, str] | None = None) -> list[str]:
     L = job.loop
-    out = []
+    out = [implausible[inst.id]] if implausible and inst.id in implausible else []
     if not inst.confident(L.mask_score_min, L.label_prob_min):
         out.append(f"{inst.label!r} stays ambiguous after {job.doc['targets'].get(f'instance:{inst.id}', {}).get('ops', 0)} operations: "
                    f"best mask score {inst.best_score:.2f} (min {L.mask_score_min}), label probability "
@@ -68,12 +87,13 @@ def write_results(job: "SegmentJob") -> list[str]:
     L = job.loop
     vocab = list(job.inputs.vocabulary)
     reason = job.doc.get("reason") or {}
+    implausible = off_pipe_valves(imap, job.scene.xyz, L.valve_pipe_m)
     final_label = {}
     for inst in imap.instances.values():
         confidence = inst.probability * min(1.0, inst.best_score)
         low = inst.probability < L.report_min_probability or confidence < L.report_min_confidence
         weak = low and _flag_reasons(job, inst, reason)
-        final_label[inst.id] = "unknown" if weak else inst.label
+        final_label[inst.id] = "unknown" if weak or inst.id in implausible else inst.label
     labels = list(vocab)
     if "unknown" in final_label.values():
         labels.append("unknown")
@@ -89,7 +109,7 @@ def write_results(job: "SegmentJob") -> list[str]:
         instance[idx] = inst.id
         label[idx] = labels.index(final_label[inst.id])
         pts = job.scene.xyz[idx]
-        flags = _flag_reasons(job, inst, reason)
+        flags = _flag_reasons(job, inst, reason, implausible)
         entry = {
             "id": int(inst.id), "label": final_label[inst.id], "best_label": inst.label,
             "confidence": round(float(inst.probability * min(1.0, inst.best_score)), 4),

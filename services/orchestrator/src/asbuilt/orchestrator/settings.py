@@ -38,7 +38,9 @@ class LoopSettings(BaseModel):
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
     min_instance_points: int = Field(15, ge=1)
     recut_by_geometry: bool = Field(True, description="before each reasoning round, re-cut pipe instances into straight "
-                                                      "joint-to-joint runs and partitions into single plates")
+                                                      "joint-to-joint runs, partitions into single plates and unknown "
+                                                      "instances into their fixtures, and hand points standing off "
+                                                      "walls, floor and ceiling to the objects they belong to")
     max_ops_per_round: int = Field(12, ge=1)
     op_merge_m: float = Field(0.3, ge=0.0, description="operations of one round aimed closer than this (m) share one view")
     gap_voxel_m: float = Field(0.5, gt=0.0, description="voxel size for clustering uncovered scan points")
@@ -48,6 +50,8 @@ class LoopSettings(BaseModel):
     report_min_confidence: float = Field(0.45, ge=0.0, le=1.0,
                                          description="flagged instances whose label probability x mask score is below "
                                                      "this are reported as 'unknown' (kept for review, not a detection)")
+    valve_pipe_m: float = Field(0.1, ge=0.0, description="a 'valve' with no pipe point this close (m) contradicts its "
+                                                        "label (a valve sits on a pipe): reported as 'unknown', flagged")
     vlm_deadline_s: float = Field(60.0, gt=0.0)
     render_timeout_s: float = Field(120.0, gt=0.0)
 
