@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
-from asbuilt.orchestrator.recut import (resegment_pipes, resegment_plates, seam_between, split_off_fixtures,
-                                       split_off_runs, straight_runs)
+from asbuilt.orchestrator.recut import (drop_ends, resegment_pipes, resegment_plates, seam_between,
+                                       split_off_fixtures, split_off_runs, straight_runs)
 
 RNG = np.random.default_rng(3)
 
@@ -181,3 +181,20 @@ def test_an_unknown_holding_two_basins_and_the_wall_between_is_cut_into_the_basi
     assert (imap.owner[truth == 0] < 0).mean() > 0.8
     one, one_map = _imap([wall, basins[0]], "unknown", cut=1)
     assert split_off_fixtures(one_map, 0, one, planes) == []
+
+
+def test_the_free_lower_end_of_a_drop_is_where_its_device_is_and_a_drop_onto_a_fixture_has_none():
+    branch = _pipe([0.0, 1.0, 2.3], [2.0, 1.0, 2.3])
+    drop = _pipe([1.0, 1.0, 2.27], [1.0, 1.0, 1.95], r=0.015, step=0.01)
+    feed = _pipe([1.6, 1.0, 2.27], [1.6, 1.0, 1.2], r=0.015)
+    fixture = RNG.normal(0, 0.04, (80, 3)) + [1.6, 1.0, 1.15]
+    parts = [branch, drop, feed, fixture]
+    pts = np.vstack(parts)
+    truth = _truth(parts)
+    imap = InstanceMap(len(pts))
+    for k, lab in enumerate(["pipe", "pipe", "pipe", "basin"]):
+        idx = np.nonzero(truth == k)[0]
+        imap.add_observation(idx, Evidence(k, 0, 0.9, lab, 0.95, len(idx)))
+    ends = drop_ends(imap, pts, ceiling_z=2.6)
+    assert len(ends) == 1
+    assert (truth[ends[0]] == 1).all() and pts[ends[0], 2].max() < 1.95 + 0.07 + 0.02

@@ -525,11 +525,40 @@ class SegmentJob:
                        view=vid, model=ans.model, labels=[g for g in got if g["instance"] in kept], image=image)
         return got
 
+    def _candidates(self, groups: list[np.ndarray], why: str, refused: set[str]) -> tuple[list[int], list[int]]:
+        """Try point groups (index arrays) as objects of their own: each becomes an instance, labelled on the view
+        that frames it best, and is kept only when the VLM names it with a label outside `refused` and a
+        probability of at least label_prob_min; the others give their points back. Returns (tried, kept) ids."""
+        from .lifting import Instance
+
+        assert self.imap is not None
+        before: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        scores: dict[int, float] = {}
+        for idx in groups:
+            src = self.imap.owner[idx]
+            new = self.imap.next_id
+            self.imap.next_id += 1
+            self.imap.instances[new] = Instance(new)
+            before[new] = (idx, src.copy(), self.imap.strength[idx].copy())
+            if (src >= 0).any():
+                scores[new] = self.imap.instances[int(np.bincount(src[src >= 0]).argmax())].best_score
+            self.imap.owner[idx] = new
+        if not before:
+            return [], []
+        got = {g["instance"]: g for g in self._relabel(list(before), why, scores)}
+        kept = []
+        for new, (idx, owner, strength) in before.items():
+            g = got.get(new)
+            if g and g["label"] not in refused | {"unknown"} and g["probability"] >= self.loop.label_prob_min:
+                kept.append(new)
+                continue
+            self.imap.owner[idx], self.imap.strength[idx] = owner, strength
+            del self.imap.instances[new]
+        return list(before), kept
+
     def _surface_handover(self) -> None:
         """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
-        over become candidate objects, labelled on the view that frames them best and kept only when the VLM
-        names a fixture with confidence (else they go back to the surface)."""
-        from .lifting import Instance
+        over are tried as objects of their own (`_candidates`), else they go back to the surface."""
         from .surfaces import SURFACES, off_surface_candidates, reclaim_off_surface
 
         assert self.imap is not None
@@ -538,30 +567,24 @@ class SegmentJob:
         if gained:
             self.trace("surfaces", f"handed {sum(gained.values())} points standing off the walls, floor and ceiling to "
                        f"the {len(gained)} objects beside them", gained={str(k): v for k, v in gained.items()})
-        before: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        scores: dict[int, float] = {}
-        for idx in off_surface_candidates(self.imap, self.scene.xyz, planes):
-            src = int(np.bincount(self.imap.owner[idx]).argmax())
-            new = self.imap.next_id
-            self.imap.next_id += 1
-            self.imap.instances[new] = Instance(new)
-            before[new] = (idx, self.imap.owner[idx].copy(), self.imap.strength[idx].copy())
-            scores[new] = self.imap.instances[src].best_score
-            self.imap.owner[idx] = new
-        if not before:
-            return
-        got = {g["instance"]: g for g in self._relabel(list(before), "points standing off a wall, floor or ceiling",
-                                                        scores)}
-        kept = []
-        for new, (idx, owner, strength) in before.items():
-            g = got.get(new)
-            if g and g["label"] not in SURFACES and g["label"] != "unknown" and g["probability"] >= self.loop.label_prob_min:
-                kept.append(new)
-                continue
-            self.imap.owner[idx], self.imap.strength[idx] = owner, strength
-            del self.imap.instances[new]
-        self.trace("surfaces", f"{len(before)} clusters stood off the walls, floor and ceiling; kept {len(kept)} the VLM "
-                   "named with confidence, the rest went back to the surface", candidates=list(before), kept=kept)
+        tried, kept = self._candidates(off_surface_candidates(self.imap, self.scene.xyz, planes),
+                                       "points standing off a wall, floor or ceiling", set(SURFACES))
+        if tried:
+            self.trace("surfaces", f"{len(tried)} clusters stood off the walls, floor and ceiling; kept {len(kept)} "
+                       "the VLM named with confidence, the rest went back to the surface", candidates=tried, kept=kept)
+
+    def _drop_ends(self) -> None:
+        """The free lower end of every drop (a vertical pipe hanging from the service zone) is tried as the terminal
+        device it should end with (`_candidates`); a drop with no device stays whole."""
+        from .recut import drop_ends
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        tried, kept = self._candidates(drop_ends(self.imap, self.scene.xyz, self.doc["site"]["ceiling_z"]),
+                                       "the free lower end of a drop", set(SURFACES) | {"pipe"})
+        if tried:
+            self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
+                       f"{len(kept)}", candidates=tried, kept=kept)
 
     def _seam_apart(self, a: int, b: int) -> bool:
         """Two partition instances with a seam between them stay two plates."""
@@ -707,6 +730,7 @@ class SegmentJob:
             if cut:
                 self.trace("plates", f"re-cut partition instances into {len(cut)} single plates", plates=cut)
             self._surface_handover()
+            self._drop_ends()
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",

@@ -201,6 +201,35 @@ def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: R
     return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
 
 
+def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07, hang_m: float = 0.6,
+              free_m: float = 0.06, min_points: int = 6, max_share: float = 0.7) -> list[np.ndarray]:
+    """The lower ends of drops, where a terminal device (a sprinkler head) should be: for every pipe instance of at
+    least min_points that runs plumb (within about 25 degrees), reaches within hang_m of the ceiling and has no
+    other instance's point within free_m below its lowest point, the points within device_m of that end (at least
+    3, at most max_share of the instance). xyz (N, 3) metres (z up); index arrays."""
+    from scipy.spatial import cKDTree
+
+    others_all = np.nonzero(imap.owner >= 0)[0]
+    tree = cKDTree(xyz[others_all]) if len(others_all) else None
+    out = []
+    for inst in imap.instances.values():
+        idx = imap.points_of(inst.id)
+        if inst.label != "pipe" or len(idx) < min_points or tree is None:
+            continue
+        _, d = fit_axis(xyz[idx])
+        z = xyz[idx, 2]
+        if abs(float(d[2])) < 0.9 or ceiling_z - float(z.max()) > hang_m:
+            continue
+        near = others_all[tree.query_ball_point(xyz[idx[np.argmin(z)]], free_m)]
+        near = near[imap.owner[near] != inst.id]
+        if (xyz[near, 2] < z.min() - 0.01).any():
+            continue
+        end = idx[z < z.min() + device_m]
+        if 3 <= len(end) <= max_share * len(idx):
+            out.append(end)
+    return out
+
+
 def split_off_fixtures(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
                        link_m: float = 0.08, min_points: int = 30) -> list[dict]:
     """Cut an instance that holds several fixtures apart (a row of basins and the wall between them, seen as one
@@ -300,9 +329,10 @@ def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list
 
 
 def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: float) -> list[float]:
-    """Positions along an in-plane axis where a plate has a seam: a strip at most s.seam_max_m wide whose s.seam_bin_m
-    bins have few points on the plane and together many off it (the scan sees into the joint), between dense parts reaching s.seam_side_m on both sides. u (N,)
-    metres along the axis, off (N,) bool: the point lies beyond s.seam_depth_m of the plane."""
+    """Positions along an in-plane axis where a plate has a seam: a strip at most s.seam_max_m wide whose
+    s.seam_bin_m bins have few points on the plane and together many off it (the scan sees into the joint), or
+    that is empty over at least min_empty_m (wider than the scan's point spacing), between dense parts reaching
+    s.seam_side_m on both sides. u (N,) metres along the axis, off (N,) bool: beyond s.seam_depth_m of the plane."""
     lo = float(u.min())
     nbin = int((float(u.max()) - lo) / s.seam_bin_m) + 1
     b = np.minimum(((u - lo) / s.seam_bin_m).astype(int), nbin - 1)
@@ -323,10 +353,11 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: fl
         while j < nbin and seam[j]:
             j += 1
         width = (j - k) * s.seam_bin_m
-        offs = int((total[k:j] - on[k:j]).sum())
+        seen_into = int((total[k:j] - on[k:j]).sum()) >= 0.3 * dense
         empty = width >= min_empty_m and on[k:j].max() <= 0.1 * dense
-        if width <= s.seam_max_m and (offs >= 0.3 * dense or empty) and j <= nbin - side and on[k - side:k].sum() >= side * 0.5 * dense \
-                and on[j:j + side].sum() >= side * 0.5 * dense:
+        flanked = (j <= nbin - side and on[k - side:k].sum() >= side * 0.5 * dense
+                   and on[j:j + side].sum() >= side * 0.5 * dense)
+        if width <= s.seam_max_m and (seen_into or empty) and flanked:
             cuts.append(lo + 0.5 * (k + j) * s.seam_bin_m)
         k = j
     return cuts
@@ -345,7 +376,8 @@ def _plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
 def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings) -> list[np.ndarray]:
     """Plates cut at seams: two coplanar plates butted with a narrow joint (cubicle fronts in a row, the end of the
     side plate behind showing in the joint) scan as one plane with a strip that is empty or set back. Each piece's
-    points are binned across both in-plane axes (`_plate_axes`, `_seam_cuts`); the seam's own off-plane points are left out.
+    points are binned across both in-plane axes (`_plate_axes`, `_seam_cuts`); the seam's own off-plane points are
+    left out.
     pieces index (N, 3) metre points."""
     from scipy.spatial import cKDTree
 

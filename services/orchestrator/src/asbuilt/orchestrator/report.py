@@ -108,8 +108,8 @@ def write_report(job: "SegmentJob", entries: list[dict], labels: list[str], path
     by_view = {v["id"]: v for v in doc["views"]}
     for t in doc["trace"]:
         if t["step"] not in ("check", "verify", "hypothesis", "operation", "n_max", "stop_check", "stop",
-                             "operation_skipped", "align", "plan", "resume", "pipe_runs", "fixtures", "plates", "surfaces", "relabel",
-                             "merge_fragments", "split_pipes"):
+                             "operation_skipped", "align", "plan", "resume", "pipe_runs", "fixtures", "plates",
+                             "surfaces", "drop_ends", "relabel", "merge_fragments", "split_pipes"):
             continue
         img = ""
         d = t.get("data", {})

@@ -50,8 +50,9 @@ class LoopSettings(BaseModel):
     report_min_confidence: float = Field(0.45, ge=0.0, le=1.0,
                                          description="flagged instances whose label probability x mask score is below "
                                                      "this are reported as 'unknown' (kept for review, not a detection)")
-    valve_pipe_m: float = Field(0.1, ge=0.0, description="a 'valve' with no pipe point this close (m) contradicts its "
-                                                        "label (a valve sits on a pipe): reported as 'unknown', flagged")
+    valve_pipe_m: float = Field(0.1, ge=0.0, description="a 'valve' with no pipe point this close (m) contradicts "
+                                                        "its label (a valve sits on a pipe): reported as 'unknown', "
+                                                        "flagged")
     vlm_deadline_s: float = Field(60.0, gt=0.0)
     render_timeout_s: float = Field(120.0, gt=0.0)
 

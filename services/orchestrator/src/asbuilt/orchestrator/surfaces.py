@@ -34,7 +34,8 @@ def _off_surface(imap, xyz: np.ndarray, planes: np.ndarray, s: SurfaceSettings) 
     return owned[plane_distance(xyz[owned], np.asarray(planes, float).reshape(-1, 4)) > s.off_m]
 
 
-def reclaim_off_surface(imap, xyz: np.ndarray, planes: np.ndarray, s: SurfaceSettings = SurfaceSettings()) -> dict[int, int]:
+def reclaim_off_surface(imap, xyz: np.ndarray, planes: np.ndarray,
+                        s: SurfaceSettings = SurfaceSettings()) -> dict[int, int]:
     """Hand the off-plane points of surface instances to the nearest object instance within s.reach_m, growing
     s.hops times so that a rim reaches its fixture; xyz (N, 3) metres, planes (P, 4). Returns {instance: points
     gained}."""
