@@ -17,6 +17,7 @@ from typing import Callable
 
 from asbuilt.core.errors import AsbuiltError
 from asbuilt.core.keys import SERVICES
+from asbuilt.core.lifetime import SUPERVISOR_ENV
 
 BACKOFF_START_S = 0.5
 STARTUP_FAILURE_CODE = 2
@@ -100,6 +101,7 @@ class Stack:
             "ASBUILT_GATEWAY_PORT": str(self.gateway_port),
             "PYTHONUNBUFFERED": "1",
             **self.extra_env,
+            SUPERVISOR_ENV: str(os.getpid()),
         }
         env.pop("ASBUILT_INSTANCE_ID", None)
         return env

@@ -1,4 +1,5 @@
-"""Runs a zenoh router in this process (zenoh's Python package in router mode) until SIGTERM/SIGINT."""
+"""Runs a zenoh router in this process (zenoh's Python package in router mode) until SIGTERM/SIGINT or until
+the stack that started it is gone."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import threading
 import zenoh
 
 from .bus import zenoh_config
+from .lifetime import wait_for_stop
 from .settings import BusSettings
 
 
@@ -28,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"router: cannot listen on {', '.join(listen)}: {exc}\n")
         return 2
     sys.stderr.write(f"router: listening on {', '.join(listen)}\n")
-    stop.wait()
+    wait_for_stop(stop)
     session.close()
     return 0
 

@@ -1,4 +1,5 @@
-"""Process runtime shared by every service: logging, bus, liveliness, health, clean shutdown on signals."""
+"""Process runtime shared by every service: logging, bus, liveliness, health, clean shutdown on signals or when
+the supervising stack is gone."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from . import __name__ as _pkg
 from .bus import Bus
 from .errors import AsbuiltError, NotImplementedCapability
 from .keys import HEALTH, INSTANCE_HEALTH
+from .lifetime import wait_for_stop
 from .logging import get_logger, setup_logging
 from .messages.common import Health
 from .settings import ServiceSettings
@@ -70,9 +72,8 @@ def run_service(
         bus.serve(INSTANCE_HEALTH.at(service=name, instance=instance), health, inline=True)
         bus.declare_liveliness()
         log.info("ready", extra={"fields": {"backend": backend(settings)}})
-        while not stop.wait(0.5):
-            pass
-        log.info("stopping")
+        why = wait_for_stop(stop)
+        log.info("stopping", extra={"fields": {"reason": why}})
         closer = getattr(extra, "close", None)
         if callable(closer):
             closer()
