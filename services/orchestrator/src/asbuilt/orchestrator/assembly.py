@@ -1,0 +1,54 @@
+"""Parts of one window joined: frame members, mullions and transoms that separate masks saw as pieces of their own
+(labelled unknown, pipe or valve, or window again) belong to the window whose plane and outline hold them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .lifting import fit_plane
+
+PART_LABELS = ("unknown", "pipe", "valve", "window")
+
+
+def _outline(n: np.ndarray) -> np.ndarray:
+    """(2, 3) in-plane axes of a window with normal n: level and plumb (z up), else any two."""
+    level = np.cross(n, [0.0, 0.0, 1.0])
+    if np.linalg.norm(level) < 0.45:
+        level = np.cross(n, [1.0, 0.0, 0.0])
+    level /= np.linalg.norm(level)
+    return np.stack([level, np.cross(n, level)])
+
+
+def assemble_windows(imap, xyz: np.ndarray, *, tol_m: float = 0.06, grow_m: float = 0.05, share: float = 0.8,
+                     min_points: int = 10) -> list[tuple[int, int]]:
+    """Join to every window instance (of at least min_points) the instances labelled as PART_LABELS whose points
+    lie, for at least `share` of them, within tol_m of the window's plane and inside its outline grown by grow_m.
+    A window part brings its evidence; a part labelled otherwise brings only its points (its label was the
+    piece's, not the window's). xyz (N, 3) metres; returns (window id, joined id) pairs."""
+    joined: list[tuple[int, int]] = []
+    windows = sorted((i for i, inst in imap.instances.items() if inst.label == "window"),
+                     key=lambda i: -len(imap.points_of(i)))
+    for w in windows:
+        if w not in imap.instances:
+            continue
+        own = xyz[imap.points_of(w)]
+        if len(own) < min_points:
+            continue
+        c, n = fit_plane(own)
+        axes = _outline(n)
+        uv = (own - c) @ axes.T
+        lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
+        for o in [i for i, inst in imap.instances.items() if i != w and inst.label in PART_LABELS]:
+            idx = imap.points_of(o)
+            if not len(idx):
+                continue
+            rel = xyz[idx] - c
+            inside = (np.abs(rel @ n) <= tol_m) & ((rel @ axes.T >= lo) & (rel @ axes.T <= hi)).all(1)
+            if inside.mean() < share:
+                continue
+            imap.owner[idx] = w
+            if imap.instances[o].label == "window":
+                imap.instances[w].evidence.extend(imap.instances[o].evidence)
+            del imap.instances[o]
+            joined.append((w, o))
+    return joined
