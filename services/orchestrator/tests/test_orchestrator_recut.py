@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
-from asbuilt.orchestrator.recut import (drop_ends, resegment_pipes, resegment_plates, seam_between,
+from asbuilt.orchestrator.recut import (absorb_pipe_pieces, drop_ends, resegment_pipes, resegment_plates, seam_between,
                                        split_off_fixtures, split_off_runs, straight_runs)
 
 RNG = np.random.default_rng(3)
@@ -198,3 +198,20 @@ def test_the_free_lower_end_of_a_drop_is_where_its_device_is_and_a_drop_onto_a_f
     ends = drop_ends(imap, pts, ceiling_z=2.6)
     assert len(ends) == 1
     assert (truth[ends[0]] == 1).all() and pts[ends[0], 2].max() < 1.95 + 0.07 + 0.02
+
+
+def test_a_small_piece_on_a_runs_axis_joins_it_and_a_branch_beside_it_does_not():
+    run = _pipe([0.0, 0.0, 2.3], [2.0, 0.0, 2.3])
+    piece = _pipe([2.05, 0.0, 2.3], [2.13, 0.0, 2.3])
+    branch = _pipe([1.0, 0.05, 2.3], [1.0, 0.13, 2.3])
+    parts = [run, piece, branch]
+    pts = np.vstack(parts)
+    truth = _truth(parts)
+    imap = InstanceMap(len(pts))
+    for k in range(3):
+        idx = np.nonzero(truth == k)[0]
+        imap.add_observation(idx, Evidence(k, 0, 0.9, "pipe", 0.95, len(idx)))
+    run_id, piece_id, branch_id = (int(imap.owner[np.nonzero(truth == k)[0][0]]) for k in range(3))
+    assert len(piece) < 30 and len(branch) < 30
+    assert absorb_pipe_pieces(imap, pts) == [(run_id, piece_id)]
+    assert branch_id in imap.instances and piece_id not in imap.instances

@@ -741,11 +741,16 @@ class SegmentJob:
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
             from .assembly import assemble_windows
+            from .recut import absorb_pipe_pieces
 
             joined = assemble_windows(self.imap, self.scene.xyz)
             if joined:
                 self.trace("assemble", f"joined {len(joined)} pieces lying in a window's plane and outline to the window",
                            pairs=[list(p) for p in joined])
+            joined = absorb_pipe_pieces(self.imap, self.scene.xyz)
+            if joined:
+                self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
+                           "them", pairs=[list(p) for p in joined])
         cut = split_pipes_at_junctions(self.imap, self.scene.xyz)
         if cut:
             self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "

@@ -106,6 +106,41 @@ def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> l
     return out
 
 
+def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: float = 0.03, extend_m: float = 0.2,
+                       share: float = 0.8) -> list[tuple[int, int]]:
+    """Join small pipe pieces (under max_points, smallest first) to the larger pipe run whose axis holds them: at
+    least `share` of the piece's points within the run's radius + tol_m of its axis and within extend_m beyond its
+    ends (a stretch of one pipe that a mask or a re-cut left on its own). xyz (N, 3) metres; returns (run, piece)
+    pairs."""
+    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    size = {i: len(imap.points_of(i)) for i in pipes}
+    axes = {}
+    for i in pipes:
+        if size[i] >= max_points:
+            p = xyz[imap.points_of(i)]
+            c, d = fit_axis(p)
+            t = (p - c) @ d
+            radius = float(np.median(np.linalg.norm((p - c) - t[:, None] * d, axis=1)))
+            axes[i] = (c, d, float(t.min()), float(t.max()), radius)
+    joined = []
+    for i in sorted((i for i in pipes if 0 < size[i] < max_points), key=lambda i: size[i]):
+        idx = imap.points_of(i)
+        rel_best, run = share, None
+        for j, (c, d, t0, t1, radius) in axes.items():
+            rel = xyz[idx] - c
+            t = rel @ d
+            near_axis = np.linalg.norm(rel - t[:, None] * d, axis=1) <= radius + tol_m
+            on = near_axis & (t >= t0 - extend_m) & (t <= t1 + extend_m)
+            if on.mean() >= rel_best:
+                rel_best, run = float(on.mean()), j
+        if run is not None:
+            imap.owner[idx] = run
+            imap.instances[run].evidence.extend(imap.instances[i].evidence)
+            del imap.instances[i]
+            joined.append((run, i))
+    return joined
+
+
 def plane_distance(p: np.ndarray, planes: np.ndarray) -> np.ndarray:
     """(N,) distance of (N, 3) points to the nearest of (P, 4) planes a·x + b·y + c·z + d = 0 (unit normals)."""
     if not len(planes):
