@@ -1,11 +1,11 @@
-"""Window assembly on constructed scan points: frame pieces in the window's plane and outline join the window,
-a pipe crossing in front of it and a door beside it do not."""
+"""Window and door assembly on constructed scan points: frame pieces in the window's plane and outline join the
+window, a pipe crossing in front of it and a door beside it do not; a door takes its handle and vision panel."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from asbuilt.orchestrator.assembly import assemble_windows
+from asbuilt.orchestrator.assembly import assemble
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 
 RNG = np.random.default_rng(4)
@@ -16,13 +16,8 @@ def _bar(a, b, n=60, noise=0.004):
     return np.asarray(a, float) + t * (np.asarray(b, float) - np.asarray(a, float)) + RNG.normal(0, noise, (n, 3))
 
 
-def test_frame_pieces_join_their_window_and_a_crossing_pipe_and_a_door_stay():
-    window = np.vstack([_bar([1.0, 0.0, 1.0], [2.0, 0.0, 1.0]), _bar([1.0, 0.0, 2.0], [2.0, 0.0, 2.0])])
-    mullion = _bar([1.5, 0.01, 1.05], [1.5, 0.01, 1.95])
-    jamb = _bar([1.02, -0.01, 1.05], [1.02, -0.01, 1.95])
-    pipe = _bar([0.0, 0.05, 1.5], [3.0, 0.05, 1.5], n=150)
-    door = np.vstack([_bar([2.3, 0.0, 0.0], [2.3, 0.0, 2.0]), _bar([3.1, 0.0, 0.0], [3.1, 0.0, 2.0])])
-    parts = [(window, "window"), (mullion, "pipe"), (jamb, "unknown"), (pipe, "pipe"), (door, "door")]
+def _map(parts):
+    """Points, an InstanceMap with one observed instance per (points, label) part, and the instance ids."""
     pts = np.vstack([p for p, _ in parts])
     imap = InstanceMap(len(pts))
     start, ids = 0, []
@@ -30,8 +25,31 @@ def test_frame_pieces_join_their_window_and_a_crossing_pipe_and_a_door_stay():
         idx = np.arange(start, start + len(p))
         ids.append(imap.add_observation(idx, Evidence(k, 0, 0.9, lab, 0.95, len(p)))[0])
         start += len(p)
-    joined = assemble_windows(imap, pts)
+    return pts, imap, ids
+
+
+def test_frame_pieces_join_their_window_and_a_crossing_pipe_and_a_door_stay():
+    window = np.vstack([_bar([1.0, 0.0, 1.0], [2.0, 0.0, 1.0]), _bar([1.0, 0.0, 2.0], [2.0, 0.0, 2.0])])
+    mullion = _bar([1.5, 0.01, 1.05], [1.5, 0.01, 1.95])
+    jamb = _bar([1.02, -0.01, 1.05], [1.02, -0.01, 1.95])
+    pipe = _bar([0.0, 0.05, 1.5], [3.0, 0.05, 1.5], n=150)
+    door = np.vstack([_bar([2.3, 0.0, 0.0], [2.3, 0.0, 2.0]), _bar([3.1, 0.0, 0.0], [3.1, 0.0, 2.0])])
+    parts = [(window, "window"), (mullion, "pipe"), (jamb, "unknown"), (pipe, "pipe"), (door, "door")]
+    pts, imap, ids = _map(parts)
+    joined = assemble(imap, pts, "window")
     assert sorted(o for _, o in joined) == sorted([ids[1], ids[2]])
     assert imap.instances[ids[0]].label == "window"
     assert len(imap.points_of(ids[0])) == len(window) + len(mullion) + len(jamb)
     assert ids[3] in imap.instances and ids[4] in imap.instances
+
+
+def test_a_door_takes_its_handle_and_vision_panel_and_leaves_the_window_beside_it():
+    leaf = np.vstack([_bar([0.0, 0.0, z], [0.9, 0.0, z], n=40) for z in np.linspace(0.0, 2.0, 11)])
+    handle = RNG.normal(0, 0.01, (20, 3)) + [0.8, 0.05, 1.0]
+    panel = np.vstack([_bar([0.3, 0.0, z], [0.6, 0.0, z], n=15) for z in (1.3, 1.5, 1.7)])
+    window = np.vstack([_bar([1.5, 0.0, z], [2.5, 0.0, z]) for z in (1.0, 2.0)])
+    parts = [(leaf, "door"), (handle, "valve"), (panel, "window"), (window, "window")]
+    pts, imap, ids = _map(parts)
+    joined = assemble(imap, pts, "door")
+    assert sorted(o for _, o in joined) == sorted([ids[1], ids[2]])
+    assert imap.instances[ids[0]].label == "door" and ids[3] in imap.instances

@@ -1,5 +1,6 @@
-"""Parts of one window joined: frame members, mullions and transoms that separate masks saw as pieces of their own
-(labelled unknown, pipe or valve, or window again) belong to the window whose plane and outline hold them."""
+"""Parts of one window or door joined: frame members, mullions, handles and vision panels that separate masks saw as
+pieces of their own (labelled unknown, pipe, valve, vent, window) belong to the window or door whose plane and
+outline hold them."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import numpy as np
 
 from .lifting import fit_plane
 
-PART_LABELS = ("unknown", "pipe", "valve", "window")
+PART_LABELS = {"window": ("unknown", "pipe", "valve", "window"),
+               "door": ("unknown", "pipe", "valve", "vent", "window", "door")}
+"""What each assembly takes in: a door takes its vision panel (labelled window) too."""
 
 
 def _outline(n: np.ndarray) -> np.ndarray:
@@ -19,14 +22,15 @@ def _outline(n: np.ndarray) -> np.ndarray:
     return np.stack([level, np.cross(n, level)])
 
 
-def assemble_windows(imap, xyz: np.ndarray, *, tol_m: float = 0.06, grow_m: float = 0.05, share: float = 0.8,
-                     min_points: int = 10) -> list[tuple[int, int]]:
-    """Join to every window instance (of at least min_points) the instances labelled as PART_LABELS whose points
-    lie, for at least `share` of them, within tol_m of the window's plane and inside its outline grown by grow_m.
-    A window part brings its evidence; a part labelled otherwise brings only its points (its label was the
-    piece's, not the window's). xyz (N, 3) metres; returns (window id, joined id) pairs."""
+def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: float = 0.05, share: float = 0.8,
+             min_points: int = 10) -> list[tuple[int, int]]:
+    """Join to every `host` instance ("window" or "door", of at least min_points) the instances labelled as its
+    PART_LABELS whose points lie, for at least `share` of them, within tol_m of the host's plane and inside its
+    outline grown by grow_m. A part with the host's label brings its evidence; a part labelled otherwise brings only
+    its points (its label was the piece's, not the assembly's). xyz (N, 3) metres; returns (host id, joined id)
+    pairs."""
     joined: list[tuple[int, int]] = []
-    windows = sorted((i for i, inst in imap.instances.items() if inst.label == "window"),
+    windows = sorted((i for i, inst in imap.instances.items() if inst.label == host),
                      key=lambda i: -len(imap.points_of(i)))
     for w in windows:
         if w not in imap.instances:
@@ -38,7 +42,7 @@ def assemble_windows(imap, xyz: np.ndarray, *, tol_m: float = 0.06, grow_m: floa
         axes = _outline(n)
         uv = (own - c) @ axes.T
         lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
-        for o in [i for i, inst in imap.instances.items() if i != w and inst.label in PART_LABELS]:
+        for o in [i for i, inst in imap.instances.items() if i != w and inst.label in PART_LABELS[host]]:
             idx = imap.points_of(o)
             if not len(idx):
                 continue
@@ -47,7 +51,7 @@ def assemble_windows(imap, xyz: np.ndarray, *, tol_m: float = 0.06, grow_m: floa
             if inside.mean() < share:
                 continue
             imap.owner[idx] = w
-            if imap.instances[o].label == "window":
+            if imap.instances[o].label == host:
                 imap.instances[w].evidence.extend(imap.instances[o].evidence)
             del imap.instances[o]
             joined.append((w, o))

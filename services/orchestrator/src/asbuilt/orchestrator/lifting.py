@@ -528,7 +528,8 @@ COMPACT_SIZES_M = {"basin": 0.9, "urinal": 1.0, "light": 1.4, "vent": 0.8, "valv
 def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[str, float] = COMPACT_SIZES_M,
                             gap_m: float = 0.06, sample: int = 1500) -> list[tuple[int, int]]:
     """Join touching same-label instances of compact fixtures (basin, urinal, light, ...) when together they still
-    fit one fixture's size: the parts of one basin seen from different views. xyz (N, 3) metres. Returns
+    fit one fixture's size (the diagonal of their 2nd-98th percentile box, so that a few stray points of the wall
+    behind do not count): the parts of one basin seen from different views. xyz (N, 3) metres. Returns
     (kept id, absorbed id) pairs; the larger instance survives."""
     from scipy.spatial import cKDTree
 
@@ -551,7 +552,8 @@ def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[s
                 for b in order[a_pos + 1:]:
                     pb = xyz[idx[b]]
                     both = np.concatenate([pa, pb])
-                    if float(np.linalg.norm(both.max(axis=0) - both.min(axis=0))) > sizes[label]:
+                    lo, hi = np.percentile(both, [2.0, 98.0], axis=0)
+                    if float(np.linalg.norm(hi - lo)) > sizes[label]:
                         continue
                     tree = tree or cKDTree(sa)
                     if float(tree.query(pb, k=1)[0].min()) > gap_m:

@@ -740,13 +740,14 @@ class SegmentJob:
             self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
-            from .assembly import assemble_windows
+            from .assembly import assemble
             from .recut import absorb_pipe_pieces
 
-            joined = assemble_windows(self.imap, self.scene.xyz)
-            if joined:
-                self.trace("assemble", f"joined {len(joined)} pieces lying in a window's plane and outline to the window",
-                           pairs=[list(p) for p in joined])
+            for host in ("window", "door"):
+                joined = assemble(self.imap, self.scene.xyz, host)
+                if joined:
+                    self.trace("assemble", f"joined {len(joined)} pieces lying in a {host}'s plane and outline to the "
+                               f"{host}", pairs=[list(p) for p in joined])
             joined = absorb_pipe_pieces(self.imap, self.scene.xyz)
             if joined:
                 self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
