@@ -16,6 +16,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from asbuilt.core import cameras
 from asbuilt.core.errors import AsbuiltError, Cancelled, DataError, InputError
 from asbuilt.core.logging import get_logger
 from asbuilt.core.messages import AnchorPair, Camera, LabelMasksTask, SceneRef, VerifyTask
@@ -446,15 +447,14 @@ class SegmentJob:
 
     def _best_view(self, pts: np.ndarray) -> int | None:
         """The view whose frame holds most of scan points `pts` (K,), nearest first on ties; None when none does."""
-        from .lifting import project_points
-
         best, key = None, None
         for view in self.doc["views"]:
             cam = Camera(**view["camera_cloud"])
-            uv, z = project_points(cam.K_array, cam.world_to_camera_array, self.scene.xyz[pts])
-            ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
-            if ok.sum() >= 3 and (key is None or (int(ok.sum()), -float(np.median(z[ok]))) > key):
-                best, key = view["id"], (int(ok.sum()), -float(np.median(z[ok])))
+            ok = cameras.in_frustum(cam, self.scene.xyz[pts])
+            if ok.sum() >= 3:
+                z = cameras.project(cam, self.scene.xyz[pts][ok])[1]
+                if key is None or (int(ok.sum()), -float(np.median(z))) > key:
+                    best, key = view["id"], (int(ok.sum()), -float(np.median(z)))
         return best
 
     def _relabel(self, inst_ids: list[int], why: str, scores: dict[int, float] | None = None) -> list[dict]:
@@ -463,8 +463,6 @@ class SegmentJob:
         its mask score taken from `scores`); the answers join their evidence and are returned as
         {instance, label, probability}."""
         import cv2
-
-        from .lifting import project_points
 
         assert self.imap is not None
         seen = {v["id"] for v in self.doc["views"]}
@@ -483,12 +481,12 @@ class SegmentJob:
             masks, kept, features = [], [], {}
             for i in ids:
                 pts = self.imap.points_of(i)
-                uv, z = project_points(cam.K_array, cam.world_to_camera_array, self.scene.xyz[pts])
-                ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+                ok = cameras.in_frustum(cam, self.scene.xyz[pts])
                 if ok.sum() < 3:
                     continue
+                uv = cameras.project(cam, self.scene.xyz[pts][ok])[0]
                 m = np.zeros((cam.height, cam.width), np.uint8)
-                m[uv[ok, 1].astype(int), uv[ok, 0].astype(int)] = 1
+                m[uv[:, 1].astype(int), uv[:, 0].astype(int)] = 1
                 m = cv2.dilate(m, disk).astype(bool)
                 masks.append(m)
                 kept.append(i)
@@ -811,8 +809,6 @@ class SegmentJob:
 
     def _plan_operations(self, res: ReasonResult, crit: dict) -> int:
         """Turn the reasoner's operations, the ambiguous instances and the uncovered regions into views."""
-        from asbuilt.core import cameras
-
         L = self.loop
         targets = self.doc["targets"]
         budget = L.max_views - len(self.doc["views"])
