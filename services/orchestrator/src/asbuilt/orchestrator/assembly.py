@@ -7,19 +7,11 @@ from __future__ import annotations
 import numpy as np
 
 from .lifting import fit_plane
+from .recut import plate_axes
 
 PART_LABELS = {"window": ("unknown", "pipe", "valve", "window"),
                "door": ("unknown", "pipe", "valve", "vent", "window", "door")}
 """What each assembly takes in: a door takes its vision panel (labelled window) too."""
-
-
-def _outline(n: np.ndarray) -> np.ndarray:
-    """(2, 3) in-plane axes of a window with normal n: level and plumb (z up), else any two."""
-    level = np.cross(n, [0.0, 0.0, 1.0])
-    if np.linalg.norm(level) < 0.45:
-        level = np.cross(n, [1.0, 0.0, 0.0])
-    level /= np.linalg.norm(level)
-    return np.stack([level, np.cross(n, level)])
 
 
 def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: float = 0.05, share: float = 0.8,
@@ -30,29 +22,30 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
     its points (its label was the piece's, not the assembly's). xyz (N, 3) metres; returns (host id, joined id)
     pairs."""
     joined: list[tuple[int, int]] = []
-    windows = sorted((i for i, inst in imap.instances.items() if inst.label == host),
-                     key=lambda i: -len(imap.points_of(i)))
-    for w in windows:
-        if w not in imap.instances:
+    hosts = sorted((i for i, inst in imap.instances.items() if inst.label == host), key=lambda i: -len(imap.points_of(i)))
+    for h in hosts:
+        if h not in imap.instances:
             continue
-        own = xyz[imap.points_of(w)]
+        own = xyz[imap.points_of(h)]
         if len(own) < min_points:
             continue
         c, n = fit_plane(own)
-        axes = _outline(n)
-        uv = (own - c) @ axes.T
+        rel = own - c
+        axes = plate_axes(n, rel - np.outer(rel @ n, n))
+        uv = rel @ axes.T
         lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
-        for o in [i for i, inst in imap.instances.items() if i != w and inst.label in PART_LABELS[host]]:
+        for o in [i for i, inst in imap.instances.items() if i != h and inst.label in PART_LABELS[host]]:
             idx = imap.points_of(o)
             if not len(idx):
                 continue
             rel = xyz[idx] - c
-            inside = (np.abs(rel @ n) <= tol_m) & ((rel @ axes.T >= lo) & (rel @ axes.T <= hi)).all(1)
+            uv = rel @ axes.T
+            inside = (np.abs(rel @ n) <= tol_m) & ((uv >= lo) & (uv <= hi)).all(1)
             if inside.mean() < share:
                 continue
-            imap.owner[idx] = w
+            imap.owner[idx] = h
             if imap.instances[o].label == host:
-                imap.instances[w].evidence.extend(imap.instances[o].evidence)
+                imap.instances[h].evidence.extend(imap.instances[o].evidence)
             del imap.instances[o]
-            joined.append((w, o))
+            joined.append((h, o))
     return joined

@@ -398,7 +398,7 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: fl
     return cuts
 
 
-def _plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
+def plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """(2, 3) in-plane axes a plate's joints run along: level and plumb for an upright plate (z up), else the
     principal axes of its in-plane points flat (N, 3)."""
     level = np.cross(n, [0.0, 0.0, 1.0])
@@ -411,7 +411,7 @@ def _plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
 def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings) -> list[np.ndarray]:
     """Plates cut at seams: two coplanar plates butted with a narrow joint (cubicle fronts in a row, the end of the
     side plate behind showing in the joint) scan as one plane with a strip that is empty or set back. Each piece's
-    points are binned across both in-plane axes (`_plate_axes`, `_seam_cuts`); the seam's own off-plane points are
+    points are binned across both in-plane axes (`plate_axes`, `_seam_cuts`); the seam's own off-plane points are
     left out.
     pieces index (N, 3) metre points."""
     from scipy.spatial import cKDTree
@@ -429,7 +429,7 @@ def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings)
         off = np.abs(d) > s.seam_depth_m
         spacing = float(np.median(cKDTree(flat[~off]).query(flat[~off], k=2)[0][:, 1])) if (~off).sum() > 2 else 0.0
         label = np.zeros(len(p), int)
-        for axis in _plate_axes(n, flat):
+        for axis in plate_axes(n, flat):
             u = flat @ axis
             cuts = _seam_cuts(u, off, s, max(3 * s.seam_bin_m, 3.0 * spacing))
             label = label * (len(cuts) + 1) + np.searchsorted(np.sort(cuts), u)
