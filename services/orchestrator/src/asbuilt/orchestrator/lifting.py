@@ -429,7 +429,7 @@ JUNCTION_LABELS = ("pipe", "sprinkler", "valve")
 """Labels of the instances whose ends (pipes) or centres (devices) mark a joint on a pipe run."""
 
 
-def _pipe_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+def pipe_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """(centre (3,), unit axis (3,), t_min, t_max, median radius) of a pipe's (N, 3) points, metres."""
     c, d = fit_axis(points)
     t = (points - c) @ d
@@ -449,7 +449,7 @@ def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10)
             continue
         p = xyz[idx]
         if inst.label == "pipe":
-            c, d, t0, t1, _ = _pipe_axis(p)
+            c, d, t0, t1, _ = pipe_axis(p)
             out.append((inst.id, c + t0 * d, d))
             out.append((inst.id, c + t1 * d, d))
         else:
@@ -486,7 +486,7 @@ def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: flo
         if len(idx) < 2 * min_points:
             continue
         p = xyz[idx]
-        axis = _pipe_axis(p)
+        axis = pipe_axis(p)
         c, d, t0, t1, _ = axis
         cuts = sorted(s for s in _joints_on(axis, joints, {inst.id}, reach_m=reach_m)
                       if t0 + end_margin_m < s < t1 - end_margin_m)
@@ -511,7 +511,7 @@ def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach
                   slack_m: float = 0.15) -> bool:
     """True when a joint (from `junction_points`) sits between two collinear pipe fragments' (N, 3) points:
     they are two segments of a run, not one pipe seen twice."""
-    axis = _pipe_axis(np.concatenate([a, b]))
+    axis = pipe_axis(np.concatenate([a, b]))
     c, d = axis[0], axis[1]
     ta, tb = (a - c) @ d, (b - c) @ d
     if ta.mean() > tb.mean():

@@ -24,8 +24,8 @@ from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRe
 
 from . import overlay
 from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_compact_fragments,
-                      merge_coplanar_fragments, principal_direction, split_pipes_at_junctions, touches_border,
-                      visible_pixels)
+                      merge_coplanar_fragments, pipe_axis, principal_direction, split_pipes_at_junctions,
+                      touches_border, visible_pixels)
 from .ports import Ports
 from .settings import LoopSettings, SegmentInputs, parse_inputs
 from .state import Checkpoint, atomic_write_bytes
@@ -632,13 +632,8 @@ class SegmentJob:
             idx = self.imap.points_of(inst.id)
             if len(idx) < 10:
                 continue
-            pts = self.scene.xyz[idx]
-            c = pts.mean(axis=0)
-            d = principal_direction(pts)
-            t = (pts - c) @ d
-            radial = np.linalg.norm((pts - c) - t[:, None] * d, axis=1)
-            out.append({"start": (c + t.min() * d).tolist(), "end": (c + t.max() * d).tolist(),
-                        "radius": float(np.median(radial))})
+            c, d, t0, t1, radius = pipe_axis(self.scene.xyz[idx])
+            out.append({"start": (c + t0 * d).tolist(), "end": (c + t1 * d).tolist(), "radius": radius})
         return out
 
     # ---- reasoning, checks and operations -------------------------------------------------------------

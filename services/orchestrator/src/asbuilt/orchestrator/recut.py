@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .lifting import Evidence, Instance, fit_axis, fit_plane
+from .lifting import Evidence, Instance, fit_axis, fit_plane, pipe_axis
 
 
 @dataclass(frozen=True)
@@ -117,11 +117,7 @@ def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: fl
     axes = {}
     for i in pipes:
         if size[i] >= max_points:
-            p = xyz[imap.points_of(i)]
-            c, d = fit_axis(p)
-            t = (p - c) @ d
-            radius = float(np.median(np.linalg.norm((p - c) - t[:, None] * d, axis=1)))
-            axes[i] = (c, d, float(t.min()), float(t.max()), radius)
+            axes[i] = pipe_axis(xyz[imap.points_of(i)])
     joined = []
     for i in sorted((i for i in pipes if 0 < size[i] < max_points), key=lambda i: size[i]):
         idx = imap.points_of(i)
