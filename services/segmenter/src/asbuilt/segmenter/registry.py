@@ -32,6 +32,11 @@ def backend_kwargs(settings: "SegmenterSettings") -> dict[str, object]:
             "max_masks": settings.max_masks,
             "patch_delta_e": settings.patch_delta_e,
             "min_run_ratio": settings.min_run_ratio,
+            "groove_span_px": settings.groove_span_px,
+            "neck_px": settings.neck_px,
+            "patch_grow": settings.patch_grow,
+            "island_solidity": settings.island_solidity,
+            "shard_factor": settings.shard_factor,
         }
     if settings.backend == "sam":
         return {

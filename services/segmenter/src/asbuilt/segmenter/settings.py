@@ -35,6 +35,21 @@ class SegmenterSettings(ServiceSettings):
     """classical: elongation (major / minor axis) above which touching look-alike fragments join into one
     thin run such as a pipe; 0 turns it off."""
 
+    groove_span_px: int = Field(6, ge=0, le=32)
+    """classical: a pixel whose normal turns away from the normals this far off on both sides (the joint
+    between two coplanar panels) cuts like a crease; 0 turns it off."""
+    neck_px: int = Field(2, ge=0, le=16)
+    """classical: a seed region that erosion by this many pixels parts into large cores is split at the
+    neck (a joint whose edge fades for a pixel or two); 0 turns it off."""
+    patch_grow: bool = True
+    """classical: carved patches grow up to the outline around them (a luminaire's frame)."""
+    island_solidity: float = Field(0.6, ge=0.0, le=1.0)
+    """classical: fragments forming a solid island inside one large region (a window's panes, mullions
+    and sill) join when they cover this share of their convex hull; 0 turns it off."""
+    shard_factor: float = Field(10.0, ge=0.0)
+    """classical: regions under this many times the smallest mask that touch two or more such regions (a
+    textured frame broken into pieces) go to their most similar neighbours; 0 turns it off."""
+
     sam_checkpoint: str = ""
     """sam: path of a segment-anything checkpoint (.pth state dict)."""
     sam_model_type: str = "vit_h"

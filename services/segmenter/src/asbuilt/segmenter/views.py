@@ -19,13 +19,15 @@ class View:
 
     rgb (H, W, 3) uint8; depth_m (H, W) float32 metres along the optical axis or None;
     normals (H, W, 3) float32 unit camera-frame normals facing the camera, or None;
-    valid (H, W) bool: pixels with usable geometry (all True without depth); K (3, 3) float64 pixels or None."""
+    valid (H, W) bool: pixels with usable geometry (all True without depth); K (3, 3) float64 pixels or None;
+    granularity: "objects" or "parts", as the request asked (SegmentRequest)."""
 
     rgb: np.ndarray
     depth_m: np.ndarray | None
     normals: np.ndarray | None
     valid: np.ndarray
     K: np.ndarray | None
+    granularity: str = "objects"
 
     @property
     def height(self) -> int:
@@ -126,4 +128,5 @@ def view_from_request(req: SegmentRequest) -> View:
     elif depth is not None and K is not None:
         normals = normals_from_depth(depth, K, valid)
         valid &= np.isfinite(normals[..., 0])
-    return View(rgb=np.ascontiguousarray(rgb), depth_m=depth, normals=normals, valid=valid, K=K)
+    return View(rgb=np.ascontiguousarray(rgb), depth_m=depth, normals=normals, valid=valid, K=K,
+                granularity=req.granularity)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from .base import Message, NDArray
@@ -43,9 +45,14 @@ class MaskSet(Message):
 
 
 class SegmentRequest(Message):
-    """A view to segment: rgb (H, W, 3) uint8, depth_m (H, W) float32, optional normals (H, W, 3) float32 camera frame."""
+    """A view to segment: rgb (H, W, 3) uint8, depth_m (H, W) float32, optional normals (H, W, 3) float32 camera frame.
+
+    granularity "objects" (default): one mask per object, with the backend's inferred joins and splits (a
+    window's panes and sill as one, a row of panels parted at its joints); "parts": masks of what the image
+    separates by itself, for callers that assemble objects on their own (the perception loop does in 3D)."""
 
     rgb: NDArray
     depth_m: NDArray | None = None
     normals: NDArray | None = None
     camera: Camera | None = None
+    granularity: Literal["objects", "parts"] = "objects"

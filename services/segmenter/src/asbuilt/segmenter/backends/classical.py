@@ -1,25 +1,32 @@
 """Classical segmenter: object regions from depth breaks, normal creases and colour edges, merged and scored.
 
 Pipeline for one (H, W) view:
-1. Edge evidence on every 4-neighbour pixel pair (p, q), each the change across the pair beyond what the
+1. Edge evidence on every 4-neighbour pixel pair (p, p+1), each the change across the pair beyond what the
    slopes on its two sides predict (so planes, gradients and smoothly curved surfaces carry none): a
    relative depth break (inverse depth, affine on a plane), a crease (normal turn, degrees; concave ones
-   only when convex_creases is off) and a colour edge (CIELAB delta E of the median-filtered image, plus
+   only when convex_creases is off; also grooves, the dip of the normals where a joint narrower than a
+   pixel parts two coplanar panels) and a colour edge (CIELAB delta E of the median-filtered image, plus
    a blurred comparison further out for textured or wide transitions such as door frames).
 2. Pairs over a threshold cut the pixel grid; the cut bands are widened by seal_px; 4-connected
-   components of uncut pixels seed regions.
+   components of uncut pixels seed regions, split where erosion parts one into large cores (two regions
+   meeting through a gap in an edge).
 3. Seeds grow into the cut bands pixel by pixel, preferring the most similar neighbour (depth, normal,
    colour); band leftovers at least 3 px thick become regions of their own (thin objects).
 4. Neighbouring regions whose shared boundary is mostly free of depth breaks, creases and colour edges
    merge; coplanar, similarly coloured regions split by nearer occluders merge; touching look-alike
-   fragments in front of the same region join when together they form one elongated run (a pipe).
+   fragments in front of the same region join when together they form one elongated run (a pipe);
+   fragments forming one solid island inside a large region join (a window's panes, mullion and sill).
 5. Compact patches whose colour departs from their large region's smooth colour field (a robust
-   quadratic in image position) are carved out (flush light panels, grilles); tiny regions are absorbed
-   by their neighbours, or dropped when a depth break isolates them.
+   quadratic in image position) are carved out (flush light panels, grilles) and grown by a watershed
+   on the boundary evidence to the outline around them (a luminaire's frame); tiny regions are absorbed
+   by their neighbours, or dropped when a depth break isolates them; shards (small regions touching
+   other small regions, a textured frame broken up) go to their most similar neighbours.
 6. Each mask's score: 0.6 · boundary evidence (share of its contour, image border excluded, on strong
    depth, normal or colour edges or against invalid pixels) + 0.4 · solidity (area over convex hull
    area, hull pixels covered by nearer surfaces counting as the mask's own).
-"""
+
+The joins and splits that infer objects (grooves, necks, islands, grown patches, shards) are left out for
+views asking for granularity "parts"."""
 
 from __future__ import annotations
 
@@ -31,6 +38,24 @@ from ..protocol import Segmentation
 from ..views import View
 
 _EPS = 1e-9
+_RUN_PASSES = 4
+"""Passes over the adjacency when joining run fragments: a chain of short pieces joins one by one."""
+_GROOVE_CURVE = 0.3
+"""A groove pixel's normal also turns from the normals 2 px away by this share of crease_deg: the dip of
+a smeared joint, not the flat middle of a thin face (a box's top seen edge-on)."""
+_ISLAND_GAP = 0.15
+"""Island fragments this share of their own size (square root of the area) apart still belong together."""
+_ISLAND_MAX_RATIO = 3.0
+"""An island elongated beyond this major over minor axis is a run (a pipe), not one object's parts."""
+_GROW_BACKGROUND = 0.25
+"""Patch growth: pixels departing from the region's colour field by under this share of the patch's own
+departure, and clear of the patch, are background markers of the watershed."""
+_GROW_CLEAR = 0.35
+"""Patch growth: background markers keep this share of the patch size (square root of its area) away."""
+_GROW_SOLIDITY = 0.8
+"""Patch growth is kept only when the grown patch stays this solid (area over convex hull area)."""
+_GROW_COLOUR = 0.3
+"""Patch growth: weight of colour edges in the watershed's evidence against depth breaks and creases."""
 
 
 class ClassicalSegmenter:
@@ -57,6 +82,12 @@ class ClassicalSegmenter:
         max_patches: int = 48,
         min_run_ratio: float = 4.0,
         run_step_frac: float = 0.35,
+        groove_span_px: int = 6,
+        neck_px: int = 2,
+        neck_min_px: int = 300,
+        patch_grow: bool = True,
+        island_solidity: float = 0.6,
+        shard_factor: float = 10.0,
     ) -> None:
         """depth_break: relative depth jump that separates surfaces; crease_deg: normal change across a
         pixel pair that marks a crease; colour_delta_e: CIELAB difference of a colour edge; min_area_frac:
@@ -72,7 +103,15 @@ class ClassicalSegmenter:
         region of its own even without a crisp edge, depth step or crease (0 turns this off); max_patches:
         most patch candidates examined per view (largest first); min_run_ratio: touching look-alike fragments
         in front of one region join into a thin run (a pipe) when their union's major over minor axis is at
-        least this (0 turns this off); run_step_frac: largest share of their shared boundary with a depth step."""
+        least this (0 turns this off); run_step_frac: largest share of their shared boundary with a depth step;
+        groove_span_px: a pixel whose normal turns away from the normals this far off on both sides (a joint
+        between coplanar panels) cuts like a crease (0 turns this off); neck_px / neck_min_px: a seed region
+        that erosion by neck_px parts into cores of at least neck_min_px each is split at the neck (0 turns
+        this off); patch_grow: carved patches grow, by a watershed on the boundary evidence, up to the
+        outline around them (a luminaire's frame); island_solidity: fragments that together form a solid
+        island inside one large region (a window's panes, mullions and sill) join (0 turns this off);
+        shard_factor: regions under this many times the smallest mask that touch two or more such regions
+        (a textured frame broken into pieces) are given to their most similar neighbours (0 turns this off)."""
         if not (0 < depth_break < 1):
             raise ValueError("depth_break must be in (0, 1)")
         if not (0 < crease_deg < 90):
@@ -85,6 +124,10 @@ class ClassicalSegmenter:
             raise ValueError("max_masks must be at least 1")
         if patch_delta_e < 0 or min_run_ratio < 0:
             raise ValueError("patch_delta_e and min_run_ratio must be >= 0 (0 turns the step off)")
+        if groove_span_px < 0 or neck_px < 0 or neck_min_px < 1:
+            raise ValueError("groove_span_px and neck_px must be >= 0 and neck_min_px >= 1")
+        if not (0 <= island_solidity <= 1) or shard_factor < 0:
+            raise ValueError("island_solidity must be in [0, 1] and shard_factor >= 0 (0 turns the step off)")
         self.depth_break = float(depth_break)
         self.crease_deg = float(crease_deg)
         self.colour_delta_e = float(colour_delta_e)
@@ -92,6 +135,12 @@ class ClassicalSegmenter:
         self.max_masks = int(max_masks)
         self.depth_span = int(depth_span_px)
         self.normal_span = int(normal_span_px)
+        self.groove_span = int(groove_span_px)
+        self.neck_px = int(neck_px)
+        self.neck_min = int(neck_min_px)
+        self.patch_grow = bool(patch_grow)
+        self.island_solidity = float(island_solidity)
+        self.shard_factor = float(shard_factor)
         self.seal_px = int(seal_px)
         self.convex_creases = bool(convex_creases)
         self.wide_span = int(wide_span_px)
@@ -101,6 +150,10 @@ class ClassicalSegmenter:
         self.max_patches = int(max_patches)
         self.min_run_ratio = float(min_run_ratio)
         self.run_step_frac = float(run_step_frac)
+
+    def _span(self) -> int:
+        """Largest pixel offset any cue reads at, divided by three (the features' padding)."""
+        return max(self.depth_span, self.normal_span, self.wide_span, (self.groove_span + 2) // 3)
 
     # ------------------------------------------------------------------ public
 
@@ -114,21 +167,32 @@ class ClassicalSegmenter:
         return Segmentation(masks, scores)
 
     def label_map(self, view: View) -> tuple[np.ndarray, np.ndarray]:
-        """Label map (H, W) int32 (0 = no mask, 1..M by decreasing area) and scores (M,) float32."""
-        f = _Features.build(view, max(self.depth_span, self.normal_span, self.wide_span))
-        pairs = [self._pair_evidence(f, axis) for axis in (1, 0)]
+        """Label map (H, W) int32 (0 = no mask, 1..M by decreasing area) and scores (M,) float32.
+
+        With view.granularity "parts" the inferred joins and splits (joints, necks, islands, shards, grown
+        patches) are left out."""
+        objects = view.granularity != "parts"
+        f = _Features.build(view, self._span())
+        pairs = [self._pair_evidence(f, axis, grooves=objects) for axis in (1, 0)]
         h, w = f.valid.shape
         min_area = max(16, int(round(self.min_area_frac * h * w)))
 
-        labels = self._seeds(f.valid, pairs)
+        labels = self._seeds(f.valid, pairs, necks=objects)
         labels = self._grow(f, labels, strict=True)
         labels = self._band_regions(f, labels, min_area)
         labels = self._grow(f, labels, strict=False)
         for _ in range(2):
             labels = self._merge(f, labels, pairs)
+        islands = objects and self.island_solidity > 0
+        if islands:
+            labels = self._join_islands(labels, min_area)
         if self.patch_delta_e > 0:
-            labels = self._carve_patches(f, labels, min_area)
+            labels = self._carve_patches(f, labels, min_area, pairs, grow=objects and self.patch_grow)
         labels = self._absorb_tiny(f, labels, pairs, min_area)
+        if objects and self.shard_factor > 0:
+            labels = self._absorb_shards(f, labels, min_area)
+        if islands:
+            labels = self._join_islands(labels, min_area)
         labels = _relabel_by_area(labels, self.max_masks)
         scores = self._scores(f, labels, pairs)
         return labels, scores
@@ -138,15 +202,16 @@ class ClassicalSegmenter:
         labels = np.asarray(labels, dtype=np.int32)
         if labels.shape != (view.height, view.width):
             raise ValueError(f"labels must be {(view.height, view.width)}, got {labels.shape}")
-        f = _Features.build(view, max(self.depth_span, self.normal_span, self.wide_span))
-        pairs = [self._pair_evidence(f, axis) for axis in (1, 0)]
+        f = _Features.build(view, self._span())
+        pairs = [self._pair_evidence(f, axis, grooves=view.granularity != "parts") for axis in (1, 0)]
         return self._scores(f, np.where(view.valid, labels, 0), pairs)
 
     # ----------------------------------------------------------- edge evidence
 
-    def _pair_evidence(self, f: "_Features", axis: int) -> dict[str, np.ndarray]:
-        """Per pixel pair along `axis` (pairs (p, p+1)): depth break (relative), crease (deg), colour dE,
-        signed log-depth step q-side minus p-side, and whether both pixels are valid."""
+    def _pair_evidence(self, f: "_Features", axis: int, *, grooves: bool = True) -> dict[str, np.ndarray]:
+        """Per pixel pair along `axis` (pairs (p, p+1)): depth break (relative), crease (deg; grooves
+        included unless told not to), colour dE, signed log-depth step q-side minus p-side, and whether
+        both pixels are valid."""
         n = f.valid.shape[axis] - 1
         vp, vq = _pair(f.valid, axis, 0, 1, n)
         both = vp & vq
@@ -171,7 +236,10 @@ class ClassicalSegmenter:
             lz_c = np.log(np.maximum(np.where(near_ok, wc, wq), _EPS))
             out["step"] = np.where(both, lz_b - lz_c, 0.0).astype(np.float32)
         if f.n is not None:
-            out["crease"] = self._creases(f, axis, n, both)
+            crease = self._creases(f, axis, n, both)
+            if grooves and self.groove_span > 0:
+                crease = np.maximum(crease, self._grooves(f, axis, n, both))
+            out["crease"] = crease
         ca, cb, cc, cd = (_shift(f.lab_pad, axis, off, n, f.pad) for off in (-3, -1, 2, 4))
         colour = _outside(cc - cb, 1.5 * (cb - ca), 1.5 * (cd - cc))
         crisp = np.sqrt((colour**2).sum(-1))
@@ -216,6 +284,30 @@ class ClassicalSegmenter:
         crease[rows, cols] = strength
         return crease
 
+    def _grooves(self, f: "_Features", axis: int, n: int, both: np.ndarray) -> np.ndarray:
+        """Groove strength (degrees) per pair: how far a pixel's normal turns away from both samples
+        groove_span px off on either side beyond their turn from each other (the side faces of a joint
+        narrower than a pixel, smeared by the render into a dip of the normals); a pair takes the stronger
+        of its two pixels and cuts like a crease."""
+        s = self.groove_span
+        size = f.valid.shape[axis]
+        pad = f.pad
+
+        def at(off: int) -> tuple[np.ndarray, np.ndarray]:
+            sl = [slice(pad, f.n_pad.shape[0] - pad), slice(pad, f.n_pad.shape[1] - pad)]
+            sl[axis] = slice(pad + off, pad + off + size)
+            return f.n_pad[tuple(sl)], f.v_pad[tuple(sl)]
+        n0, v0 = at(0)
+        nl, vl = at(-s)
+        nr, vr = at(s)
+        dev = np.minimum(_angle(n0, nl), _angle(n0, nr)) - _angle(nl, nr)
+        cl, _ = at(-2)
+        cr, _ = at(2)
+        curved = np.minimum(_angle(n0, cl), _angle(n0, cr)) > _GROOVE_CURVE * self.crease_deg
+        g = np.where(v0 & vl & vr & curved, dev, 0.0).astype(np.float32)
+        gp, gq = _pair(g, axis, 0, 1, n)
+        return np.where(both, np.maximum(gp, gq), 0.0).astype(np.float32)
+
     def _cuts(self, e: dict[str, np.ndarray], colour: bool = True) -> np.ndarray:
         """Pairs cut by any cue (colour included unless told not to); pairs with an invalid pixel are cut."""
         cut = ~e["both"] | (e["colour"] > self.colour_delta_e) if colour else ~e["both"]
@@ -231,20 +323,51 @@ class ClassicalSegmenter:
 
     # --------------------------------------------------------------- regions
 
-    def _seeds(self, valid: np.ndarray, pairs: list[dict[str, np.ndarray]]) -> np.ndarray:
+    def _seeds(self, valid: np.ndarray, pairs: list[dict[str, np.ndarray]], *, necks: bool = True) -> np.ndarray:
         """4-connected components of uncut pixels; cut bands are widened by seal_px, since texture and
-        noise leave gaps in edges through which two regions would join."""
+        noise leave gaps in edges through which two regions would join; with necks, a component that is
+        two regions meeting through a wider gap is split there (_split_necks)."""
         boundary = _mark(valid.shape, [self._cuts(e) for e in pairs])
         if self.seal_px > 0:
             k = 2 * self.seal_px + 1
             boundary = cv2.dilate(boundary.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
         interior = (valid & ~boundary).astype(np.uint8)
         count, labels, stats, _ = cv2.connectedComponentsWithStats(interior, connectivity=4, ltype=cv2.CV_32S)
+        if necks and self.neck_px > 0:
+            labels, count = self._split_necks(interior, labels, count)
+            stats = np.zeros((count, 5), np.int64)
+            stats[:, cv2.CC_STAT_AREA] = np.bincount(labels.reshape(-1), minlength=count)
         keep = stats[:, cv2.CC_STAT_AREA] >= 6
         keep[0] = False
         remap = np.zeros(count, np.int32)
         remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
         return remap[labels]
+
+    def _split_necks(self, interior: np.ndarray, labels: np.ndarray, count: int) -> tuple[np.ndarray, int]:
+        """Components (labels 1..count-1) that erosion by neck_px parts into two or more cores of at least
+        neck_min px each: gaps in a cut band (a joint whose edge fades for a pixel or two) leave a narrow
+        neck between two objects. Such a component becomes its cores; its other pixels are left unlabelled
+        for the growth. Returns the labels and the new label count."""
+        k = 2 * self.neck_px + 1
+        core = cv2.erode(interior, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+        n_core, core_lab, core_stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4, ltype=cv2.CV_32S)
+        big = core_stats[:, cv2.CC_STAT_AREA] >= self.neck_min
+        big[0] = False
+        if big.sum() < 2:
+            return labels, count
+        owner = np.zeros(n_core, np.int64)
+        inside = core_lab > 0
+        owner[core_lab[inside]] = labels[inside]
+        cores_per = np.bincount(owner[big], minlength=count)
+        split = cores_per >= 2
+        split[0] = False
+        if not split.any():
+            return labels, count
+        cut = big & split[owner]
+        remap = np.zeros(n_core, np.int32)
+        remap[cut] = count + np.arange(int(cut.sum()), dtype=np.int32)
+        out = np.where(split[labels], remap[core_lab], labels).astype(np.int32)
+        return out, count + int(cut.sum())
 
     def _grow(self, f: "_Features", labels: np.ndarray, *, strict: bool) -> np.ndarray:
         """Give unlabelled valid pixels the label of their most similar labelled 4-neighbour, in passes."""
@@ -356,6 +479,39 @@ class ClassicalSegmenter:
         roots[0] = 0
         return roots[labels].astype(np.int32)
 
+    def _join_islands(self, labels: np.ndarray, min_area: int) -> np.ndarray:
+        """Fragments that together form one island inside a large region P (a window's panes, mullion and
+        sill in a wall) become one region: fragments touching only P, the image border, tiny regions or
+        each other, lying within a small gap of one another, whose convex hull (P's pixels inside it
+        included) they cover by at least island_solidity, that is compact (major over minor axis at most
+        _ISLAND_MAX_RATIO) and under a quarter of P."""
+        r = int(labels.max())
+        if r < 3:
+            return labels
+        h, w = labels.shape
+        area = np.bincount(labels.reshape(-1), minlength=r + 1)
+        nbr = _neighbours(labels)
+        out = labels.copy()
+        for p in range(1, r + 1):
+            if area[p] < 10 * min_area or p not in nbr:
+                continue
+            group = _island_fragments(nbr, area, p, min_area)
+            if len(group) < 2:
+                continue
+            for comp in _near_groups(labels, group, area):
+                union = np.isin(labels, comp)
+                contours, _ = cv2.findContours(union.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+                hull = np.zeros((h, w), np.uint8)
+                cv2.fillConvexPoly(hull, cv2.convexHull(np.concatenate(contours)), 1)
+                whole = hull.astype(bool) & (union | (labels == p))
+                if whole.sum() > 0.25 * area[p] or union.sum() < self.island_solidity * whole.sum():
+                    continue
+                yy, xx = np.nonzero(whole)
+                ev = np.linalg.eigvalsh(np.cov(np.stack([xx, yy]).astype(np.float64)))
+                if np.sqrt(ev[1] / max(ev[0], 1e-6)) <= _ISLAND_MAX_RATIO:
+                    out[whole] = min(comp)
+        return out
+
     def _join_runs(self, labels, rag: "_Rag", front, parent, find, colour_ok) -> None:
         """Join touching fragments of one thin run (a pipe, a conduit, a rail): both stand in front of the
         same region, look alike, meet without a depth break, and together stay elongated (major over minor
@@ -380,33 +536,42 @@ class ClassicalSegmenter:
             return float(np.sqrt(max(ev[1], 0.0) / max(ev[0], 1e-6))), evec[:, 1]
 
         behind_of = {c: set(b) for c, b in front.items()}
-        for k in np.argsort(-rag.length):
-            a, b = int(rag.a[k]), int(rag.b[k])
-            if a not in behind_of or b not in behind_of or not (behind_of[a] & behind_of[b]):
-                continue
-            if rag.a_front[k] + rag.b_front[k] > self.run_step_frac or not colour_ok(a, b):
-                continue
-            ra, rb = find(a), find(b)
-            if ra == rb:
-                continue
-            ma, mb = moments(ra), moments(rb)
-            ratio, axis = shape(ma + mb)
-            if ratio < self.min_run_ratio:
-                continue
-            ok = True
-            for m in (ma, mb):
-                rr, ax = shape(m)
-                if rr >= 2.0 and abs(float(ax @ axis)) < np.cos(np.radians(20.0)):
-                    ok = False
-            if ok:
-                parent[ra] = rb
-                acc[rb] = ma + mb
 
-    def _carve_patches(self, f: "_Features", labels: np.ndarray, min_area: int) -> np.ndarray:
+        order = np.argsort(-rag.length)
+        for _ in range(_RUN_PASSES):
+            joined = False
+            for k in order:
+                a, b = int(rag.a[k]), int(rag.b[k])
+                if a not in behind_of or b not in behind_of or not (behind_of[a] & behind_of[b]):
+                    continue
+                if rag.a_front[k] + rag.b_front[k] > self.run_step_frac or not colour_ok(a, b):
+                    continue
+                ra, rb = find(a), find(b)
+                if ra == rb:
+                    continue
+                ma, mb = moments(ra), moments(rb)
+                ratio, axis = shape(ma + mb)
+                if ratio < self.min_run_ratio:
+                    continue
+                ok = True
+                for m in (ma, mb):
+                    rr, ax = shape(m)
+                    if rr >= 2.0 and abs(float(ax @ axis)) < np.cos(np.radians(20.0)):
+                        ok = False
+                if ok:
+                    parent[ra] = rb
+                    acc[rb] = ma + mb
+                    joined = True
+            if not joined:
+                break
+
+    def _carve_patches(self, f: "_Features", labels: np.ndarray, min_area: int,
+                       pairs: list[dict[str, np.ndarray]], *, grow: bool) -> np.ndarray:
         """Carve compact patches out of large regions where the colour departs from the region's own smooth
         field (a robust quadratic in image position per CIELAB channel): cores over patch_delta_e grow to
         the connected pixels departing the same way by over half the core's mean departure, holes filled;
-        thin residue (texture lines) is ignored."""
+        thin residue (texture lines) is ignored; with grow, a patch then grows out to the outline around
+        it (_grow_patch)."""
         r = int(labels.max())
         area = np.bincount(labels.reshape(-1), minlength=r + 1)
         big = area >= 10 * min_area
@@ -429,6 +594,7 @@ class ClassicalSegmenter:
         count, comp, stats, _ = cv2.connectedComponentsWithStats(core.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
         out = labels.copy()
         nxt = r + 1
+        elev = None
         sizes = stats[:, cv2.CC_STAT_AREA].copy()
         sizes[0] = 0
         for c in np.argsort(-sizes)[:self.max_patches]:
@@ -461,9 +627,110 @@ class ClassicalSegmenter:
             outer = cv2.dilate(filled.astype(np.uint8), k5).astype(bool) & ~filled & (lab_win == parent) & ok[y0:y1, x0:x1]
             if not outer.any() or along[inner].mean() - along[outer].mean() < max(0.4 * strength, 0.5 * self.patch_delta_e):
                 continue
+            if grow:
+                if elev is None:
+                    elev = self._evidence_image(pairs, labels.shape)
+                mm = max(m, bw, bh)
+                box = (max(0, y - mm), min(h, y + bh + mm), max(0, x - mm), min(w, x + bw + mm))
+                grown = self._grow_patch(f, labels, out, vec, elev, box, (y0, x0), filled, parent, d)
+                if grown is not None and grown.sum() <= 0.45 * area[parent]:
+                    out[box[0]:box[1], box[2]:box[3]][grown] = nxt
+                    nxt += 1
+                    continue
             out[y0:y1, x0:x1][filled] = nxt
             nxt += 1
         return out
+
+    def _grow_patch(self, f: "_Features", labels: np.ndarray, out: np.ndarray, vec: np.ndarray, elev: np.ndarray,
+                    box: tuple[int, int, int, int], corner: tuple[int, int], filled: np.ndarray, parent: int,
+                    departure: np.ndarray) -> np.ndarray | None:
+        """A carved patch grown out to the outline around it: a watershed on the boundary evidence `elev`
+        within `box` (y0, y1, x0, x1) from the patch (`filled`, its window's top-left at `corner`) against
+        background markers (pixels of other regions, and parent pixels clear of the patch whose colour does
+        not depart like the patch's core, whose mean CIELAB departure is `departure` (3,)). None when the
+        grown patch is not solid (a leak along a weak outline)."""
+        y0, y1, x0, x1 = box
+        seed = np.zeros((y1 - y0, x1 - x0), bool)
+        seed[corner[0] - y0:corner[0] - y0 + filled.shape[0], corner[1] - x0:corner[1] - x0 + filled.shape[1]] = filled
+        mine = (labels[y0:y1, x0:x1] == parent) & (out[y0:y1, x0:x1] == parent) & f.valid[y0:y1, x0:x1]
+        strength = float(np.linalg.norm(departure))
+        along = vec[y0:y1, x0:x1] @ (departure / strength)
+        clear = max(3, int(_GROW_CLEAR * np.sqrt(seed.sum())))
+        near = cv2.dilate(seed.astype(np.uint8), np.ones((2 * clear + 1, 2 * clear + 1), np.uint8)).astype(bool)
+        markers = np.zeros(seed.shape, np.int16)
+        markers[~mine | ((along < _GROW_BACKGROUND * strength) & ~near)] = 2
+        markers[seed] = 1
+        basin = ndimage.watershed_ift(elev[y0:y1, x0:x1], markers)
+        grown = ndimage.binary_fill_holes((basin == 1) & mine) & mine
+        if not grown.any():
+            return None
+        contours, _ = cv2.findContours(grown.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        hull = cv2.contourArea(cv2.convexHull(np.concatenate(contours)))
+        if grown.sum() < _GROW_SOLIDITY * max(hull, 1.0):
+            return None
+        window = elev[y0:y1, x0:x1]
+
+        def rim(mask: np.ndarray) -> float:
+            """Mean evidence on the outer ring of a mask (the pixels just outside its edge included)."""
+            ring = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~cv2.erode(
+                mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0
+            ).astype(bool)
+            return float(window[ring].mean()) if ring.any() else 0.0
+
+        return grown if rim(grown) >= rim(seed) else None
+
+    def _evidence_image(self, pairs: list[dict[str, np.ndarray]], shape: tuple[int, int]) -> np.ndarray:
+        """(H, W) uint8: the strongest summed normalised boundary evidence (depth, crease, colour, each over
+        its cut threshold) of the pixel pairs each pixel belongs to, 255 = three times a threshold."""
+        out = np.zeros(shape, np.float32)
+        for axis, e in zip((1, 0), pairs):
+            c = _GROW_COLOUR * e["colour"] / self.colour_delta_e
+            if "depth" in e:
+                c = c + np.where(np.isfinite(e["depth"]), e["depth"], 3 * self.depth_break) / self.depth_break
+            if "crease" in e:
+                c = c + e["crease"] / self.crease_deg
+            if axis == 1:
+                out[:, :-1] = np.maximum(out[:, :-1], c)
+                out[:, 1:] = np.maximum(out[:, 1:], c)
+            else:
+                out[:-1] = np.maximum(out[:-1], c)
+                out[1:] = np.maximum(out[1:], c)
+        return np.clip(out * 85.0, 0, 255).astype(np.uint8)
+
+    def _absorb_shards(self, f: "_Features", labels: np.ndarray, min_area: int) -> np.ndarray:
+        """Shards: regions under shard_factor x min_area that touch at least two other such regions (a
+        textured frame broken into pieces). Each joins the neighbouring region of at least that size closest
+        to it in mean colour; shards with no such neighbour wait until a neighbouring shard has joined one."""
+        r = int(labels.max())
+        area = np.bincount(labels.reshape(-1), minlength=r + 1)
+        small = (area < self.shard_factor * min_area) & (area > 0)
+        small[0] = False
+        if small.sum() < 3:
+            return labels
+        nbr = _neighbours(labels)
+        shard = np.zeros(r + 1, bool)
+        for i, nb in nbr.items():
+            if 0 < i <= r and small[i]:
+                shard[i] = sum(1 for j in nb if 0 < j <= r and small[j]) >= 2
+        if not shard.any():
+            return labels
+        flat = labels.reshape(-1)
+        lab = np.stack([np.bincount(flat, weights=f.lab[..., c].reshape(-1), minlength=r + 1) for c in range(3)], 1)
+        lab /= np.maximum(area, 1)[:, None]
+        target = np.arange(r + 1)
+        todo = set(np.flatnonzero(shard).tolist())
+        while todo:
+            done = {}
+            for i in todo:
+                hosts = [int(target[j]) for j in nbr[i] if 0 < j <= r and (not small[j] or (shard[j] and j not in todo))]
+                if hosts:
+                    done[i] = min(hosts, key=lambda k: float(np.linalg.norm(lab[i] - lab[k])))
+            if not done:
+                break
+            for i, k in done.items():
+                target[i] = k
+            todo -= set(done)
+        return target[labels].astype(np.int32)
 
     def _absorb_tiny(self, f: "_Features", labels: np.ndarray, pairs: list[dict[str, np.ndarray]], min_area: int) -> np.ndarray:
         """Regions under min_area: dropped when a depth break surrounds them, else absorbed by neighbours."""
@@ -712,6 +979,73 @@ def _colour_residual(f: _Features, labels: np.ndarray, sel: np.ndarray) -> np.nd
         pred = np.repeat(np.repeat(pred, fine, axis=0), fine, axis=1)[:h, :w]
     inside = sel[labels] & f.valid
     return np.where(inside[..., None], f.lab - pred, 0.0).astype(np.float32)
+
+
+def _neighbours(labels: np.ndarray) -> dict[int, dict[int, int]]:
+    """Region adjacency of a label map (H, W): label → {neighbour label: shared 4-neighbour pairs}; the
+    image border is label max + 1 and invalid pixels are label 0."""
+    r = int(labels.max())
+    r1 = r + 2
+    padded = np.pad(labels, 1, constant_values=r + 1)
+    keys = []
+    for a, b in ((padded[:, 1:], padded[:, :-1]), (padded[1:], padded[:-1])):
+        sel = a != b
+        lo, hi = np.minimum(a[sel], b[sel]).astype(np.int64), np.maximum(a[sel], b[sel]).astype(np.int64)
+        keys.append(lo * r1 + hi)
+    uniq, cnt = np.unique(np.concatenate(keys), return_counts=True)
+    nbr: dict[int, dict[int, int]] = {}
+    for k, c in zip(uniq, cnt):
+        a, b = int(k // r1), int(k % r1)
+        nbr.setdefault(a, {})[b] = int(c)
+        nbr.setdefault(b, {})[a] = int(c)
+    return nbr
+
+
+def _island_fragments(nbr: dict[int, dict[int, int]], area: np.ndarray, p: int, min_area: int) -> list[int]:
+    """Regions under a quarter of region p's area reachable from p through such regions, less those (and,
+    in turn, theirs) touching anything but p, the image border, tiny regions or one another."""
+    r = area.size - 1
+    small = lambda i: 0 < i <= r and i != p and area[i] < 0.25 * area[p]  # noqa: E731
+    group = {i for i in nbr[p] if small(i)}
+    todo = list(group)
+    while todo:
+        for j in nbr[todo.pop()]:
+            if small(j) and j not in group:
+                group.add(j)
+                todo.append(j)
+    allowed = lambda j: j in (p, r + 1) or j in group or (0 < j <= r and area[j] < min_area)  # noqa: E731
+    changed = True
+    while changed:
+        changed = False
+        for i in list(group):
+            if not all(allowed(j) for j in nbr[i]):
+                group.discard(i)
+                changed = True
+    return sorted(group)
+
+
+def _near_groups(labels: np.ndarray, members: list[int], area: np.ndarray) -> list[list[int]]:
+    """Members (region labels) linked when one, grown by _ISLAND_GAP of its size, reaches the other;
+    the linked groups of two or more."""
+    grown = {}
+    for i in members:
+        g = max(2, int(round(_ISLAND_GAP * np.sqrt(area[i]))))
+        grown[i] = cv2.dilate((labels == i).astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)).astype(bool)
+    root = {i: i for i in members}
+
+    def find(i: int) -> int:
+        while root[i] != i:
+            i = root[i]
+        return i
+
+    for k, a in enumerate(members):
+        for b in members[k + 1:]:
+            if (grown[a] & (labels == b)).any() or (grown[b] & (labels == a)).any():
+                root[find(a)] = find(b)
+    groups: dict[int, list[int]] = {}
+    for i in members:
+        groups.setdefault(find(i), []).append(i)
+    return [sorted(g) for g in groups.values() if len(g) >= 2]
 
 
 def _mark(shape: tuple[int, int], cuts: list[np.ndarray]) -> np.ndarray:
