@@ -90,8 +90,8 @@ class BusPorts:
 
     def segment(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera,
                 normals: np.ndarray | None = None) -> MaskSet:
-        return self._request(keys.SEGMENT, SegmentRequest(rgb=rgb, depth_m=depth_m, camera=camera, normals=normals),
-                                timeout_s=self.segment_timeout_s)
+        req = SegmentRequest(rgb=rgb, depth_m=depth_m, camera=camera, normals=normals, granularity="parts")
+        return self._request(keys.SEGMENT, req, timeout_s=self.segment_timeout_s)
 
     def label(self, task: LabelMasksTask, deadline_s: float) -> LabelMasksAnswer:
         resp = self._request(keys.VLM_SUBMIT, VlmRequest(task=task, deadline_s=deadline_s), timeout_s=deadline_s + 5)
