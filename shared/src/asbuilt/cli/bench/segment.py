@@ -14,13 +14,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--height", type=int, default=240, help="view height in pixels (default 240)")
     parser.add_argument("--hfov", type=float, default=70.0, help="horizontal field of view in degrees")
     parser.add_argument("--backend", default="classical", help="segmenter backend (settings from ASBUILT_SEGMENTER_*)")
-    parser.add_argument("--normals", choices=["depth", "rendered"], default="depth",
-                        help="normals from depth + intrinsics (default) or rendered from Gaussian orientations")
+    parser.add_argument("--normals", choices=["depth", "rendered"], default="rendered",
+                        help="normals rendered from Gaussian orientations (default, as the loop sends them) or "
+                             "derived from depth + intrinsics")
     parser.add_argument("--up-views", type=int, default=2,
                         help="extra views per site tilted 55 degrees up, so ceiling fixtures are seen (default 2)")
     parser.add_argument("--min-gt-px", type=int, default=400, help="smallest GT object counted, pixels")
     parser.add_argument("--small-gt-px", type=int, default=100,
                         help="a second table counts GT objects down to this many pixels (lights, vents, pipes)")
+    parser.add_argument("--granularity", choices=["objects", "parts"], default="objects",
+                        help="masks per object (default) or the parts the perception loop asks for")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for rendering")
 
 
@@ -80,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
     mask_ious: list[float] = []
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     print(f"segmenter bench: backend={args.backend}, {len(seeds)} sites x {args.views} views, "
-          f"{args.width}x{args.height} (+{args.up_views} looking up), normals from {args.normals}")
+          f"{args.width}x{args.height} (+{args.up_views} looking up), normals from {args.normals}, "
+          f"granularity {args.granularity}")
     for seed in seeds:
         site = generate_site(seed)
         category_of = {int(i["id"]): str(i["category"]) for i in site.gt["instances"]}
@@ -105,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
             normals = None
             if attrs is not None:
                 normals = np.where(valid[..., None], frame.attributes, np.nan).astype(np.float32)
-            req = SegmentRequest(rgb=frame.rgb_uint8(), depth_m=depth, normals=normals, camera=cam)
+            req = SegmentRequest(rgb=frame.rgb_uint8(), depth_m=depth, normals=normals, camera=cam,
+                                 granularity=args.granularity)
             t0 = time.perf_counter()
             masks = service.segment(req)
             seg_ms.append(1000.0 * (time.perf_counter() - t0))
