@@ -1005,7 +1005,10 @@ def _island_fragments(nbr: dict[int, dict[int, int]], area: np.ndarray, p: int, 
     """Regions under a quarter of region p's area reachable from p through such regions, less those (and,
     in turn, theirs) touching anything but p, the image border, tiny regions or one another."""
     r = area.size - 1
-    small = lambda i: 0 < i <= r and i != p and area[i] < 0.25 * area[p]  # noqa: E731
+
+    def small(i: int) -> bool:
+        return 0 < i <= r and i != p and area[i] < 0.25 * area[p]
+
     group = {i for i in nbr[p] if small(i)}
     todo = list(group)
     while todo:
@@ -1013,7 +1016,10 @@ def _island_fragments(nbr: dict[int, dict[int, int]], area: np.ndarray, p: int, 
             if small(j) and j not in group:
                 group.add(j)
                 todo.append(j)
-    allowed = lambda j: j in (p, r + 1) or j in group or (0 < j <= r and area[j] < min_area)  # noqa: E731
+
+    def allowed(j: int) -> bool:
+        return j in (p, r + 1) or j in group or (0 < j <= r and area[j] < min_area)
+
     changed = True
     while changed:
         changed = False
