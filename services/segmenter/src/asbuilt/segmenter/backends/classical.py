@@ -1032,11 +1032,10 @@ def _island_fragments(nbr: dict[int, dict[int, int]], area: np.ndarray, p: int, 
 
 def _near_groups(labels: np.ndarray, members: list[int], area: np.ndarray) -> list[list[int]]:
     """Members (region labels) linked when one, grown by _ISLAND_GAP of its size, reaches the other;
-    the linked groups of two or more."""
-    grown = {}
-    for i in members:
-        g = max(2, int(round(_ISLAND_GAP * np.sqrt(area[i]))))
-        grown[i] = cv2.dilate((labels == i).astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)).astype(bool)
+    the linked groups of two or more. Each member is grown once, within its own bounding box."""
+    h, w = labels.shape
+    boxes = ndimage.find_objects(labels, max_label=max(members))
+    member = set(members)
     root = {i: i for i in members}
 
     def find(i: int) -> int:
@@ -1044,10 +1043,15 @@ def _near_groups(labels: np.ndarray, members: list[int], area: np.ndarray) -> li
             i = root[i]
         return i
 
-    for k, a in enumerate(members):
-        for b in members[k + 1:]:
-            if (grown[a] & (labels == b)).any() or (grown[b] & (labels == a)).any():
-                root[find(a)] = find(b)
+    for a in members:
+        g = max(2, int(round(_ISLAND_GAP * np.sqrt(area[a]))))
+        ys, xs = boxes[a - 1]
+        y0, y1, x0, x1 = max(0, ys.start - g), min(h, ys.stop + g), max(0, xs.start - g), min(w, xs.stop + g)
+        crop = labels[y0:y1, x0:x1]
+        grown = cv2.dilate((crop == a).astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)).astype(bool)
+        for b in np.unique(crop[grown]):
+            if int(b) in member and int(b) != a:
+                root[find(a)] = find(int(b))
     groups: dict[int, list[int]] = {}
     for i in members:
         groups.setdefault(find(i), []).append(i)
