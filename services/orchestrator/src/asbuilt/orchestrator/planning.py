@@ -14,15 +14,45 @@ from asbuilt.core.messages import Camera
 from .lifting import Similarity
 
 
+def visible_cells(occ: np.ndarray, ij: tuple[int, int], reach_cells: float, rays: int = 360) -> np.ndarray:
+    """Cells of a 2D occupancy grid (True = occupied) in line of sight of cell `ij` within `reach_cells`: rays
+    cast every 360/`rays` degrees stop at the first occupied cell (which is marked seen) or at the border."""
+    a = np.linspace(0.0, 2.0 * math.pi, rays, endpoint=False)[:, None]
+    s = np.arange(0.0, reach_cells, 0.5)[None, :]
+    ci = np.floor(ij[0] + 0.5 + np.cos(a) * s).astype(int)
+    cj = np.floor(ij[1] + 0.5 + np.sin(a) * s).astype(int)
+    inside = (ci >= 0) & (ci < occ.shape[0]) & (cj >= 0) & (cj < occ.shape[1])
+    hit = np.where(inside, occ[np.clip(ci, 0, occ.shape[0] - 1), np.clip(cj, 0, occ.shape[1] - 1)], True)
+    before = np.cumsum(hit, axis=1) - hit == 0
+    seen = np.zeros(occ.shape, bool)
+    keep = before & inside
+    seen[ci[keep], cj[keep]] = True
+    return seen
+
+
+def _open_areas(cells: np.ndarray, min_cells: float) -> np.ndarray:
+    """The 4-connected components of `cells` (2D bool) with at least `min_cells` cells."""
+    lab, n = ndimage.label(cells)
+    if n == 0:
+        return np.zeros(cells.shape, bool)
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    big = sizes >= min_cells
+    big[0] = False
+    return big[lab]
+
+
 def free_stations(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, eye_z: float, *, cell_m: float = 0.1,
                   slab_m: float = 0.6, min_clearance_m: float = 0.6, relative_clearance: float = 0.5,
-                  min_points_per_cell: int = 3, max_stations: int = 6) -> list[tuple[np.ndarray, float]]:
+                  min_points_per_cell: int = 3, max_stations: int = 6, reach_m: float = 6.0,
+                  min_area_m2: float = 2.0) -> list[tuple[np.ndarray, float]]:
     """Camera stations (x, y, eye_z) with their clearance (m): greedy maxima of the 2D distance to the nearest
     scan point in the horizontal slab eye_z ± slab_m (cells with fewer than `min_points_per_cell` points are
     stray returns, not obstacles; the block border counts as occupied). A station needs min_clearance_m and
-    at least `relative_clearance` of the best station's clearance.
+    at least `relative_clearance` of the best station's clearance. Open areas of at least `min_area_m2` that no
+    earlier station sees (line of sight within `reach_m`: a room behind a wall, not the shadow of a column)
+    are served first, so each room gets a station before any room gets a second one.
 
-    xyz (N, 3) cloud-frame metres; lo, hi (3,) block corners. Largest clearance first."""
+    xyz (N, 3) cloud-frame metres; lo, hi (3,) block corners. Returns them in the order chosen."""
     shape = np.maximum(1, np.ceil((hi[:2] - lo[:2]) / cell_m).astype(int))
     counts = np.zeros(shape, np.int64)
     sl = xyz[np.abs(xyz[:, 2] - eye_z) <= slab_m]
@@ -32,20 +62,28 @@ def free_stations(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, eye_z: float,
     occ = counts >= min_points_per_cell
     padded = np.pad(~occ, 1, constant_values=False)
     dist = ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * cell_m
-    stations = []
+    stations: list[tuple[np.ndarray, float]] = []
     taken = np.zeros(shape, bool)
+    seen = np.zeros(shape, bool)
     ii, jj = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+
+    def floor_ok(c: float) -> bool:
+        return c >= min_clearance_m and not (stations and c < relative_clearance * stations[0][1])
+
     for _ in range(max_stations):
-        d = np.where(taken, 0.0, dist)
+        d = np.where(taken | seen | ~_open_areas(~seen & (dist >= min_clearance_m), min_area_m2 / cell_m**2), 0.0, dist)
+        if not floor_ok(float(d.max())):
+            d = np.where(taken, 0.0, dist)
         k = int(np.argmax(d))
         i, j = np.unravel_index(k, shape)
         clearance = float(d[i, j])
-        if clearance < min_clearance_m or (stations and clearance < relative_clearance * stations[0][1]):
+        if not floor_ok(clearance):
             break
         xy = lo[:2] + (np.array([i, j]) + 0.5) * cell_m
         stations.append((np.array([xy[0], xy[1], eye_z]), clearance))
         r = max(1.0, 1.8 * clearance) / cell_m
         taken |= (ii - i) ** 2 + (jj - j) ** 2 <= r * r
+        seen |= visible_cells(occ, (int(i), int(j)), reach_m / cell_m)
     return stations
 
 
@@ -77,7 +115,8 @@ def ceiling_looks(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z: floa
                   min_ceiling_points: int = 50, max_looks: int = 12) -> tuple[list[Camera], list[dict]]:
     """Splat-frame cameras looking straight up at the ceiling from a grid of free points at
     floor + eye_share · room height, spaced so neighbouring footprints overlap (`overlap` of a footprint's
-    side): ceiling fixtures (lights, vents, sprinkler heads) seen face on instead of at a grazing angle.
+    side, spread further when that grid would need more than `max_looks`, so the cap thins the grid instead of
+cutting off its far end): ceiling fixtures (lights, vents, sprinkler heads) seen face on, not at a grazing angle.
 
     xyz (N, 3) cloud-frame block points; a grid point needs `min_clearance_m` of free space around it and
     at least `min_ceiling_points` ceiling points inside its footprint. Returns (cameras, their grid info)."""
@@ -96,6 +135,10 @@ def ceiling_looks(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z: floa
     top = xyz[xyz[:, 2] >= ceiling_z - 0.4]
     nx = max(1, int(math.ceil((hi[0] - lo[0]) / step_x)))
     ny = max(1, int(math.ceil((hi[1] - lo[1]) / step_y)))
+    while nx * ny > max_looks:
+        step_x, step_y = step_x * 1.05, step_y * 1.05
+        nx = max(1, int(math.ceil((hi[0] - lo[0]) / step_x)))
+        ny = max(1, int(math.ceil((hi[1] - lo[1]) / step_y)))
     xs = lo[0] + (hi[0] - lo[0]) * (np.arange(nx) + 0.5) / nx
     ys = lo[1] + (hi[1] - lo[1]) * (np.arange(ny) + 0.5) / ny
     up_s = sim.rotation.T @ np.array([0.0, 0.0, 1.0])
