@@ -138,3 +138,38 @@ def test_uncovered_points_become_a_focus_on_the_gap(tmp_path):
     assert gaps
     tgt = np.asarray(gaps[0]["operation"]["target"])
     assert np.linalg.norm(tgt - [3.2, 3.2, 1.0]) < 0.6
+
+
+class _RulesLabeller:
+    """The embedded rule-based VLM backend answering in process (the loop's label port without the bus)."""
+
+    def __init__(self):
+        from asbuilt.vlm_worker.heuristic import HeuristicBackend
+
+        self.backend = HeuristicBackend(embeddings="off")
+        self.asked: list[list[int]] = []
+
+    def label(self, task, deadline_s):
+        self.asked.append(list(task.mask_ids))
+        return self.backend.answer(task)
+
+
+def test_doubtful_pipe_runs_are_labelled_again_once_on_their_own_points(tmp_path):
+    from asbuilt.orchestrator import overlay
+
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    job.ports = _RulesLabeller()
+    (job.ckpt.dir / "views").mkdir(parents=True, exist_ok=True)
+    (job.ckpt.dir / "views" / "000_rgb.png").write_bytes(overlay.png_bytes(np.full((72, 96, 3), 128, np.uint8)))
+    idx = _near(box, [2.0, 2.0, 1.2], 0.8)
+    sure, _ = job.imap.add_observation(idx[: len(idx) // 2], Evidence(0, 0, 0.9, "pipe", 0.95, len(idx) // 2))
+    unsure, _ = job.imap.add_observation(idx[len(idx) // 2:], Evidence(0, 1, 0.8, "pipe", 0.3, len(idx) - len(idx) // 2))
+    runs = [{"instance": sure, "points": len(idx) // 2}, {"instance": unsure, "points": len(idx) - len(idx) // 2}]
+    job._relabel_doubtful_runs(runs)
+    assert job.ports.asked == [[1]], "only the run in doubt is asked about"
+    assert len(job.imap.instances[unsure].evidence) == 2 and len(job.imap.instances[sure].evidence) == 1
+    job._relabel_doubtful_runs(runs)
+    assert len(job.ports.asked) == 1, "the same run is not asked again"
+    job._relabel_doubtful_runs([{"instance": unsure, "points": 2 * runs[1]["points"]}])
+    assert len(job.ports.asked) == 2, "a run that changed is asked again"
+    assert any(e["data"].get("step") == "relabel" for e in events)

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
-from asbuilt.orchestrator.recut import (absorb_pipe_pieces, drop_ends, resegment_pipes, resegment_plates, seam_between,
-                                       split_off_fixtures, split_off_runs, straight_runs)
+from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, cut_at_branches, drop_ends, join_strips,
+                                       resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces)
+from asbuilt.orchestrator.plates import resegment_plates, seam_between
+from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
 
 RNG = np.random.default_rng(3)
 
@@ -215,3 +217,70 @@ def test_a_small_piece_on_a_runs_axis_joins_it_and_a_branch_beside_it_does_not()
     assert len(piece) < 30 and len(branch) < 30
     assert absorb_pipe_pieces(imap, pts) == [(run_id, piece_id)]
     assert branch_id in imap.instances and piece_id not in imap.instances
+
+
+def test_strips_of_a_wide_pipe_are_one_run_and_two_thin_pipes_side_by_side_are_two():
+    wide = _pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.065, step=0.01)
+    strips = straight_runs(wide)
+    assert len([r for r in strips if len(r) > 0.1 * len(wide)]) >= 2, "line RANSAC cuts a wide pipe into strips"
+    joined = join_strips(wide, strips, RunSettings())
+    assert max(len(r) for r in joined) >= 0.9 * len(wide)
+    pair = np.vstack([_pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.015), _pipe([0, 0.2, 2.5], [2.0, 0.2, 2.5], r=0.015)])
+    runs = join_strips(pair, straight_runs(pair), RunSettings())
+    assert len(runs) == 2 and {len(r) for r in runs} == {len(pair) // 2}
+
+
+def test_a_run_is_cut_where_a_thin_drop_leaves_it_and_not_at_a_hanger():
+    run = _pipe([0, 0, 2.5], [3.0, 0, 2.5], r=0.025)
+    z = np.linspace(2.44, 2.3, 6)
+    drop = np.c_[np.full(6, 1.5), np.full(6, 0.02), z] + RNG.normal(0, 0.003, (6, 3))
+    hanger = np.c_[np.full(6, 0.8), np.zeros(6), np.linspace(2.56, 2.7, 6)]
+    ceiling = np.c_[RNG.uniform(0, 3, 400), RNG.uniform(-0.5, 0.5, 400), np.full(400, 2.7)]
+    pts = np.vstack([run, drop, hanger, ceiling])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(run)), Evidence(0, 0, 0.8, "pipe", 0.9, len(run)))
+    planes = np.array([[0.0, 0.0, 1.0, -2.7]])
+    cuts = cut_at_branches(imap, pts, planes)
+    assert len(cuts) == 1 and abs(cuts[0]["cut_at"][0] - 1.5) < 0.05, cuts
+    left, right = imap.owner[: len(run)][run[:, 0] < 1.45], imap.owner[: len(run)][run[:, 0] > 1.55]
+    assert len(set(left)) == 1 and len(set(right)) == 1 and left[0] != right[0]
+    assert (imap.owner[len(run):] == -1).all(), "the drop's points stay free for their own instance"
+    bare = np.vstack([run, hanger, ceiling])
+    lone = InstanceMap(len(bare))
+    lone.add_observation(np.arange(len(run)), Evidence(0, 0, 0.8, "pipe", 0.9, len(run)))
+    assert cut_at_branches(lone, bare, planes) == [], "a hanger up to the ceiling is no branch"
+
+
+def test_a_pipe_lying_on_the_ceiling_plane_goes_back_to_the_ceiling_and_a_hanging_pipe_stays():
+    ceiling = np.c_[RNG.uniform(0, 3, 3000), RNG.uniform(0, 3, 3000), 2.7 + RNG.normal(0, 0.003, 3000)]
+    stripe = np.c_[RNG.uniform(0.5, 2.5, 200), RNG.uniform(1.0, 1.1, 200), 2.7 + RNG.normal(0, 0.003, 200)]
+    hanging = _pipe([0.2, 2.0, 2.55], [2.8, 2.0, 2.55])
+    pts = np.vstack([ceiling, stripe, hanging])
+    imap = InstanceMap(len(pts))
+    for k, (lo, n, lab) in enumerate([(0, 3000, "ceiling"), (3000, 200, "pipe"), (3200, len(hanging), "pipe")]):
+        imap.add_observation(np.arange(lo, lo + n), Evidence(k, 0, 0.9, lab, 0.95, n))
+    planes = np.array([[0.0, 0.0, 1.0, -2.7], [0.0, 0.0, 1.0, 0.0]])
+    back = stripes_to_surfaces(imap, pts, planes)
+    assert len(back) == 1
+    assert (imap.owner[3000:3200] == imap.owner[0]).all()
+    assert imap.instances[int(imap.owner[3300])].label == "pipe"
+
+
+def test_a_basin_grows_over_its_free_rim_and_pieces_but_not_onto_the_wall_or_a_far_pipe():
+    wall = np.c_[np.zeros(2000), RNG.uniform(0, 2, 2000), RNG.uniform(0, 2, 2000)]
+    ang = RNG.uniform(0, np.pi, 600)
+    bowl = np.c_[0.25 * np.sin(ang), 1.0 + 0.25 * np.cos(ang), 0.8 + RNG.uniform(-0.1, 0.05, 600)]
+    far_pipe = _pipe([0.05, 0.0, 0.3], [0.05, 2.0, 0.3])
+    pts = np.vstack([wall, bowl, far_pipe])
+    imap = InstanceMap(len(pts))
+    seen = 2000 + np.nonzero(bowl[:, 1] < 1.0)[0]
+    piece = 2000 + np.nonzero(bowl[:, 1] >= 1.1)[0][:40]
+    imap.add_observation(np.arange(2000), Evidence(0, 0, 0.9, "wall", 0.95, 2000))
+    imap.add_observation(seen, Evidence(0, 1, 0.9, "basin", 0.95, len(seen)))
+    imap.add_observation(piece, Evidence(1, 0, 0.8, "unknown", 0.5, len(piece)))
+    imap.add_observation(np.arange(2600, len(pts)), Evidence(0, 2, 0.9, "pipe", 0.95, len(far_pipe)))
+    grown = grow_fixtures(imap, pts, np.array([[1.0, 0.0, 0.0, 0.0]]))
+    assert len(grown) == 1
+    basin = int(imap.owner[seen[0]])
+    assert (imap.owner[2000:2600] == basin).mean() > 0.95, "the whole bowl is one basin"
+    assert (imap.owner[:2000] != basin).all() and (imap.owner[2600:] != basin).all()

@@ -1,4 +1,4 @@
-"""A valve sits on a pipe: valve instances with no pipe beside them are not reported as valves."""
+"""What is reported as a detection: valves only on a pipe, labels only when confident enough."""
 
 from __future__ import annotations
 
@@ -29,3 +29,19 @@ def test_a_valve_on_a_pipe_stays_and_a_lump_on_a_door_is_no_valve():
     no_pipes = InstanceMap(len(pts))
     no_pipes.add_observation(np.arange(240, 280), Evidence(0, 0, 0.9, "valve", 0.95, 40))
     assert list(off_pipe_valves(no_pipes, pts, 0.1)) == [int(no_pipes.owner[260])]
+
+
+def test_a_confident_label_on_a_poor_mask_is_reported_and_a_weak_one_is_not():
+    from asbuilt.orchestrator.lifting import Instance
+    from asbuilt.orchestrator.results import too_weak_to_report
+    from asbuilt.orchestrator.settings import LoopSettings
+
+    L = LoopSettings()
+    sure_on_poor_mask = Instance(0, [Evidence(0, 0, 0.4, "light", 0.95, 100)])
+    unsure_on_poor_mask = Instance(1, [Evidence(0, 0, 0.4, "light", 0.8, 100)])
+    unsure_on_good_mask = Instance(2, [Evidence(0, 0, 0.9, "light", 0.8, 100)])
+    guess = Instance(3, [Evidence(0, 0, 0.95, "light", 0.5, 100)])
+    assert not too_weak_to_report(sure_on_poor_mask, L)
+    assert too_weak_to_report(unsure_on_poor_mask, L)
+    assert not too_weak_to_report(unsure_on_good_mask, L)
+    assert too_weak_to_report(guess, L)

@@ -100,18 +100,18 @@ def _section_tol(r: np.ndarray | float) -> np.ndarray | float:
     return np.clip(0.15 * np.asarray(r), 0.003, 0.01)
 
 
-def _robust_section(uv: np.ndarray, max_radius: float, samples: int = 64, max_points: int = 1500) -> tuple[float, float, float]:
-    """Robust circle of (N, 2) cross-section points [m]: (radius, inlier fraction, arc covered [deg]).
-
-    Hangers, brackets or a wall behind a pipe are outliers; (0, 0, 0) when no circle under max_radius fits."""
-    rng = np.random.default_rng(0)
-    if len(uv) > max_points:
-        uv = uv[rng.choice(len(uv), max_points, replace=False)]
-    n = len(uv)
+def robust_circle(uv: np.ndarray, max_radius: float, samples: int = 64, max_points: int = 1500,
+                  seed: int = 0) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """Robust circle of (N, 2) cross-section points [m]: (centre (2,), radius, (N,) inlier mask within
+    `_section_tol`), by 3-point RANSAC refined with a least-squares fit on the inliers; None when no circle
+    of radius 3 mm..max_radius holds 3 points."""
+    rng = np.random.default_rng(seed)
+    sub = uv[rng.choice(len(uv), max_points, replace=False)] if len(uv) > max_points else uv
+    n = len(sub)
     if n < 8:
-        return 0.0, 0.0, 0.0
+        return None
     idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(samples)])
-    a, b, c = uv[idx[:, 0]], uv[idx[:, 1]], uv[idx[:, 2]]
+    a, b, c = sub[idx[:, 0]], sub[idx[:, 1]], sub[idx[:, 2]]
     d = 2.0 * (a[:, 0] * (b[:, 1] - c[:, 1]) + b[:, 0] * (c[:, 1] - a[:, 1]) + c[:, 0] * (a[:, 1] - b[:, 1]))
     ok = np.abs(d) > 1e-12
     d = np.where(ok, d, 1.0)
@@ -121,21 +121,32 @@ def _robust_section(uv: np.ndarray, max_radius: float, samples: int = 64, max_po
     r = np.hypot(a[:, 0] - ux, a[:, 1] - uy)
     ok &= (r >= 0.003) & (r <= max_radius)
     if not ok.any():
-        return 0.0, 0.0, 0.0
+        return None
     ux, uy, r = ux[ok], uy[ok], r[ok]
-    resid = np.abs(np.hypot(uv[None, :, 0] - ux[:, None], uv[None, :, 1] - uy[:, None]) - r[:, None])
+    resid = np.abs(np.hypot(sub[None, :, 0] - ux[:, None], sub[None, :, 1] - uy[:, None]) - r[:, None])
     k = int((resid <= _section_tol(r)[:, None]).sum(axis=1).argmax())
-    cx, cy, rad = float(ux[k]), float(uy[k]), float(r[k])
-    inl = resid[k] <= _section_tol(rad)
+    centre, rad = np.array([ux[k], uy[k]]), float(r[k])
+    inl = np.abs(np.hypot(uv[:, 0] - centre[0], uv[:, 1] - centre[1]) - rad) <= _section_tol(rad)
     if inl.sum() >= 5:
         q = uv[inl]
         sol, *_ = np.linalg.lstsq(np.column_stack([2.0 * q, np.ones(len(q))]), (q**2).sum(axis=1), rcond=None)
         r2 = float(sol[2] + sol[0] ** 2 + sol[1] ** 2)
         if np.isfinite(r2) and 0.003**2 <= r2 <= max_radius**2:
-            cx, cy, rad = float(sol[0]), float(sol[1]), float(np.sqrt(r2))
-            inl = np.abs(np.hypot(uv[:, 0] - cx, uv[:, 1] - cy) - rad) <= _section_tol(rad)
+            centre, rad = np.array([sol[0], sol[1]]), float(np.sqrt(r2))
+            inl = np.abs(np.hypot(uv[:, 0] - centre[0], uv[:, 1] - centre[1]) - rad) <= _section_tol(rad)
     if inl.sum() < 3:
+        return None
+    return centre, rad, inl
+
+
+def _robust_section(uv: np.ndarray, max_radius: float, samples: int = 64, max_points: int = 1500) -> tuple[float, float, float]:
+    """Robust circle of (N, 2) cross-section points [m]: (radius, inlier fraction, arc covered [deg]).
+
+    Hangers, brackets or a wall behind a pipe are outliers; (0, 0, 0) when no circle under max_radius fits."""
+    fit = robust_circle(uv, max_radius, samples, max_points)
+    if fit is None:
         return 0.0, 0.0, 0.0
+    (cx, cy), rad, inl = fit
     ang = np.sort(np.arctan2(uv[inl, 1] - cy, uv[inl, 0] - cx))
     gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
     return rad, float(inl.mean()), float(np.degrees(2 * np.pi - gaps.max()))

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .lifting import fit_plane
-from .recut import plate_axes
+from .plates import plate_axes
 
 PART_LABELS = {"window": ("unknown", "pipe", "valve", "window"),
                "door": ("unknown", "pipe", "valve", "vent", "window", "door")}

@@ -91,6 +91,7 @@ class SegmentJob:
         self.loop: LoopSettings = self.inputs.loop
         self.scene_ref = SceneRef(**doc["scene"])
         self._scene = scene_cache
+        self._occupancy = None
         self.imap: InstanceMap | None = None
         if arrays is not None and "owner" in arrays:
             self.imap = InstanceMap.from_state(doc["instances"], arrays)
@@ -574,7 +575,7 @@ class SegmentJob:
     def _drop_ends(self) -> None:
         """The free lower end of every drop (a vertical pipe hanging from the service zone) is tried as the terminal
         device it should end with (`_candidates`); a drop with no device stays whole."""
-        from .recut import drop_ends
+        from .pipes import drop_ends
         from .surfaces import SURFACES
 
         assert self.imap is not None
@@ -586,7 +587,7 @@ class SegmentJob:
 
     def _seam_apart(self, a: int, b: int) -> bool:
         """Two partition instances with a seam between them stay two plates."""
-        from .recut import seam_between
+        from .plates import seam_between
 
         assert self.imap is not None
         if not self.loop.recut_by_geometry or self.imap.instances[a].label != "partition":
@@ -596,7 +597,8 @@ class SegmentJob:
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
         surface behind it cut to their runs and labelled again."""
-        from .recut import resegment_pipes, split_off_fixtures, split_off_runs
+        from .pipes import resegment_pipes, split_off_runs
+        from .recut import split_off_fixtures
 
         assert self.imap is not None
         planes = self._site_planes()
@@ -620,6 +622,27 @@ class SegmentJob:
         if runs:
             self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "
                        "to joint", runs=runs)
+            self._relabel_doubtful_runs(runs)
+
+    def _relabel_doubtful_runs(self, runs: list[dict]) -> None:
+        """Runs re-cut out of pipe instances whose label is in doubt are labelled again on their own points (the
+        VLM saw them inside a larger, mixed mask); a run is asked again only when its points changed by more
+        than a fifth since it was last asked."""
+        assert self.imap is not None
+        L = self.loop
+        asked = self.doc.setdefault("runs_relabelled", {})
+        doubtful = []
+        for r in runs:
+            inst = self.imap.instances.get(r["instance"])
+            if inst is None or r["points"] < L.min_instance_points or inst.confident(L.mask_score_min, L.label_prob_min):
+                continue
+            before = asked.get(str(inst.id))
+            if before is not None and abs(r["points"] - before) <= 0.2 * before:
+                continue
+            doubtful.append(inst.id)
+            asked[str(inst.id)] = r["points"]
+        if doubtful:
+            self._relabel(doubtful, "straight runs whose label is in doubt, on their own points")
 
     def _known_pipes(self) -> list[dict]:
         """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""
@@ -716,7 +739,7 @@ class SegmentJob:
             self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
                        instances=dropped)
         if L.recut_by_geometry:
-            from .recut import resegment_plates
+            from .plates import resegment_plates
 
             self._recut_runs()
             cut = resegment_plates(self.imap, self.scene.xyz)
@@ -734,7 +757,7 @@ class SegmentJob:
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
             from .assembly import assemble
-            from .recut import absorb_pipe_pieces
+            from .pipes import absorb_pipe_pieces
 
             for host in ("window", "door"):
                 joined = assemble(self.imap, self.scene.xyz, host)
@@ -749,6 +772,22 @@ class SegmentJob:
         if cut:
             self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "
                        "joint-to-joint run)", pairs=[list(p) for p in cut])
+        if L.recut_by_geometry:
+            from .pipes import cut_at_branches, stripes_to_surfaces
+            from .recut import grow_fixtures
+
+            cut = cut_at_branches(self.imap, self.scene.xyz, self._site_planes())
+            if cut:
+                self.trace("split_pipes", f"cut {len(cut)} pipe runs where a branch too thinly scanned to be a run "
+                           "of its own leaves them (a drop, a riser)", cuts=cut)
+            back = stripes_to_surfaces(self.imap, self.scene.xyz, self._site_planes())
+            if back:
+                self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "
+                           "that surface", pairs=[list(p) for p in back])
+            grown = grow_fixtures(self.imap, self.scene.xyz, self._site_planes())
+            if grown:
+                self.trace("merge_fragments", f"grew {len(grown)} fixtures over the free scan points and small "
+                           "pieces beside them", grown=grown)
         res = self._reason()
         for _ in range(3):
             new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None
@@ -818,10 +857,10 @@ class SegmentJob:
             if key not in covered_keys:
                 candidates.append({"key": key, "op": self._instance_op(inst_id, targets.get(key, {}).get("ops", 0)),
                                    "source": "ambiguity"})
-        candidates = self._interleave(candidates)
         if crit["coverage"] < L.coverage_threshold:
             for gap in self._gaps():
                 candidates.append({"key": gap["key"], "op": gap["op"], "source": "coverage"})
+        candidates = self._interleave(candidates)
         n = 0
         chosen_targets: list[np.ndarray] = []
         for c in candidates:
@@ -863,8 +902,10 @@ class SegmentJob:
 
     def _interleave(self, candidates: list[dict]) -> list[dict]:
         """Candidates taken in turn from each kind of doubt (dangling pipe ends, truncated objects, ambiguous
-        labels), so one kind cannot spend a round's whole budget; within the ambiguous-label kind, objects of
-        the vocabulary's fixture categories come before walls, floors and ceilings."""
+        labels, uncovered scan points), so one kind cannot spend a round's whole budget; within the
+        ambiguous-label kind, objects of the vocabulary's fixture categories come before walls, floors and
+        ceilings; pans along a wall, floor or ceiling (a room's surfaces always reach past the frame) come
+        after every other candidate."""
         assert self.imap is not None
         structure = {"wall", "floor", "ceiling", "unknown"}
 
@@ -872,6 +913,8 @@ class SegmentJob:
             k = str(c["key"])
             if k.startswith("end:"):
                 return 0
+            if k.startswith("gap:"):
+                return 3
             op = c["op"] or {}
             return 1 if op.get("kind") == "pan" else 2
 
@@ -879,16 +922,20 @@ class SegmentJob:
             inst = self.imap.instances.get(int((c["op"] or {}).get("instance_id", -1)))
             return 1 if inst is None or inst.label in structure else 0
 
-        groups: list[list[dict]] = [[], [], []]
+        groups: list[list[dict]] = [[], [], [], []]
+        surface_pans: list[dict] = []
         for c in candidates:
-            groups[kind(c)].append(c)
+            k = kind(c)
+            inst = self.imap.instances.get(int((c["op"] or {}).get("instance_id", -1)))
+            on_surface = k == 1 and inst is not None and inst.label in ("wall", "floor", "ceiling")
+            (surface_pans if on_surface else groups[k]).append(c)
         groups[2].sort(key=fixture_first)
         out: list[dict] = []
         while any(groups):
             for g in groups:
                 if g:
                     out.append(g.pop(0))
-        return out
+        return out + surface_pans
 
     def _instance_op(self, inst_id: int, done: int) -> dict | None:
         """The next operation for an ambiguous instance: pan when truncated first, then focus / orbit ± / focus."""
@@ -998,12 +1045,12 @@ class SegmentJob:
         pixels = 0.35 * min(base.width, base.height)
         kind = op["kind"]
         if kind == "focus":
-            return cameras.focus(base, target, radius, pixels)
+            return self._unblocked(cameras.focus(base, target, radius, pixels), op)
         if kind == "orbit":
             axis = op.get("direction") or [0.0, 0.0, 1.0]
             axis_s = sim.rotation.T @ np.asarray(axis, float)
             cam = cameras.focus(base, target, radius, pixels)
-            return cameras.orbit(cam, target, float(op.get("angle_deg") or 35.0), axis_s)
+            return self._unblocked(cameras.orbit(cam, target, float(op.get("angle_deg") or 35.0), axis_s), op)
         if kind == "pan":
             d = np.asarray(op.get("direction") or [1.0, 0.0, 0.0], float)
             d_s = sim.rotation.T @ d
@@ -1011,6 +1058,30 @@ class SegmentJob:
             return cameras.pan(base, d_s / np.linalg.norm(d_s), dist)
         del up
         raise InputError(f"unknown operation kind {kind!r}")
+
+    def _unblocked(self, cam: Camera, op: dict) -> Camera:
+        """`cam` (splat frame) when nothing of the scan stands between it and the operation's target, else the
+        same camera moved to the nearest position that sees the target (`sightlines.clear_eye`); unchanged
+        when there is none."""
+        from .sightlines import Occupancy, clear_eye
+
+        if self._occupancy is None:
+            self._occupancy = Occupancy(self.scene.xyz)
+        sim = self.sim
+        eye = sim.to_cloud(cam.position[None])[0]
+        target = np.asarray(op["target"], float)
+        b = self.doc["block"]
+        pad = np.array([0.5, 0.5, 0.5])
+        lo, hi = np.asarray(b["min"]) - pad, np.asarray(b["max"]) + pad
+        moved = clear_eye(self._occupancy, eye, target, float(op["radius_m"]) + 0.1, lo, hi)
+        if moved is None or np.allclose(moved, eye):
+            return cam
+        eye_s = sim.to_splat(moved[None])[0]
+        target_s = sim.to_splat(target[None])[0]
+        fov = math.degrees(2.0 * math.atan(0.5 * cam.width / float(cam.K_array[0, 0])))
+        up = sim.rotation.T @ np.array([0.0, 0.0, 1.0])
+        return cameras.look_at(eye_s, target_s, up=up, width=cam.width, height=cam.height, fov_deg=fov,
+                               background=cam.background)
 
     # ---- stop and results ------------------------------------------------------------------------------
     def _stop(self, reason: str, crit: dict) -> None:

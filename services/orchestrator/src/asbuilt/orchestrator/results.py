@@ -37,6 +37,15 @@ def off_pipe_valves(imap, xyz: np.ndarray, reach_m: float) -> dict[int, str]:
     return out
 
 
+def too_weak_to_report(inst, L) -> bool:
+    """True when an instance's label is too weak to report as a detection: its probability is under
+    report_min_probability, or probability x mask score is under report_min_confidence while the probability
+    is under label_prob_min (a label given with confidence stands even on a poor mask, which stays flagged)."""
+    confidence = inst.probability * min(1.0, inst.best_score)
+    return inst.probability < L.report_min_probability or (confidence < L.report_min_confidence
+                                                           and inst.probability < L.label_prob_min)
+
+
 def _flag_reasons(job: "SegmentJob", inst, reason: dict, implausible: dict[int, str] | None = None) -> list[str]:
     L = job.loop
     out = [implausible[inst.id]] if implausible and inst.id in implausible else []
@@ -90,9 +99,7 @@ def write_results(job: "SegmentJob") -> list[str]:
     implausible = off_pipe_valves(imap, job.scene.xyz, L.valve_pipe_m)
     final_label = {}
     for inst in imap.instances.values():
-        confidence = inst.probability * min(1.0, inst.best_score)
-        low = inst.probability < L.report_min_probability or confidence < L.report_min_confidence
-        weak = low and _flag_reasons(job, inst, reason)
+        weak = too_weak_to_report(inst, L) and _flag_reasons(job, inst, reason)
         final_label[inst.id] = "unknown" if weak or inst.id in implausible else inst.label
     labels = list(vocab)
     if "unknown" in final_label.values():

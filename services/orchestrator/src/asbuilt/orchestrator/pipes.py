@@ -1,0 +1,404 @@
+"""Pipe instances re-cut as an as-built model counts them: straight joint-to-joint runs, strips of one wide pipe
+joined, runs cut at tees and at thinly scanned branches, stripes of a surface given back to it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .lifting import Evidence, Instance, fit_axis, pipe_axis
+from .recut import connected_parts, plane_distance, recut_instances
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Thresholds of the straight-run decomposition (metres unless said)."""
+
+    tol_m: float = 0.04
+    """Largest distance of a run's point from its axis: pipe radius plus scan noise."""
+    min_points: int = 5
+    min_length_m: float = 0.1
+    gap_m: float = 0.3
+    """A run is contiguous along its axis: a larger gap between consecutive points ends it (a far pipe's scan
+    lines can lie 20 cm apart)."""
+    max_runs: int = 80
+    max_misses: int = 5
+    """Best lines shorter than min_length_m (a clamp, a hanger) set aside before the search gives up: a drop
+    or a branch may still be left after them."""
+    bend_deg: float = 30.0
+    """Runs meeting at a smaller angle are one straight run, not a bend."""
+    iterations: int = 200
+    attach_m: float = 0.15
+    """Leftover points (fittings, collars, clamps) within this of a run join it."""
+    surface_m: float = 0.02
+    """A run whose points lie this close (median) to a wall, floor or ceiling plane is a stripe of that surface."""
+    parallel_deg: float = 10.0
+    max_radius_m: float = 0.13
+    strip_share: float = 0.7
+    arc_gap_deg: float = 35.0
+    """Parallel runs whose points lie together on one circle of radius tol_m..max_radius_m (this share of them in
+    its band, no empty stretch of its seen side over arc_gap_deg) are strips of one wide pipe."""
+
+
+def _line_members(p: np.ndarray, c: np.ndarray, d: np.ndarray, s: RunSettings) -> np.ndarray:
+    """Indices of the largest contiguous stretch of (N, 3) points within tol of the line c + t·d."""
+    rel = p - c
+    t = rel @ d
+    near = np.nonzero(np.linalg.norm(rel - t[:, None] * d, axis=1) <= s.tol_m)[0]
+    if len(near) < s.min_points:
+        return near[:0]
+    order = near[np.argsort(t[near])]
+    ts = t[order]
+    breaks = np.nonzero(np.diff(ts) > s.gap_m)[0] + 1
+    pieces = np.split(order, breaks)
+    return max(pieces, key=len)
+
+
+def straight_runs(points: np.ndarray, s: RunSettings = RunSettings(), *, seed: int = 0) -> list[np.ndarray]:
+    """Straight, thin, contiguous runs in (N, 3) metre points by sequential RANSAC on lines; each run an index array.
+
+    A run has at least s.min_points points, is at least s.min_length_m long, and its points lie within s.tol_m
+    of its axis (refitted by PCA twice after the sample)."""
+    rng = np.random.default_rng(seed)
+    left = np.arange(len(points))
+    runs: list[np.ndarray] = []
+    misses = 0
+    while len(left) >= s.min_points and len(runs) < s.max_runs and misses <= s.max_misses:
+        p = points[left]
+        best = left[:0]
+        for _ in range(s.iterations):
+            i, j = rng.choice(len(p), 2, replace=False)
+            d = p[j] - p[i]
+            n = float(np.linalg.norm(d))
+            if n < s.min_length_m / 2:
+                continue
+            members = _line_members(p, p[i], d / n, s)
+            if len(members) > len(best):
+                best = members
+        for _ in range(2):
+            if len(best) < s.min_points:
+                break
+            c, d = fit_axis(p[best])
+            best = _line_members(p, c, d, s)
+        if len(best) < s.min_points:
+            break
+        c, d = fit_axis(p[best])
+        t = (p[best] - c) @ d
+        if float(t.max() - t.min()) < s.min_length_m:
+            misses += 1
+        else:
+            runs.append(left[best])
+        left = np.delete(left, best)
+    return runs
+
+
+def _cross_section(points: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(N, 2) coordinates of (N, 3) points in the plane normal to the unit direction d."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(d, a)
+    u /= np.linalg.norm(u)
+    return np.column_stack([points @ u, points @ np.cross(d, u)])
+
+
+def join_strips(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> list[np.ndarray]:
+    """Runs that are strips of one pipe wider than the line tolerance joined into one: parallel (within
+    s.parallel_deg), overlapping along their axis over half the shorter one, and lying together on one
+    cross-section circle of radius above s.tol_m and at most s.max_radius_m (s.strip_share of their points
+    within its band) whose seen side has no empty stretch over s.arc_gap_deg (two pipes side by side leave
+    one between them). (N, 3) metre points; runs are index arrays into them."""
+    from asbuilt.core.features import robust_circle
+
+    runs = list(runs)
+    cos_par = np.cos(np.deg2rad(s.parallel_deg))
+    joined = True
+    while joined:
+        joined = False
+        axes = []
+        for r in runs:
+            c, d = fit_axis(points[r])
+            t = (points[r] - c) @ d
+            axes.append((c, d, float(t.min()), float(t.max())))
+        pairs = []
+        for a in range(len(runs)):
+            ca, da, a0, a1 = axes[a]
+            for b in range(a + 1, len(runs)):
+                cb, db, _, _ = axes[b]
+                if abs(float(da @ db)) < cos_par:
+                    continue
+                rel = cb - ca
+                gap = float(np.linalg.norm(rel - (rel @ da) * da))
+                if gap > 2.0 * s.max_radius_m:
+                    continue
+                tb = (points[runs[b]] - ca) @ da
+                overlap = min(a1, float(tb.max())) - max(a0, float(tb.min()))
+                if overlap < 0.5 * min(a1 - a0, float(tb.max() - tb.min())):
+                    continue
+                pairs.append((gap, a, b))
+        for _, a, b in sorted(pairs):
+            both = np.concatenate([runs[a], runs[b]])
+            d = axes[a][1] if len(runs[a]) >= len(runs[b]) else axes[b][1]
+            uv = _cross_section(points[both], d)
+            fit = robust_circle(uv, s.max_radius_m)
+            if fit is None or fit[1] <= s.tol_m or fit[2].mean() < s.strip_share:
+                continue
+            centre, _, inl = fit
+            ang = np.sort(np.arctan2(uv[inl, 1] - centre[1], uv[inl, 0] - centre[0]))
+            gaps = np.sort(np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi])))
+            if len(gaps) < 2 or gaps[-2] > np.deg2rad(s.arc_gap_deg):
+                continue
+            runs = [r for k, r in enumerate(runs) if k not in (a, b)] + [both]
+            joined = True
+            break
+    return runs
+
+
+def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> list[np.ndarray]:
+    """Runs cut where another, non-parallel run ends beside them mid-way (a tee): a pipe segment goes from joint
+    to joint. (N, 3) metre points; runs are index arrays into them."""
+    axes = []
+    for r in runs:
+        c, d = fit_axis(points[r])
+        t = (points[r] - c) @ d
+        axes.append((c, d, t))
+    cos_bend = np.cos(np.deg2rad(s.bend_deg))
+    out = []
+    for k, r in enumerate(runs):
+        c, d, t = axes[k]
+        cuts = []
+        for j, (cj, dj, tj) in enumerate(axes):
+            if j == k or abs(float(d @ dj)) >= cos_bend:
+                continue
+            for end in (cj + tj.min() * dj, cj + tj.max() * dj):
+                u = float((end - c) @ d)
+                if np.linalg.norm(end - c - u * d) <= s.tol_m + s.gap_m and t.min() + s.gap_m < u < t.max() - s.gap_m:
+                    cuts.append(u)
+        piece = np.searchsorted(np.sort(cuts), t)
+        out.extend(r[piece == q] for q in np.unique(piece))
+    return out
+
+
+def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: float = 0.03, extend_m: float = 0.2,
+                       share: float = 0.8) -> list[tuple[int, int]]:
+    """Join small pipe pieces (under max_points, smallest first) to the larger pipe run whose axis holds them: at
+    least `share` of the piece's points within the run's radius + tol_m of its axis and within extend_m beyond its
+    ends (a stretch of one pipe that a mask or a re-cut left on its own). xyz (N, 3) metres; returns (run, piece)
+    pairs."""
+    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    size = {i: len(imap.points_of(i)) for i in pipes}
+    axes = {}
+    for i in pipes:
+        if size[i] >= max_points:
+            axes[i] = pipe_axis(xyz[imap.points_of(i)])
+    joined = []
+    for i in sorted((i for i in pipes if 0 < size[i] < max_points), key=lambda i: size[i]):
+        idx = imap.points_of(i)
+        rel_best, run = share, None
+        for j, (c, d, t0, t1, radius) in axes.items():
+            rel = xyz[idx] - c
+            t = rel @ d
+            near_axis = np.linalg.norm(rel - t[:, None] * d, axis=1) <= radius + tol_m
+            on = near_axis & (t >= t0 - extend_m) & (t <= t1 + extend_m)
+            if on.mean() >= rel_best:
+                rel_best, run = float(on.mean()), j
+        if run is not None:
+            imap.owner[idx] = run
+            imap.instances[run].evidence.extend(imap.instances[i].evidence)
+            del imap.instances[i]
+            joined.append((run, i))
+    return joined
+
+
+def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: RunSettings = RunSettings()) -> list[dict]:
+    """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees
+    (`recut_instances`); xyz (N, 3) metres, planes (P, 4) the site's walls, floor and ceiling. Runs lying on one
+    of those planes are stripes of the surface, not pipes."""
+    planes = np.zeros((0, 4)) if planes is None else np.asarray(planes, float).reshape(-1, 4)
+    ids = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    if not ids:
+        return []
+    idx = np.nonzero(np.isin(imap.owner, ids))[0]
+    pts = xyz[idx]
+    runs = [r for r in cut_at_tees(pts, join_strips(pts, straight_runs(pts, s), s), s)
+            if len(r) >= s.min_points and float(np.median(plane_distance(pts[r], planes))) > s.surface_m]
+    if not runs:
+        return []
+    return recut_instances(imap, ids, idx, runs, xyz, attach_m=s.attach_m)
+
+
+def pipe_section_axis(points: np.ndarray, max_radius_m: float = 0.13) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """`pipe_axis` of (N, 3) pipe points with the axis moved from the centroid of the seen side to the centre of
+    their cross-section circle when one fits (`robust_circle`): (centre, unit axis, t_min, t_max, radius)."""
+    from asbuilt.core.features import robust_circle
+
+    c, d, t0, t1, radius = pipe_axis(points)
+    uv = _cross_section(points - c, d)
+    fit = robust_circle(uv, max_radius_m)
+    if fit is None or fit[2].mean() < 0.6:
+        return c, d, t0, t1, radius
+    centre, r, _ = fit
+    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(d, a)
+    u /= np.linalg.norm(u)
+    return c + centre[0] * u + centre[1] * np.cross(d, u), d, t0, t1, float(r)
+
+
+def cut_at_branches(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 20, reach_m: float = 0.35,
+                    touch_m: float = 0.08, stub_m: float = 0.05, free_m: float = 0.05, end_margin_m: float = 0.15,
+                    min_stub_points: int = 3, link_m: float = 0.06) -> list[dict]:
+    """Cut horizontal pipe runs where a branch leaves them mid-way though too little of it was scanned to be a
+    run of its own (a drop to a sprinkler head, a riser to a branch above): a cluster of at least
+    `min_stub_points` scan points that belong to no other instance or to an unknown, valve or sprinkler one (a
+    valve is a joint too), lie off the site's
+    planes (P, 4), touch the pipe's surface (within touch_m), stand out at least stub_m beyond it within
+    reach_m of its axis, and whose far end stays free_m off every plane (a hanger or a wall bracket reaches its
+    surface). A pipe segment goes from joint to joint; a cut that would leave a piece of fewer than `min_points`
+    points is not made. xyz (N, 3) metres; returns {"instance", "cut_at", "new"} per cut, the part beyond the
+    cut a new instance with the same evidence."""
+    from scipy.spatial import cKDTree
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    free = imap.owner < 0
+    loose = set(i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve", "sprinkler"))
+    candidates = np.nonzero(free | np.isin(imap.owner, list(loose)))[0]
+    candidates = candidates[np.isfinite(xyz[candidates]).all(axis=1)]
+    if not len(candidates):
+        return []
+    candidates = candidates[plane_distance(xyz[candidates], planes) > 0.02]
+    if not len(candidates):
+        return []
+    tree = cKDTree(xyz[candidates])
+    out = []
+    for inst_id in [i for i, inst in list(imap.instances.items()) if inst.label == "pipe"]:
+        idx = imap.points_of(inst_id)
+        if len(idx) < min_points:
+            continue
+        c, d, t0, t1, radius = pipe_section_axis(xyz[idx])
+        if abs(float(d[2])) > 0.3 or t1 - t0 < 2 * end_margin_m:
+            continue
+        mid = c + 0.5 * (t0 + t1) * d
+        near = candidates[tree.query_ball_point(mid, 0.5 * (t1 - t0) + reach_m)]
+        if not len(near):
+            continue
+        rel = xyz[near] - c
+        t = rel @ d
+        radial = np.linalg.norm(rel - t[:, None] * d, axis=1)
+        keep = (radial <= reach_m) & (radial > radius + 0.01) & (t > t0 + end_margin_m) & (t < t1 - end_margin_m)
+        near, t, radial = near[keep], t[keep], radial[keep]
+        if len(near) < min_stub_points:
+            continue
+        cuts = []
+        parts = connected_parts(xyz[near], link_m)
+        for k in np.unique(parts):
+            m = parts == k
+            if m.sum() < min_stub_points or radial[m].min() > radius + touch_m or radial[m].max() < radius + stub_m:
+                continue
+            far = xyz[near[m]][np.argmax(radial[m])]
+            if float(plane_distance(far[None], planes)[0]) < free_m:
+                continue
+            cuts.append(float(np.median(t[m][radial[m] <= radial[m].min() + 0.03])))
+        if not cuts:
+            continue
+        tp = (xyz[idx] - c) @ d
+        bounds = np.sort(cuts)
+        piece = np.searchsorted(bounds, tp)
+        while len(bounds) and np.bincount(piece, minlength=len(bounds) + 1).min() < min_points:
+            small = int(np.argmin(np.bincount(piece, minlength=len(bounds) + 1)))
+            bounds = np.delete(bounds, min(small, len(bounds) - 1))
+            piece = np.searchsorted(bounds, tp)
+        for q in np.unique(piece)[1:]:
+            new = imap.next_id
+            imap.next_id += 1
+            imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in imap.instances[inst_id].evidence])
+            imap.owner[idx[piece == q]] = new
+            out.append({"instance": inst_id, "cut_at": (c + bounds[q - 1] * d).tolist(), "new": new})
+    return out
+
+
+def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
+                        labels: tuple[str, ...] = ("wall", "floor", "ceiling"), reach_m: float = 0.3) -> list[tuple[int, int]]:
+    """Give pipe instances whose points lie on a site plane (P, 4) — median distance at most surface_m, a strip
+    of a wall or ceiling that a mask or a cut left as a pipe — to the surface instance on that plane whose
+    points come nearest (within reach_m). xyz (N, 3) metres; returns (surface, stripe) pairs."""
+    from scipy.spatial import cKDTree
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    if not len(planes):
+        return []
+    surfaces = [i for i, inst in imap.instances.items() if inst.label in labels]
+    on_plane: dict[int, tuple[int, np.ndarray]] = {}
+    for i in surfaces:
+        idx = imap.points_of(i)
+        if len(idx):
+            d = np.abs(xyz[idx] @ planes[:, :3].T + planes[:, 3])
+            on_plane[i] = (int(np.argmin(np.median(d, axis=0))), idx)
+    out = []
+    for i in [i for i, inst in list(imap.instances.items()) if inst.label == "pipe"]:
+        idx = imap.points_of(i)
+        if not len(idx):
+            continue
+        d = np.median(np.abs(xyz[idx] @ planes[:, :3].T + planes[:, 3]), axis=0)
+        k = int(np.argmin(d))
+        if d[k] > surface_m:
+            continue
+        best, best_d = None, reach_m
+        for j, (plane, sidx) in on_plane.items():
+            if plane != k:
+                continue
+            dist = float(cKDTree(xyz[sidx]).query(xyz[idx], k=1)[0].min())
+            if dist <= best_d:
+                best, best_d = j, dist
+        if best is not None:
+            imap.owner[idx] = best
+            del imap.instances[i]
+            out.append((best, i))
+    return out
+
+
+def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: RunSettings = RunSettings(), *,
+                   explained: float = 0.8, max_runs: int = 4, min_surface: float = 0.35) -> list[dict]:
+    """Cut an instance that is a pipe run and a patch of the wall or ceiling behind it (a mask that leaked) into
+    its straight runs: at most max_runs straight runs must explain `explained` of the points off the site's
+    planes (P, 4) (a bowl or a box needs many more), and at least min_surface of the points must lie on a plane
+    (a window's mullions or a door's frame, also straight bars, come with little of the wall). The
+    surface points go to the nearest other instance close by, or to nobody; the runs keep the instance's evidence
+    until they are labelled again. xyz (N, 3) metres; returns the records of `recut_instances`, [] when the
+    instance is not such a run."""
+    idx = imap.points_of(inst_id)
+    off = np.nonzero(plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > s.surface_m)[0]
+    if len(off) < 2 * s.min_points or len(off) > (1.0 - min_surface) * len(idx):
+        return []
+    found = straight_runs(xyz[idx[off]], replace(s, max_runs=max_runs))
+    runs = [off[r] for r in cut_at_tees(xyz[idx[off]], found, s) if len(r) >= s.min_points]
+    if sum(len(r) for r in runs) < explained * len(off):
+        return []
+    return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
+
+
+def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07, hang_m: float = 0.6,
+              free_m: float = 0.06, min_points: int = 6, max_share: float = 0.7) -> list[np.ndarray]:
+    """The lower ends of drops, where a terminal device (a sprinkler head) should be: for every pipe instance of at
+    least min_points that runs plumb (within about 25 degrees), reaches within hang_m of the ceiling and has no
+    other instance's point within free_m below its lowest point, the points within device_m of that end (at least
+    3, at most max_share of the instance). xyz (N, 3) metres (z up); index arrays."""
+    from scipy.spatial import cKDTree
+
+    others_all = np.nonzero(imap.owner >= 0)[0]
+    tree = cKDTree(xyz[others_all]) if len(others_all) else None
+    out = []
+    for inst in imap.instances.values():
+        idx = imap.points_of(inst.id)
+        if inst.label != "pipe" or len(idx) < min_points or tree is None:
+            continue
+        _, d = fit_axis(xyz[idx])
+        z = xyz[idx, 2]
+        if abs(float(d[2])) < 0.9 or ceiling_z - float(z.max()) > hang_m:
+            continue
+        near = others_all[tree.query_ball_point(xyz[idx[np.argmin(z)]], free_m)]
+        near = near[imap.owner[near] != inst.id]
+        if (xyz[near, 2] < z.min() - 0.01).any():
+            continue
+        end = idx[z < z.min() + device_m]
+        if 3 <= len(end) <= max_share * len(idx):
+            out.append(end)
+    return out

@@ -1,0 +1,196 @@
+"""Partition instances re-cut into single plates: connected parts of one plane, cut where another plate abuts
+them and at the seams between coplanar fronts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lifting import fit_plane
+from .recut import connected_parts, recut_instances
+
+
+@dataclass(frozen=True)
+class PlateSettings:
+    """Thresholds of the plate decomposition (metres unless said)."""
+
+    tol_m: float = 0.025
+    """Largest distance of a plate's point from its plane: half the plate's thickness plus scan noise."""
+    min_points: int = 30
+    max_plates: int = 12
+    link_m: float = 0.15
+    """Points of one plate lie closer than this to each other; a larger gap separates two coplanar plates."""
+    attach_m: float = 0.1
+    seam_bin_m: float = 0.01
+    """Strip width of the seam search across a plate."""
+    seam_depth_m: float = 0.015
+    """A point this far off its plate's plane lies in a seam (the end of a plate behind the joint)."""
+    seam_max_m: float = 0.08
+    """Widest seam: two coplanar plates butt with a narrow joint, a wider strip is a real opening."""
+    seam_side_m: float = 0.1
+    """Both plates beside a seam reach at least this far from it."""
+
+
+def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.ndarray]:
+    """Single flat, connected plates in (N, 3) metre points: sequential RANSAC planes, each split into its
+    connected parts; index arrays of at least s.min_points points."""
+    from asbuilt.core.planes import ransac_plane
+
+    left = np.arange(len(points))
+    out: list[np.ndarray] = []
+    for k in range(s.max_plates):
+        if len(left) < s.min_points:
+            break
+        _, inl = ransac_plane(points[left], s.tol_m, seed=k)
+        if len(inl) < s.min_points:
+            break
+        members = left[inl]
+        comp = connected_parts(points[members], s.link_m)
+        out.extend(members[comp == k] for k in np.unique(comp) if (comp == k).sum() >= s.min_points)
+        left = np.delete(left, inl)
+    return out
+
+
+def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list[np.ndarray],
+                     s: PlateSettings) -> list[np.ndarray]:
+    """Plates cut where a perpendicular plate abuts them mid-way (a cubicle side meeting a row of fronts): a plate
+    with points on both sides of the cutter's plane, beyond s.tol_m, that the cutter touches, is two plates.
+    pieces index (N, 3) metre points; cutters are (K, 3) point arrays of plates (parallel ones, the piece
+    itself included, never cut)."""
+    from scipy.spatial import cKDTree
+
+    out = list(pieces)
+    for q in cutters:
+        cq, nq = fit_plane(q)
+        nxt = []
+        for piece in out:
+            p = points[piece]
+            cp, np_ = fit_plane(p)
+            side = (p - cq) @ nq
+            near_q = q[np.abs((q - cp) @ np_) <= 2 * s.tol_m]
+            if (abs(float(np_ @ nq)) > 0.3 or not len(near_q) or (side < -s.tol_m).sum() < s.min_points
+                    or (side > s.tol_m).sum() < s.min_points
+                    or float(cKDTree(p).query(near_q, k=1)[0].min()) > s.link_m):
+                nxt.append(piece)
+                continue
+            nxt.extend([piece[side < 0], piece[side >= 0]])
+        out = nxt
+    return out
+
+
+def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: float) -> list[float]:
+    """Positions along an in-plane axis where a plate has a seam: a strip at most s.seam_max_m wide whose
+    s.seam_bin_m bins have few points on the plane and together many off it (the scan sees into the joint), or
+    that is empty over at least min_empty_m (wider than the scan's point spacing), between dense parts reaching
+    s.seam_side_m on both sides. u (N,) metres along the axis, off (N,) bool: beyond s.seam_depth_m of the plane."""
+    lo = float(u.min())
+    nbin = int((float(u.max()) - lo) / s.seam_bin_m) + 1
+    b = np.minimum(((u - lo) / s.seam_bin_m).astype(int), nbin - 1)
+    total = np.bincount(b, minlength=nbin)
+    on = np.bincount(b[~off], minlength=nbin)
+    dense = float(np.median(on[on > 0])) if (on > 0).any() else 0.0
+    if dense < 3:
+        return []
+    seam = on <= 0.25 * dense
+    side = int(np.ceil(s.seam_side_m / s.seam_bin_m))
+    cuts = []
+    k = side
+    while k < nbin - side:
+        if not seam[k]:
+            k += 1
+            continue
+        j = k
+        while j < nbin and seam[j]:
+            j += 1
+        width = (j - k) * s.seam_bin_m
+        seen_into = int((total[k:j] - on[k:j]).sum()) >= 0.3 * dense
+        empty = width >= min_empty_m and on[k:j].max() <= 0.1 * dense
+        flanked = (j <= nbin - side and on[k - side:k].sum() >= side * 0.5 * dense
+                   and on[j:j + side].sum() >= side * 0.5 * dense)
+        if width <= s.seam_max_m and (seen_into or empty) and flanked:
+            cuts.append(lo + 0.5 * (k + j) * s.seam_bin_m)
+        k = j
+    return cuts
+
+
+def plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """(2, 3) in-plane axes a plate's joints run along: level and plumb for an upright plate (z up), else the
+    principal axes of its in-plane points flat (N, 3)."""
+    level = np.cross(n, [0.0, 0.0, 1.0])
+    if np.linalg.norm(level) > 0.45:
+        level /= np.linalg.norm(level)
+        return np.stack([level, np.cross(n, level)])
+    return np.linalg.svd(flat - flat.mean(0), full_matrices=False)[2][:2]
+
+
+def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings) -> list[np.ndarray]:
+    """Plates cut at seams: two coplanar plates butted with a narrow joint (cubicle fronts in a row, the end of the
+    side plate behind showing in the joint) scan as one plane with a strip that is empty or set back. Each piece's
+    points are binned across both in-plane axes (`plate_axes`, `_seam_cuts`); the seam's own off-plane points are
+    left out.
+    pieces index (N, 3) metre points."""
+    from scipy.spatial import cKDTree
+
+    out = []
+    for piece in pieces:
+        p = points[piece]
+        if len(p) < 2 * s.min_points:
+            out.append(piece)
+            continue
+        c, n = fit_plane(p)
+        rel = p - c
+        d = rel @ n
+        flat = rel - d[:, None] * n
+        off = np.abs(d) > s.seam_depth_m
+        spacing = float(np.median(cKDTree(flat[~off]).query(flat[~off], k=2)[0][:, 1])) if (~off).sum() > 2 else 0.0
+        label = np.zeros(len(p), int)
+        for axis in plate_axes(n, flat):
+            u = flat @ axis
+            cuts = _seam_cuts(u, off, s, max(3 * s.seam_bin_m, 3.0 * spacing))
+            label = label * (len(cuts) + 1) + np.searchsorted(np.sort(cuts), u)
+        if label.max() == 0:
+            out.append(piece)
+            continue
+        for k in np.unique(label):
+            members = (label == k) & ~off
+            if members.sum() >= s.min_points:
+                out.append(piece[members])
+    return out
+
+
+def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings()) -> bool:
+    """Whether two coplanar plates' (N, 3) and (M, 3) metre points are parted by a seam (`cut_at_seams` on their
+    union puts most of a and most of b in different pieces)."""
+    both = np.vstack([a, b])
+    pieces = cut_at_seams(both, [np.arange(len(both))], s)
+    if len(pieces) < 2:
+        return False
+    owner = np.full(len(both), -1)
+    for k, p in enumerate(pieces):
+        owner[p] = k
+    side_a, side_b = owner[: len(a)], owner[len(a):]
+    if not (side_a >= 0).any() or not (side_b >= 0).any():
+        return False
+    return int(np.bincount(side_a[side_a >= 0]).argmax()) != int(np.bincount(side_b[side_b >= 0]).argmax())
+
+
+def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSettings = PlateSettings()) -> list[dict]:
+    """Re-cut every `label` instance of an `InstanceMap` into single plates (`plates`, then `cut_at_abutments`
+    against every other plate): a cubicle side and the front it meets, or two fronts side by side, are separate
+    elements. Instances that are already one plate are left alone. xyz (N, 3) metres; returns the records of
+    `recut_instances` for the cut ones."""
+    ids = [i for i, inst in imap.instances.items() if inst.label == label]
+    found = {}
+    for inst_id in ids:
+        idx = imap.points_of(inst_id)
+        if len(idx) >= s.min_points:
+            found[inst_id] = (idx, plates(xyz[idx], s) if len(idx) >= 2 * s.min_points else [np.arange(len(idx))])
+    cutters = [xyz[idx[p]] for idx, pieces in found.values() for p in pieces if len(p) >= s.min_points]
+    out: list[dict] = []
+    for inst_id, (idx, pieces) in found.items():
+        pieces = cut_at_seams(xyz[idx], cut_at_abutments(xyz[idx], pieces, cutters, s), s)
+        pieces = [p for p in pieces if len(p) >= s.min_points]
+        if len(pieces) >= 2:
+            out.extend(recut_instances(imap, [inst_id], idx, pieces, xyz, attach_m=s.attach_m))
+    return out
