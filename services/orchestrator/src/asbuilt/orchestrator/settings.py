@@ -29,10 +29,11 @@ class LoopSettings(BaseModel):
     image_height: int = Field(240, ge=16, le=4096)
     fov_deg: float = Field(90.0, gt=5.0, lt=170.0)
     looks_around: int = Field(4, ge=1, le=16, description="initial looks per station around the horizon")
-    looks_up: int = Field(2, ge=0, le=8, description="initial looks per station tilted toward the ceiling")
-    max_stations: int = Field(4, ge=1, le=32, description="most camera stations for the initial looks")
+    looks_up: int = Field(0, ge=0, le=8, description="initial looks per station tilted toward the ceiling")
+    max_stations: int = Field(2, ge=1, le=32, description="most camera stations for the initial looks (each room "
+                                                        "out of sight of the others gets one first)")
     ceiling_looks: int = Field(8, ge=0, le=64, description="most initial looks straight up at the ceiling (0: none)")
-    max_views: int = Field(60, ge=1, le=1000, description="hard cap on rendered views per job")
+    max_views: int = Field(32, ge=1, le=1000, description="hard cap on rendered views per job")
     max_rounds: int = Field(8, ge=1, le=100, description="most reasoning rounds")
     render_normals: bool = Field(True, description="render per-Gaussian normals and send them to the segmenter")
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
@@ -49,7 +50,8 @@ class LoopSettings(BaseModel):
                                           description="flagged instances below this label probability are reported as 'unknown'")
     report_min_confidence: float = Field(0.45, ge=0.0, le=1.0,
                                          description="flagged instances whose label probability x mask score is below "
-                                                     "this are reported as 'unknown' (kept for review, not a detection)")
+                                                     "this, and whose label probability is below label_prob_min, are "
+                                                     "reported as 'unknown' (kept for review, not a detection)")
     valve_pipe_m: float = Field(0.1, ge=0.0, description="a 'valve' with no pipe point this close (m) contradicts "
                                                         "its label (a valve sits on a pipe): reported as 'unknown', "
                                                         "flagged")
@@ -134,10 +136,10 @@ class OrchestratorSettings(ServiceSettings):
     image_height: int = Field(240, ge=16, le=4096)
     fov_deg: float = Field(90.0, gt=5.0, lt=170.0)
     looks_around: int = Field(4, ge=1, le=16)
-    looks_up: int = Field(2, ge=0, le=8)
-    max_stations: int = Field(4, ge=1, le=32)
+    looks_up: int = Field(0, ge=0, le=8)
+    max_stations: int = Field(2, ge=1, le=32)
     ceiling_looks: int = Field(8, ge=0, le=64)
-    max_views: int = Field(60, ge=1, le=1000)
+    max_views: int = Field(32, ge=1, le=1000)
     n_max: int = Field(5, ge=0, le=50)
     coverage_threshold: float = Field(0.95, ge=0.0, le=1.0)
 

@@ -19,8 +19,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("bench-agent"), help="working folder (default ./bench-agent)")
     parser.add_argument("--max-views", type=int, default=None, help="view cap per job (default: the orchestrator's)")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per-job limit in seconds")
-    parser.add_argument("--orchestrator-defaults", action="store_true",
-                        help="run with the orchestrator's own loop defaults instead of the demo's (views, stations)")
 
 
 def _run_job(client, scan_id: str, inputs: dict, out: Path, timeout_s: float) -> tuple[dict, float]:
@@ -56,11 +54,8 @@ def _run_job(client, scan_id: str, inputs: dict, out: Path, timeout_s: float) ->
 def run(args: argparse.Namespace) -> int:
     """Generate the sites, start the stack, run both modes per site, print and write bench.json."""
     import contextlib
-    import os
 
     import httpx
-
-    from asbuilt.cli.commands.demo import DEMO_LOOP
 
     from asbuilt.cli.commands.segment import _problem
     from asbuilt.core.net import free_port
@@ -74,9 +69,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out.resolve()
     extra = {"max_views": args.max_views} if args.max_views else {}
     rows = []
-    env = {} if args.orchestrator_defaults else {k: os.environ.get(k, v) for k, v in DEMO_LOOP.items()}
-    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt",
-               env=env) as stack:
+    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt") as stack:
         with httpx.Client(base_url=stack.gateway_url, timeout=httpx.Timeout(30, write=600)) as client:
             for seed in seeds:
                 site = out / f"site-{seed}"

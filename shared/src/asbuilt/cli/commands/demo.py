@@ -7,17 +7,6 @@ import argparse
 import sys
 from pathlib import Path
 
-DEMO_LOOP = {
-    "ASBUILT_ORCHESTRATOR_IMAGE_WIDTH": "320",
-    "ASBUILT_ORCHESTRATOR_IMAGE_HEIGHT": "240",
-    "ASBUILT_ORCHESTRATOR_MAX_VIEWS": "32",
-    "ASBUILT_ORCHESTRATOR_MAX_STATIONS": "2",
-    "ASBUILT_ORCHESTRATOR_LOOKS_UP": "0",
-    "ASBUILT_ORCHESTRATOR_CEILING_LOOKS": "8",
-}
-"""Loop settings that keep the demo within a few minutes on a 2-core CPU (any can be overridden in the env)."""
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `asbuilt demo`."""
     parser.add_argument("--out", type=Path, default=Path("asbuilt-demo"), help="output folder (default ./asbuilt-demo)")
@@ -41,9 +30,7 @@ def run(args: argparse.Namespace) -> int:
     site_dir, results = out / "site", out / "results"
     sys.stderr.write(f"asbuilt demo: generating synthetic site (seed {args.seed}, {args.size}) in {site_dir}\n")
     write_site(generate_site(args.seed, args.size), site_dir)
-    env = {k: os.environ.get(k, v) for k, v in DEMO_LOOP.items()}
-    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt",
-               env=env) as stack:
+    with Stack(vlm_workers=1, gateway_port=free_port(), router_port=free_port(), data_dir=out / ".asbuilt") as stack:
         sys.stderr.write(f"asbuilt demo: stack ready at {stack.gateway_url}\n")
         job = argparse.Namespace(splat=site_dir / "splat.ply", cloud=site_dir / "cloud.ply",
                                  anchors=site_dir / "anchors.json", vocabulary=None,
