@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
-from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, cut_at_branches, drop_ends, join_strips,
-                                       resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces)
+from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
+                                       join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
+                                       stub_heads)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
 from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
 
@@ -230,17 +231,22 @@ def test_strips_of_a_wide_pipe_are_one_run_and_two_thin_pipes_side_by_side_are_t
     assert len(runs) == 2 and {len(r) for r in runs} == {len(pair) // 2}
 
 
-def test_a_run_is_cut_where_a_thin_drop_leaves_it_and_not_at_a_hanger():
+def test_a_run_is_cut_where_a_thin_drop_leaves_it_its_head_is_found_and_a_hanger_is_no_branch():
     run = _pipe([0, 0, 2.5], [3.0, 0, 2.5], r=0.025)
-    z = np.linspace(2.44, 2.3, 6)
-    drop = np.c_[np.full(6, 1.5), np.full(6, 0.02), z] + RNG.normal(0, 0.003, (6, 3))
+    z = np.linspace(2.44, 2.3, 10)
+    drop = np.c_[np.full(10, 1.5), np.full(10, 0.02), z] + RNG.normal(0, 0.003, (10, 3))
     hanger = np.c_[np.full(6, 0.8), np.zeros(6), np.linspace(2.56, 2.7, 6)]
     ceiling = np.c_[RNG.uniform(0, 3, 400), RNG.uniform(-0.5, 0.5, 400), np.full(400, 2.7)]
     pts = np.vstack([run, drop, hanger, ceiling])
     imap = InstanceMap(len(pts))
     imap.add_observation(np.arange(len(run)), Evidence(0, 0, 0.8, "pipe", 0.9, len(run)))
     planes = np.array([[0.0, 0.0, 1.0, -2.7]])
-    cuts = cut_at_branches(imap, pts, planes)
+    stubs = branch_stubs(imap, pts, planes)
+    heads = stub_heads(imap, pts, stubs)
+    assert len(heads) == 1
+    head, drop = heads[0]
+    assert pts[head, 2].max() < 2.36 and abs(drop["start"][2] - 2.5) < 0.02 and abs(drop["end"][0] - 1.5) < 0.02
+    cuts = cut_at_branches(imap, pts, stubs)
     assert len(cuts) == 1 and abs(cuts[0]["cut_at"][0] - 1.5) < 0.05, cuts
     left, right = imap.owner[: len(run)][run[:, 0] < 1.45], imap.owner[: len(run)][run[:, 0] > 1.55]
     assert len(set(left)) == 1 and len(set(right)) == 1 and left[0] != right[0]
@@ -248,7 +254,7 @@ def test_a_run_is_cut_where_a_thin_drop_leaves_it_and_not_at_a_hanger():
     bare = np.vstack([run, hanger, ceiling])
     lone = InstanceMap(len(bare))
     lone.add_observation(np.arange(len(run)), Evidence(0, 0, 0.8, "pipe", 0.9, len(run)))
-    assert cut_at_branches(lone, bare, planes) == [], "a hanger up to the ceiling is no branch"
+    assert branch_stubs(lone, bare, planes) == [], "a hanger up to the ceiling is no branch"
 
 
 def test_a_pipe_lying_on_the_ceiling_plane_goes_back_to_the_ceiling_and_a_hanging_pipe_stays():

@@ -458,11 +458,12 @@ class SegmentJob:
                     best, key = view["id"], (int(ok.sum()), -float(np.median(z)))
         return best
 
-    def _relabel(self, inst_ids: list[int], why: str, scores: dict[int, float] | None = None) -> list[dict]:
+    def _relabel(self, inst_ids: list[int], why: str, scores: dict[int, float] | None = None,
+                 extra_pipes: list[dict] | None = None) -> list[dict]:
         """Ask the VLM to label instances again, each drawn as a numbered mask (its scan points projected) on the
         view that saw most of it (for an instance without observations, the view whose frame holds most of it,
-        its mask score taken from `scores`); the answers join their evidence and are returned as
-        {instance, label, probability}."""
+        its mask score taken from `scores`), its features measured against the known pipes and `extra_pipes`
+        (axis segments); the answers join their evidence and are returned as {instance, label, probability}."""
         import cv2
 
         assert self.imap is not None
@@ -474,7 +475,7 @@ class SegmentJob:
             if vid is not None:
                 by_view.setdefault(vid, []).append(i)
         got: list[dict] = []
-        pipes = self._known_pipes()
+        pipes = self._known_pipes() + list(extra_pipes or [])
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
         for vid, ids in sorted(by_view.items()):
             view = next(v for v in self.doc["views"] if v["id"] == vid)
@@ -524,10 +525,12 @@ class SegmentJob:
                        view=vid, model=ans.model, labels=[g for g in got if g["instance"] in kept], image=image)
         return got
 
-    def _candidates(self, groups: list[np.ndarray], why: str, refused: set[str]) -> tuple[list[int], list[int]]:
+    def _candidates(self, groups: list[np.ndarray], why: str, refused: set[str],
+                    extra_pipes: list[dict] | None = None) -> tuple[list[int], list[int]]:
         """Try point groups (index arrays) as objects of their own: each becomes an instance, labelled on the view
-        that frames it best, and is kept only when the VLM names it with a label outside `refused` and a
-        probability of at least label_prob_min; the others give their points back. Returns (tried, kept) ids."""
+        that frames it best (with `extra_pipes` among the known pipes), and is kept only when the VLM names it
+        with a label outside `refused` and a probability of at least label_prob_min; the others give their
+        points back. Returns (tried, kept) ids."""
         from .lifting import Instance
 
         assert self.imap is not None
@@ -544,7 +547,7 @@ class SegmentJob:
             self.imap.owner[idx] = new
         if not before:
             return [], []
-        got = {g["instance"]: g for g in self._relabel(list(before), why, scores)}
+        got = {g["instance"]: g for g in self._relabel(list(before), why, scores, extra_pipes)}
         kept = []
         for new, (idx, owner, strength) in before.items():
             g = got.get(new)
@@ -584,6 +587,21 @@ class SegmentJob:
         if tried:
             self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
                        f"{len(kept)}", candidates=tried, kept=kept)
+
+    def _stub_heads(self, stubs: list[dict]) -> None:
+        """The lower end of every thinly scanned drop (`pipes.stub_heads`) is tried as the terminal device it should
+        end with (`_candidates`), labelled with the drop as the pipe it sits on."""
+        from .pipes import stub_heads
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        heads = stub_heads(self.imap, self.scene.xyz, stubs)
+        if not heads:
+            return
+        tried, kept = self._candidates([h for h, _ in heads], "the lower end of a drop too thinly scanned to be a run",
+                                       set(SURFACES) | {"pipe"}, extra_pipes=[seg for _, seg in heads])
+        self.trace("drop_ends", f"{len(tried)} thinly scanned drops hang from the runs; the VLM named a device at the "
+                   f"end of {len(kept)}", candidates=tried, kept=kept)
 
     def _seam_apart(self, a: int, b: int) -> bool:
         """Two partition instances with a seam between them stay two plates."""
@@ -773,13 +791,15 @@ class SegmentJob:
             self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "
                        "joint-to-joint run)", pairs=[list(p) for p in cut])
         if L.recut_by_geometry:
-            from .pipes import cut_at_branches, stripes_to_surfaces
+            from .pipes import branch_stubs, cut_at_branches, stripes_to_surfaces
             from .recut import grow_fixtures
 
-            cut = cut_at_branches(self.imap, self.scene.xyz, self._site_planes())
+            stubs = branch_stubs(self.imap, self.scene.xyz, self._site_planes())
+            cut = cut_at_branches(self.imap, self.scene.xyz, stubs)
             if cut:
                 self.trace("split_pipes", f"cut {len(cut)} pipe runs where a branch too thinly scanned to be a run "
                            "of its own leaves them (a drop, a riser)", cuts=cut)
+            self._stub_heads(stubs)
             back = stripes_to_surfaces(self.imap, self.scene.xyz, self._site_planes())
             if back:
                 self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "

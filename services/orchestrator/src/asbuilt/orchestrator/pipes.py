@@ -243,41 +243,36 @@ def pipe_section_axis(points: np.ndarray, max_radius_m: float = 0.13) -> tuple[n
     return c + centre[0] * u + centre[1] * np.cross(d, u), d, t0, t1, float(r)
 
 
-def cut_at_branches(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 20, reach_m: float = 0.35,
-                    touch_m: float = 0.08, stub_m: float = 0.05, free_m: float = 0.05, end_margin_m: float = 0.15,
-                    min_stub_points: int = 3, link_m: float = 0.06) -> list[dict]:
-    """Cut horizontal pipe runs where a branch leaves them mid-way though too little of it was scanned to be a
-    run of its own (a drop to a sprinkler head, a riser to a branch above): a cluster of at least
-    `min_stub_points` scan points that belong to no other instance or to an unknown, valve or sprinkler one (a
-    valve is a joint too), lie off the site's
-    planes (P, 4), touch the pipe's surface (within touch_m), stand out at least stub_m beyond it within
-    reach_m of its axis, and whose far end stays free_m off every plane (a hanger or a wall bracket reaches its
-    surface). A pipe segment goes from joint to joint; a cut that would leave a piece of fewer than `min_points`
-    points is not made. xyz (N, 3) metres; returns {"instance", "cut_at", "new"} per cut, the part beyond the
-    cut a new instance with the same evidence."""
+def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 20, reach_m: float = 0.35,
+                 touch_m: float = 0.08, stub_m: float = 0.05, free_m: float = 0.05, end_margin_m: float = 0.15,
+                 min_stub_points: int = 3, link_m: float = 0.06) -> list[dict]:
+    """Branches leaving horizontal pipe runs mid-way though too little of them was scanned to be runs of their
+    own (a drop to a sprinkler head, a riser to a branch above): clusters of at least `min_stub_points` scan
+    points that belong to no other instance or to an unknown, valve or sprinkler one (a valve is a joint too),
+    lie off the site's planes (P, 4), touch the pipe's surface (within touch_m), stand out at least stub_m
+    beyond it within reach_m of its axis, and whose far end stays free_m off every plane (a hanger or a wall
+    bracket reaches its surface). xyz (N, 3) metres; one {"instance", "t", "points", "axis": (centre, unit
+    direction, radius)} per stub, t its position along the run's axis."""
     from scipy.spatial import cKDTree
 
     planes = np.asarray(planes, float).reshape(-1, 4)
-    free = imap.owner < 0
-    loose = set(i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve", "sprinkler"))
-    candidates = np.nonzero(free | np.isin(imap.owner, list(loose)))[0]
+    loose = [i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve", "sprinkler")]
+    candidates = np.nonzero((imap.owner < 0) | np.isin(imap.owner, loose))[0]
     candidates = candidates[np.isfinite(xyz[candidates]).all(axis=1)]
-    if not len(candidates):
-        return []
-    candidates = candidates[plane_distance(xyz[candidates], planes) > 0.02]
+    if len(candidates):
+        candidates = candidates[plane_distance(xyz[candidates], planes) > 0.02]
     if not len(candidates):
         return []
     tree = cKDTree(xyz[candidates])
     out = []
-    for inst_id in [i for i, inst in list(imap.instances.items()) if inst.label == "pipe"]:
+    for inst_id in [i for i, inst in imap.instances.items() if inst.label == "pipe"]:
         idx = imap.points_of(inst_id)
         if len(idx) < min_points:
             continue
         c, d, t0, t1, radius = pipe_section_axis(xyz[idx])
         if abs(float(d[2])) > 0.3 or t1 - t0 < 2 * end_margin_m:
             continue
-        mid = c + 0.5 * (t0 + t1) * d
-        near = candidates[tree.query_ball_point(mid, 0.5 * (t1 - t0) + reach_m)]
+        near = candidates[tree.query_ball_point(c + 0.5 * (t0 + t1) * d, 0.5 * (t1 - t0) + reach_m)]
         if not len(near):
             continue
         rel = xyz[near] - c
@@ -287,7 +282,6 @@ def cut_at_branches(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
         near, t, radial = near[keep], t[keep], radial[keep]
         if len(near) < min_stub_points:
             continue
-        cuts = []
         parts = connected_parts(xyz[near], link_m)
         for k in np.unique(parts):
             m = parts == k
@@ -296,11 +290,24 @@ def cut_at_branches(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
             far = xyz[near[m]][np.argmax(radial[m])]
             if float(plane_distance(far[None], planes)[0]) < free_m:
                 continue
-            cuts.append(float(np.median(t[m][radial[m] <= radial[m].min() + 0.03])))
-        if not cuts:
-            continue
+            out.append({"instance": inst_id, "t": float(np.median(t[m][radial[m] <= radial[m].min() + 0.03])),
+                        "points": near[m], "axis": (c, d, radius)})
+    return out
+
+
+def cut_at_branches(imap, xyz: np.ndarray, stubs: list[dict], *, min_points: int = 20) -> list[dict]:
+    """Cut pipe runs where the `branch_stubs` leave them: a pipe segment goes from joint to joint; a cut that
+    would leave a piece of fewer than `min_points` points is not made. xyz (N, 3) metres; returns {"instance",
+    "cut_at", "new"} per cut, the part beyond the cut a new instance with the same evidence."""
+    by_run: dict[int, list[dict]] = {}
+    for st in stubs:
+        by_run.setdefault(st["instance"], []).append(st)
+    out = []
+    for inst_id, runs in by_run.items():
+        idx = imap.points_of(inst_id)
+        c, d, _ = runs[0]["axis"]
         tp = (xyz[idx] - c) @ d
-        bounds = np.sort(cuts)
+        bounds = np.sort([st["t"] for st in runs])
         piece = np.searchsorted(bounds, tp)
         while len(bounds) and np.bincount(piece, minlength=len(bounds) + 1).min() < min_points:
             small = int(np.argmin(np.bincount(piece, minlength=len(bounds) + 1)))
@@ -312,6 +319,31 @@ def cut_at_branches(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
             imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in imap.instances[inst_id].evidence])
             imap.owner[idx[piece == q]] = new
             out.append({"instance": inst_id, "cut_at": (c + bounds[q - 1] * d).tolist(), "new": new})
+    return out
+
+
+def stub_heads(imap, xyz: np.ndarray, stubs: list[dict], *, head_m: float = 0.05, below_m: float = 0.05,
+               min_points: int = 3) -> list[tuple[np.ndarray, dict]]:
+    """Where a terminal device should be on the `branch_stubs` that hang down from their run (lowest point more
+    than below_m under the pipe): the stub's points within head_m of its lowest point (at least min_points, not
+    already most of a sprinkler instance), each with the drop it hangs from as a pipe axis segment {start, end,
+    radius} (from the run's axis to the head's top, metres), for labelling the head with the pipe it sits on."""
+    out = []
+    for st in stubs:
+        c, d, radius = st["axis"]
+        pts = st["points"]
+        z = xyz[pts, 2]
+        top = c + st["t"] * d
+        if float(z.min()) > float(top[2]) - radius - below_m:
+            continue
+        head = pts[z <= z.min() + head_m]
+        owners = imap.owner[head]
+        sprinkler = [o for o in owners if o >= 0 and imap.instances[int(o)].label == "sprinkler"]
+        if len(head) < min_points or len(sprinkler) > 0.5 * len(head):
+            continue
+        end = xyz[head].mean(axis=0)
+        end[2] = float(xyz[head, 2].max())
+        out.append((head, {"start": top.tolist(), "end": end.tolist(), "radius": 0.0}))
     return out
 
 
