@@ -365,6 +365,7 @@ def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
             d = np.abs(xyz[idx] @ planes[:, :3].T + planes[:, 3])
             on_plane[i] = (int(np.argmin(np.median(d, axis=0))), idx)
     out = []
+    trees: dict[int, "cKDTree"] = {}
     for i in [i for i, inst in list(imap.instances.items()) if inst.label == "pipe"]:
         idx = imap.points_of(i)
         if not len(idx):
@@ -377,7 +378,9 @@ def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
         for j, (plane, sidx) in on_plane.items():
             if plane != k:
                 continue
-            dist = float(cKDTree(xyz[sidx]).query(xyz[idx], k=1)[0].min())
+            if j not in trees:
+                trees[j] = cKDTree(xyz[sidx])
+            dist = float(trees[j].query(xyz[idx], k=1)[0].min())
             if dist <= best_d:
                 best, best_d = j, dist
         if best is not None:

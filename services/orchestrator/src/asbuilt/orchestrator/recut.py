@@ -90,8 +90,9 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
         if f not in imap.instances:
             continue
         label = imap.instances[f].label
+        sizes_now = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
         loose = [i for i, inst in imap.instances.items()
-                 if i != f and inst.label in ("unknown", "pipe", label) and 0 < len(imap.points_of(i)) < small]
+                 if i != f and inst.label in ("unknown", "pipe", label) and 0 < sizes_now[i] < small]
         pool = np.nonzero((imap.owner < 0) | np.isin(imap.owner, loose))[0]
         idx = imap.points_of(f)
         if not len(pool) or not len(idx):
