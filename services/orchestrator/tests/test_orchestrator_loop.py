@@ -173,3 +173,26 @@ def test_doubtful_pipe_runs_are_labelled_again_once_on_their_own_points(tmp_path
     job._relabel_doubtful_runs([{"instance": unsure, "points": 2 * runs[1]["points"]}])
     assert len(job.ports.asked) == 2, "a run that changed is asked again"
     assert any(e["data"].get("step") == "relabel" for e in events)
+
+
+def test_a_focus_that_would_look_at_a_wall_moves_to_where_it_sees_its_target(tmp_path):
+    from asbuilt.orchestrator.loop import camera_from
+    from asbuilt.orchestrator.sightlines import Occupancy
+
+    rng = np.random.default_rng(4)
+    wall = np.c_[np.full(20000, 2.5) + rng.normal(0, 0.01, 20000), rng.uniform(0, 4, 20000), rng.uniform(0, 2.5, 20000)]
+    job, box, cam, _ = _job(tmp_path, coverage=0.0)
+    xyz = np.vstack([box, wall])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.imap = InstanceMap(len(xyz))
+    target = np.array([3.2, 3.2, 1.2])
+    op = Operation(id="op1", kind="focus", target_key="end:3:1", instance_id=3, target=tuple(target), radius_m=0.3,
+                   view_id=0, reason="look at the pipe end")
+    plain = cameras.focus(cam, target, 0.3, 0.35 * min(cam.width, cam.height))
+    occ = Occupancy(xyz)
+    assert not occ.clear(plain.position, target, 0.4), "the plain focus camera stands behind the wall"
+    job._plan_operations(_result(ops=[op]), {**job._criteria(_result()), "ambiguous": [], "coverage": 1.0})
+    new = camera_from(job.doc["pending"][0]["camera"])
+    assert occ.clear(new.position, target, 0.4) and new.position[0] > 2.5
+    uv, z = project_points(new.K_array, new.world_to_camera_array, target[None])
+    assert z[0] > 0 and uv[0] == pytest.approx([new.width / 2, new.height / 2], abs=1e-6)

@@ -794,17 +794,18 @@ class SegmentJob:
             from .pipes import branch_stubs, cut_at_branches, stripes_to_surfaces
             from .recut import grow_fixtures
 
-            stubs = branch_stubs(self.imap, self.scene.xyz, self._site_planes())
+            planes = self._site_planes()
+            stubs = branch_stubs(self.imap, self.scene.xyz, planes)
             cut = cut_at_branches(self.imap, self.scene.xyz, stubs)
             if cut:
                 self.trace("split_pipes", f"cut {len(cut)} pipe runs where a branch too thinly scanned to be a run "
                            "of its own leaves them (a drop, a riser)", cuts=cut)
             self._stub_heads(stubs)
-            back = stripes_to_surfaces(self.imap, self.scene.xyz, self._site_planes())
+            back = stripes_to_surfaces(self.imap, self.scene.xyz, planes)
             if back:
                 self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "
                            "that surface", pairs=[list(p) for p in back])
-            grown = grow_fixtures(self.imap, self.scene.xyz, self._site_planes())
+            grown = grow_fixtures(self.imap, self.scene.xyz, planes)
             if grown:
                 self.trace("merge_fragments", f"grew {len(grown)} fixtures over the free scan points and small "
                            "pieces beside them", grown=grown)
