@@ -93,12 +93,18 @@ def straight_runs(points: np.ndarray, s: RunSettings = RunSettings(), *, seed: i
     return runs
 
 
-def _cross_section(points: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """(N, 2) coordinates of (N, 3) points in the plane normal to the unit direction d."""
+def _section_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) spanning the plane normal to the unit direction d."""
     a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     u = np.cross(d, a)
     u /= np.linalg.norm(u)
-    return np.column_stack([points @ u, points @ np.cross(d, u)])
+    return u, np.cross(d, u)
+
+
+def _cross_section(points: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(N, 2) coordinates of (N, 3) points in the plane normal to the unit direction d."""
+    u, v = _section_basis(d)
+    return np.column_stack([points @ u, points @ v])
 
 
 def join_strips(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> list[np.ndarray]:
@@ -237,10 +243,8 @@ def pipe_section_axis(points: np.ndarray, max_radius_m: float = 0.13) -> tuple[n
     if fit is None or fit[2].mean() < 0.6:
         return c, d, t0, t1, radius
     centre, r, _ = fit
-    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(d, a)
-    u /= np.linalg.norm(u)
-    return c + centre[0] * u + centre[1] * np.cross(d, u), d, t0, t1, float(r)
+    u, v = _section_basis(d)
+    return c + centre[0] * u + centre[1] * v, d, t0, t1, float(r)
 
 
 def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 20, reach_m: float = 0.35,
@@ -360,23 +364,28 @@ def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
     planes = np.asarray(planes, float).reshape(-1, 4)
     if not len(planes):
         return []
-    surfaces = [i for i, inst in imap.instances.items() if inst.label in labels]
-    on_plane: dict[int, tuple[int, np.ndarray]] = {}
-    for i in surfaces:
+
+    def median_distances(idx: np.ndarray) -> np.ndarray:
+        return np.median(np.abs(xyz[idx] @ planes[:, :3].T + planes[:, 3]), axis=0)
+
+    stripes = []
+    for i in [i for i, inst in imap.instances.items() if inst.label == "pipe"]:
         idx = imap.points_of(i)
         if len(idx):
-            d = np.abs(xyz[idx] @ planes[:, :3].T + planes[:, 3])
-            on_plane[i] = (int(np.argmin(np.median(d, axis=0))), idx)
+            d = median_distances(idx)
+            k = int(np.argmin(d))
+            if d[k] <= surface_m:
+                stripes.append((i, idx, k))
+    if not stripes:
+        return []
+    on_plane: dict[int, tuple[int, np.ndarray]] = {}
+    for i in [i for i, inst in imap.instances.items() if inst.label in labels]:
+        idx = imap.points_of(i)
+        if len(idx):
+            on_plane[i] = (int(np.argmin(median_distances(idx))), idx)
     out = []
     trees: dict[int, "cKDTree"] = {}
-    for i in [i for i, inst in list(imap.instances.items()) if inst.label == "pipe"]:
-        idx = imap.points_of(i)
-        if not len(idx):
-            continue
-        d = np.median(np.abs(xyz[idx] @ planes[:, :3].T + planes[:, 3]), axis=0)
-        k = int(np.argmin(d))
-        if d[k] > surface_m:
-            continue
+    for i, idx, k in stripes:
         best, best_d = None, reach_m
         for j, (plane, sidx) in on_plane.items():
             if plane != k:

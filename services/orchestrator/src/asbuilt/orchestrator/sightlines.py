@@ -8,6 +8,10 @@ import math
 import numpy as np
 
 
+_NEIGHBOURS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], float)
+"""Offsets (27, 3) of a voxel and its neighbours, in cells."""
+
+
 class Occupancy:
     """Voxels of the scan (cloud frame, `cell_m` metres) holding at least `min_points` points."""
 
@@ -44,8 +48,7 @@ class Occupancy:
 
     def free_around(self, p: np.ndarray) -> bool:
         """True when the voxel of `p` and its 26 neighbours are empty (room for a camera)."""
-        off = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], float) * self.cell_m
-        return not bool(self.occupied(np.asarray(p, float) + off).any())
+        return not bool(self.occupied(np.asarray(p, float) + _NEIGHBOURS * self.cell_m).any())
 
 
 def clear_eye(occ: Occupancy, eye: np.ndarray, target: np.ndarray, keep_out_m: float,
