@@ -64,7 +64,7 @@ def scene(rng):
         "partition": (plane(rng, [2.0, 0.5, 1.05], [0, 1, 0], [0, 0, 1], 1.5, 1.8), GREY, "partition", {}),
         "pipe": (cylinder(rng, [0.0, 0.0, 2.6], [3.0, 0.0, 2.6], 0.025), GREY, "pipe", {}),
         "valve": (cylinder(rng, [1.0, 0.0, 2.6], [1.12, 0.0, 2.6], 0.06, arc=2 * np.pi), (180, 30, 30), "valve", {"pipes": [PIPE]}),
-        "sprinkler": (cylinder(rng, [3.0, 0.0, 2.57], [3.0, 0.0, 2.47], 0.015, arc=2 * np.pi), (200, 60, 40), "sprinkler", {"pipes": [PIPE]}),
+        "sprinkler": (cylinder(rng, [3.0, 0.0, 2.57], [3.0, 0.0, 2.52], 0.022, arc=2 * np.pi), (200, 60, 40), "sprinkler", {"pipes": [PIPE]}),
         "basin": (ellipsoid(rng, [3.78, 0.0, 0.86], [0.22, 0.27, 0.1], lower_half=True), WHITE, "basin", {}),
         "urinal": (ellipsoid(rng, [3.85, -1.0, 0.9], [0.16, 0.19, 0.33]), WHITE, "urinal", {}),
     }
@@ -224,3 +224,28 @@ def test_a_run_of_parallel_pipes_under_the_ceiling_is_pipework_but_a_ceiling_str
     assert label == "pipe"
     strip = _features(plane(rng, [1.0, 0.6, 2.995], [1, 0, 0], [0, 1, 0], 2.0, 0.3), GREY)
     assert _label(backend, strip)[0] != "pipe"
+
+
+def test_thin_pipe_seen_from_below_through_range_noise_is_a_pipe_but_a_ceiling_edge_strip_is_not(backend):
+    rng = np.random.default_rng(17)
+    underside = cylinder(rng, [0.0, 0.5, 2.93], [2.2, 0.5, 2.93], 0.018, n=120, noise=0.005)
+    underside[:, 2] = 2.93 - np.abs(underside[:, 2] - 2.93)
+    f = _features(underside, GREY)
+    assert f["linearity"] > 0.95 and _label(backend, f) >= ("pipe", 0.9)
+    strip = _features(plane(rng, [1.1, 0.5, 2.998], [1, 0, 0], [0, 1, 0], 2.2, 0.03, n=120), GREY)
+    assert _label(backend, strip)[0] != "pipe"
+
+
+def test_a_short_drop_to_its_head_is_no_sprinkler_and_a_bulky_inline_body_is_a_valve(backend):
+    rng = np.random.default_rng(18)
+    drop = _features(cylinder(rng, [1.5, 0.0, 2.575], [1.5, 0.0, 2.445], 0.016, n=60, arc=2 * np.pi), GREY, pipes=[PIPE])
+    assert _label(backend, drop)[0] != "sprinkler"
+    ends = [{"start": [0.0, 0.0, 2.6], "end": [0.9, 0.0, 2.6], "radius": 0.04},
+            {"start": [1.2, 0.0, 2.6], "end": [3.0, 0.0, 2.6], "radius": 0.04}]
+    body = np.concatenate([ellipsoid(rng, [1.05, 0.0, 2.6], [0.15, 0.08, 0.08], n=300),
+                           cylinder(rng, [1.05, 0.0, 2.68], [1.05, 0.0, 2.8], 0.01, n=40, arc=2 * np.pi)])
+    assert _label(backend, _features(body, (180, 30, 30), pipes=ends)) >= ("valve", 0.9)
+    stub = _features(cylinder(rng, [1.2, 0.0, 2.6], [1.55, 0.0, 2.6], 0.04, n=200), GREY, pipes=ends)
+    assert _label(backend, stub)[0] != "valve"
+    clamp = _features(cylinder(rng, [2.0, 0.0, 2.6], [2.03, 0.0, 2.6], 0.045, n=80, arc=2 * np.pi), (90, 90, 92), pipes=ends)
+    assert _label(backend, clamp)[0] != "valve"

@@ -29,10 +29,12 @@ World frame: metres, z up. Keys (units in brackets):
 - `touches_floor`, `touches_ceiling` [bool] within `contact_tol_m` of the floor / ceiling height.
 - `wall_distance_m` [m] (only with `walls`) smallest distance from the points to any wall plane (5th percentile);
   `touches_wall` [bool] within `contact_tol_m`; `on_wall_plane` [bool] planar, parallel to a wall (normals within 15°)
-  and all its points within `contact_tol_m` of that wall.
+  and all its points within `contact_tol_m` of that wall; `wall_angle_deg` [deg] angle between the segment's plane
+  normal and the normal of the wall its points lie nearest to in the median (0: parallel to it, as glazing; 90:
+  standing across it, as a urinal screen).
 - `pipe_distance_m` [m] (only with `pipes`) smallest gap from the points to any pipe surface; `touches_pipe` [bool];
-  `pipe_end_distance_m` [m] distance from the centroid to the nearest pipe end point (a sprinkler sits at an end,
-  a valve along the run).
+  `pipe_end_distance_m` [m] distance from the centroid to the nearest pipe end point (a sprinkler sits at an end);
+  `pipe_radius_m` [m] radius of the nearest pipe (a valve body is much thicker than its pipe, a clamp is not).
 - `color_rgb` [0..255, (3,)] mean colour; `color_hsv` [(3,)] hue in degrees 0..360, saturation and value 0..1 (of the mean).
 - `brightness` [0..1] mean of per-point HSV value.
 - `mask_area_px` [px], `mask_bbox` [px, (x0, y0, x1, y1)] when given.
@@ -162,9 +164,11 @@ def _walls_array(walls: Any) -> np.ndarray:
     return w / norms[:, None]
 
 
-def _pipe_gap(points: np.ndarray, pipes: Sequence[dict[str, Any]]) -> tuple[float, float]:
+def _pipe_gap(points: np.ndarray, pipes: Sequence[dict[str, Any]]) -> tuple[float, float, float]:
+    """(gap to the nearest pipe surface, centroid distance to the nearest pipe end, that nearest pipe's radius) [m]."""
     best = float("inf")
     end = float("inf")
+    radius = 0.0
     c = points.mean(axis=0)
     for p in pipes:
         try:
@@ -177,9 +181,11 @@ def _pipe_gap(points: np.ndarray, pipes: Sequence[dict[str, Any]]) -> tuple[floa
         L2 = float(ab @ ab)
         t = np.zeros(len(points)) if L2 < 1e-12 else np.clip((points - a) @ ab / L2, 0.0, 1.0)
         d = np.linalg.norm(points - (a + t[:, None] * ab), axis=1) - r
-        best = min(best, float(np.percentile(d, 5.0)))
+        gap = float(np.percentile(d, 5.0))
+        if gap < best:
+            best, radius = gap, r
         end = min(end, float(np.linalg.norm(c - a)), float(np.linalg.norm(c - b)))
-    return max(best, 0.0), end
+    return max(best, 0.0), end, radius
 
 
 def segment_features(
@@ -259,11 +265,15 @@ def segment_features(
             k = int(np.argmin(near))
             out["wall_distance_m"] = float(near[k])
             out["touches_wall"] = bool(near[k] <= contact_tol_m)
+            k_mid = int(np.argmin(np.median(dist, axis=0)))
+            cos_k = min(1.0, abs(float(w[k_mid, :3] @ normal)))
+            out["wall_angle_deg"] = float(np.rad2deg(np.arccos(cos_k)))
             parallel = np.abs(w[:, :3] @ normal) >= np.cos(np.deg2rad(15.0))
             out["on_wall_plane"] = bool(out["planarity"] > 0.3 and np.any(parallel & (far <= contact_tol_m)))
     if pipes:
-        gap, end = _pipe_gap(pts, pipes)
+        gap, end, radius = _pipe_gap(pts, pipes)
         out["pipe_distance_m"] = gap
+        out["pipe_radius_m"] = radius
         out["pipe_end_distance_m"] = end
         out["touches_pipe"] = bool(gap <= contact_tol_m)
     if colors is not None:

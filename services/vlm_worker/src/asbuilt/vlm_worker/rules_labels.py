@@ -145,10 +145,15 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # 5-15 cm architrave strip against the wall, upright from the floor or across at head height. Partial
     # evidence, kept below the confident level.
     on_floor = low(hf, 0.08, 0.2)
+    # A cubicle partition is a 1.5-2.05 m plate raised 0.1-0.35 m off the floor and well below the ceiling; a
+    # wall reaches both. A plate with both gaps is free-standing even where it lines up with a wall plane; seen
+    # whole (taller than any partial view of a leaf) it is no door, whose leaf reaches down to the floor.
+    free_standing = trap(hf, 0.05, 0.1, 0.35, 0.5) * ramp(bc, 0.25, 0.45)
+    raised_plate = free_standing * ramp(vs, 1.4, 1.6)
     at_head = trap(top, 1.85, 1.95, 2.25, 2.4)
     leaf_part = (
         is_v * flat * trap(hs, 0.6, 0.75, 1.1, 1.3) * trap(vs, 0.3, 0.5, 2.45, 2.6)
-        * max(on_floor, at_head * low(hf, 0.7, 0.9)) * (1.0 - reaches_ceiling)
+        * max(on_floor, at_head * low(hf, 0.7, 0.9)) * (1.0 - reaches_ceiling) * (1.0 - raised_plate)
     )
     against_wall = low(_get(f, "wall_distance_m"), 0.03, 0.06) if "wall_distance_m" in f else 0.5
     axis_v = f.get("axis_orientation") == "vertical"
@@ -156,28 +161,37 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     jamb = (1.0 if axis_v else 0.0) * trap(hs, 0.03, 0.05, 0.15, 0.25) * ramp(vs, 0.2, 0.5) * max(on_floor, at_head)
     head = (1.0 if axis_h else 0.0) * trap(hs, 0.5, 0.7, 1.1, 1.3) * low(vs, 0.2, 0.3) * at_head
     s["door"] = max(full_door, 0.75 * leaf_part, 0.6 * against_wall * max(jamb, head))
-    # Glazing sits in the wall's thickness, up to ~0.25 m behind its face; sills from 0.3 m (living spaces) to
-    # 1.8 m (high washroom windows); a partial view of a pane starts higher; mullions split panes to 0.25 m.
+    # Glazing sits in the wall's thickness, up to ~0.25 m behind its face and parallel to it; sills from 0.3 m
+    # (living spaces) to 1.8 m (high washroom windows); a partial view of a pane starts higher; mullions split
+    # panes to 0.25 m.
+    angle = _get(f, "wall_angle_deg")
+    along_wall = low(angle, 25.0, 40.0) if angle is not None else 1.0
     s["window"] = (
         is_v * flat * trap(hf, 0.3, 0.6, 1.85, 2.2) * trap(vs, 0.3, 0.5, 1.8, 2.2)
-        * trap(hs, 0.15, 0.25, 2.5, 4.0) * _near_wall(f, 0.25, 0.4, 0.8) * (1.0 - 0.8 * reaches_ceiling)
+        * trap(hs, 0.15, 0.25, 2.5, 4.0) * _near_wall(f, 0.25, 0.4, 0.8) * (1.0 - 0.8 * reaches_ceiling) * along_wall
     )
     on_wall = bool(f.get("on_wall_plane"))
-    # A cubicle partition is a 1.5-2.05 m plate raised 0.1-0.35 m off the floor and well below the ceiling; a
-    # wall reaches both. A plate with both gaps is free-standing even where it lines up with a wall plane.
-    free_standing = trap(hf, 0.05, 0.1, 0.35, 0.5) * ramp(bc, 0.25, 0.45)
     cubicle = (
         is_v * flat * trap(vs, 1.2, 1.5, 1.95, 2.1) * trap(hs, 0.3, 0.6, 3.0, 5.0)
         * trap(hf, 0.03, 0.08, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (max(0.2, free_standing) if on_wall else 1.0)
     )
     # A urinal screen: a 0.8-1.1 m tall, 0.4-0.7 m deep plate mounted 0.3-0.7 m up, standing out from a wall
-    # (it touches the wall without lying on its plane).
-    across_wall = 1.0 if f.get("touches_wall") and not on_wall else (0.5 if "touches_wall" not in f else 0.0)
+    # (it touches the wall without lying on its plane, or stands across it a hand's width off, its wall-side
+    # edge unseen).
+    across = ramp(angle, 55.0, 75.0) * _near_wall(f, 0.12, 0.2, 0.0) if angle is not None else 0.0
+    across_wall = 1.0 if f.get("touches_wall") and not on_wall else (0.5 if "touches_wall" not in f else across)
     screen = (
         is_v * flat * trap(vs, 0.6, 0.75, 1.1, 1.3) * trap(hs, 0.3, 0.4, 0.7, 0.9) * trap(hf, 0.25, 0.35, 0.65, 0.8)
         * across_wall
     )
-    s["partition"] = max(cubicle, screen)
+    # Seen edge-on, a cubicle panel or a urinal screen is a 2-3 cm upright bar ending at its plate's height,
+    # above the floor and well below the ceiling: partial partition evidence, and no pipe.
+    upright = 1.0 if f.get("axis_orientation") == "vertical" else 0.0
+    edge = upright * low(hs, 0.04, 0.07) * ramp(bc, 0.4, 0.6) * max(
+        trap(hf, 0.05, 0.1, 0.35, 0.5) * trap(vs, 1.2, 1.5, 1.95, 2.1),
+        trap(hf, 0.25, 0.35, 0.65, 0.8) * trap(vs, 0.6, 0.75, 1.1, 1.3),
+    )
+    s["partition"] = max(cubicle, screen, 0.7 * edge)
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
     # Wall-hung sanitary ware reaches up to its depth off the wall (a urinal bowl ~0.35 m, a basin ~0.5 m), so a
     # view of its front edge alone is still near the wall.
@@ -211,16 +225,34 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         * ramp(_get(f, "linearity"), 0.65, 0.8) * low(bc, 0.5, 0.7) * low(e2, 0.5, 0.7) * ramp(e3, 0.05, 0.08)
         * ramp(vs, 0.05, 0.08) * ramp(hf, 1.8, 2.1)
     )
-    s["pipe"] = max(max(pipe_fit, section) * ramp(length, 0.08, 0.25) * (1.0 - 0.7 * hugs_wall), 0.6 * service_run)
+    # A thin pipe seen from one side under 5 mm range noise: its section is a shallow noisy arc whose fitted
+    # radius collapses towards the noise, but the run is still a long, very straight, narrow bar standing
+    # out of the ceiling plane.
+    e_ratio = (e2 / e1) if e1 > 0 else 1.0
+    thin_run = (
+        ramp(_get(f, "linearity"), 0.9, 0.96) * ramp(length, 0.4, 0.8) * low(e2, 0.08, 0.12) * low(e_ratio, 0.06, 0.1)
+        * ramp(bc, 0.025, 0.04)
+    )
+    s["pipe"] = (1.0 - 0.8 * edge) * max(
+        max(pipe_fit, section) * ramp(length, 0.05, 0.12) * (1.0 - 0.7 * hugs_wall), 0.95 * thin_run * (1.0 - 0.7 * hugs_wall),
+        0.6 * service_run,
+    )
     end_d = _get(f, "pipe_end_distance_m")
-    along_run = ramp(end_d, 0.08, 0.2) if end_d is not None else 0.7
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
     not_pipe = low(_get(f, "cylindricity"), 0.7, 0.9)
-    valve_size = trap(e1, 0.04, 0.06, 0.45, 0.6) if f.get("touches_pipe") else trap(e1, 0.04, 0.06, 0.3, 0.45)
-    # A valve is known by the pipe it sits on: without any known pipe a small lump (a handle, a bracket) is not one.
-    s["valve"] = valve_size * _pipe_factor(f, 1.0, 0.15, 0.3) * along_run * not_pipe * not_plate
+    valve_size = trap(e1, 0.06, 0.1, 0.5, 0.65) if f.get("touches_pipe") else trap(e1, 0.06, 0.1, 0.3, 0.45)
+    # A valve is known by the pipe it sits on (inline, the pipes end at its flanges, or on a run): without any
+    # known pipe a small lump (a handle, a bracket) is not one. Its body and handle make it bulky where a piece
+    # of pipe is a bar, and several times thicker than its pipe where a clamp or a fitting barely is.
+    bulky = ramp(e_ratio, 0.35, 0.5) * low(_get(f, "linearity"), 0.5, 0.65)
+    pipe_r = _get(f, "pipe_radius_m")
+    thick = ramp(e2 / (2.0 * pipe_r), 1.6, 2.4) if pipe_r else 0.6
+    s["valve"] = valve_size * _pipe_factor(f, 1.0, 0.15, 0.3) * bulky * thick * not_pipe * not_plate
+    # A sprinkler head is a compact 3-10 cm lump at the end of its drop; the drop alone is a short bar.
+    compact = low(e1 / e2 if e2 > 0 else math.inf, 2.2, 3.2)
     s["sprinkler"] = (
-        trap(e1, 0.02, 0.04, 0.15, 0.25) * low(bc, 0.6, 1.0) * _pipe_factor(f, 1.0, 0.2, 0.6) * at_end * not_pipe * not_plate
+        trap(e1, 0.02, 0.03, 0.1, 0.16) * compact * low(bc, 0.6, 1.0) * _pipe_factor(f, 1.0, 0.2, 0.6) * at_end
+        * not_pipe * not_plate
     )
     # Surfaces last: a patch of the floor, of the ceiling or on a wall plane is that surface unless a
     # specific element on it explains the patch better.
