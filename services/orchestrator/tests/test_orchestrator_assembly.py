@@ -53,3 +53,20 @@ def test_a_door_takes_its_handle_and_vision_panel_and_leaves_the_window_beside_i
     joined = assemble(imap, pts, "door")
     assert sorted(o for _, o in joined) == sorted([ids[1], ids[2]])
     assert imap.instances[ids[0]].label == "door" and ids[3] in imap.instances
+
+
+def test_a_window_takes_the_pane_beside_it_and_its_deep_reveal_but_not_a_far_pane_or_a_wall_strip():
+    def pane(x0, x1, y=0.0):
+        return np.vstack([_bar([x0, y, z], [x1, y, z], n=30) for z in np.linspace(1.0, 2.0, 8)])
+
+    def reveal(x):
+        return np.vstack([_bar([x, y, 1.0], [x, y, 2.0], n=20) for y in np.linspace(-0.2, 0.0, 5)])
+
+    left, right = np.vstack([pane(1.0, 1.6), reveal(0.98)]), pane(1.62, 2.2)
+    far = pane(3.0, 3.6)
+    strip = np.vstack([_bar([x, 0.0, 0.2], [x, 0.0, 2.6], n=40) for x in np.linspace(2.3, 5.5, 12)])
+    parts = [(left, "window"), (right, "unknown"), (reveal(2.22), "unknown"), (far, "unknown"), (strip, "unknown")]
+    pts, imap, ids = _map(parts)
+    joined = assemble(imap, pts, "window")
+    assert sorted(o for _, o in joined) == sorted([ids[1], ids[2]])
+    assert ids[3] in imap.instances and ids[4] in imap.instances

@@ -139,6 +139,15 @@ def test_prune_and_checkpoint_round_trip():
     assert m2.instances[a].label == "pipe"
 
 
+def test_prune_keeps_small_instances_it_is_told_to_above_their_own_floor():
+    m = InstanceMap(40)
+    head, _ = m.add_observation(np.arange(0, 6), _ev(0, 0, "sprinkler"))
+    speck, _ = m.add_observation(np.arange(10, 13), _ev(0, 1, "sprinkler"))
+    sliver, _ = m.add_observation(np.arange(20, 26), _ev(0, 2, "wall"))
+    dropped = m.prune(15, min_small=5, small_ok=lambda inst: inst.label == "sprinkler")
+    assert sorted(dropped) == sorted([speck, sliver]) and list(m.instances) == [head]
+
+
 def test_coplanar_touching_fragments_of_one_label_join_but_perpendicular_ones_do_not():
     from asbuilt.orchestrator.lifting import merge_coplanar_fragments
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from asbuilt.core.planes import ransac_plane
+
 from .lifting import fit_plane
 from .plates import plate_axes
 
@@ -13,14 +15,25 @@ PART_LABELS = {"window": ("unknown", "pipe", "valve", "window"),
                "door": ("unknown", "pipe", "valve", "vent", "window", "door")}
 """What each assembly takes in: a door takes its vision panel (labelled window) too."""
 
+BESIDE_SIZE_M = {"window": (3.0, 2.4)}
+"""Hosts that also take in-plane pieces beside them (a glazing split into panes by separate masks), and the
+largest (width, height) in metres the host and those pieces may span together."""
+
+BESIDE_LABELS = ("unknown", "window")
+"""Labels of the pieces taken from beside a host (a pipe passing in front of a window is not one)."""
+
 
 def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: float = 0.05, share: float = 0.8,
-             min_points: int = 10) -> list[tuple[int, int]]:
+             min_points: int = 10, beside_share: float = 0.6, touch_m: float = 0.05) -> list[tuple[int, int]]:
     """Join to every `host` instance ("window" or "door", of at least min_points) the instances labelled as its
-    PART_LABELS whose points lie, for at least `share` of them, within tol_m of the host's plane and inside its
-    outline grown by grow_m. A part with the host's label brings its evidence; a part labelled otherwise brings only
-    its points (its label was the piece's, not the assembly's). xyz (N, 3) metres; returns (host id, joined id)
-    pairs."""
+    PART_LABELS whose points lie, for at least `share` of them, within the host's depth across its plane (its own
+    points' 2nd-98th percentile, grown by tol_m: a window's reveals and sill are deeper than its pane) and inside
+    its outline grown by grow_m; for hosts in BESIDE_SIZE_M also those lying beside it, for at least `beside_share`
+    in its plane, touching it (within touch_m) and spanning together no more than a host can. A part with the
+    host's label brings its evidence; a part labelled otherwise brings only its points (its label was the
+    piece's, not the assembly's). xyz (N, 3) metres; returns (host id, joined id) pairs."""
+    from scipy.spatial import cKDTree
+
     joined: list[tuple[int, int]] = []
     hosts = sorted((i for i, inst in imap.instances.items() if inst.label == host), key=lambda i: -len(imap.points_of(i)))
     for h in hosts:
@@ -29,19 +42,26 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
         own = xyz[imap.points_of(h)]
         if len(own) < min_points:
             continue
-        c, n = fit_plane(own)
+        plane, inl = ransac_plane(own, 0.02)
+        c, n = fit_plane(own[inl]) if len(inl) >= 3 else fit_plane(own)
         rel = own - c
         axes = plate_axes(n, rel - np.outer(rel @ n, n))
         uv = rel @ axes.T
         lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
+        d_lo, d_hi = np.percentile(rel @ n, [2.0, 98.0]) + [-tol_m, tol_m]
         for o in [i for i, inst in imap.instances.items() if i != h and inst.label in PART_LABELS[host]]:
             idx = imap.points_of(o)
             if not len(idx):
                 continue
             rel = xyz[idx] - c
             uv = rel @ axes.T
-            inside = (np.abs(rel @ n) <= tol_m) & ((uv >= lo) & (uv <= hi)).all(1)
-            if inside.mean() < share:
+            depth = rel @ n
+            in_plane = (depth >= d_lo) & (depth <= d_hi)
+            inside = in_plane & ((uv >= lo) & (uv <= hi)).all(1)
+            if inside.mean() < share and not (host in BESIDE_SIZE_M and imap.instances[o].label in BESIDE_LABELS
+                                               and in_plane.mean() >= beside_share
+                                               and _beside(xyz, imap.points_of(h), idx, uv[in_plane], lo, hi,
+                                                           BESIDE_SIZE_M[host], touch_m, grow_m, cKDTree)):
                 continue
             imap.owner[idx] = h
             if imap.instances[o].label == host:
@@ -49,3 +69,16 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
             del imap.instances[o]
             joined.append((h, o))
     return joined
+
+
+def _beside(xyz: np.ndarray, host_idx: np.ndarray, part_idx: np.ndarray, part_uv: np.ndarray, lo: np.ndarray,
+            hi: np.ndarray, size_m: tuple[float, float], touch_m: float, grow_m: float, tree_cls) -> bool:
+    """True when a part's in-plane points (uv (M, 2) in the host's plane axes, level then plumb) extend the host's
+    outline [lo, hi] (grown by grow_m) to no more than size_m and some part point lies within touch_m of a host
+    point."""
+    if not len(part_uv):
+        return False
+    span = np.maximum(hi, part_uv.max(0)) - np.minimum(lo, part_uv.min(0)) - 2 * grow_m
+    if span[0] > size_m[0] or span[1] > size_m[1]:
+        return False
+    return bool(np.isfinite(tree_cls(xyz[host_idx]).query(xyz[part_idx], k=1, distance_upper_bound=touch_m)[0]).any())

@@ -316,10 +316,12 @@ class InstanceMap:
         self.strength[chosen] = np.maximum(self.strength[chosen], strength)
         return target, decision
 
-    def prune(self, min_points: int) -> list[int]:
-        """Drop instances owning fewer than `min_points` points (their points become unowned); returns dropped ids."""
+    def prune(self, min_points: int, *, small_ok=None, min_small: int = 1) -> list[int]:
+        """Drop instances owning fewer than `min_points` points (their points become unowned), except those of at
+        least `min_small` points for which `small_ok(instance)` holds; returns dropped ids."""
         counts = np.bincount(self.owner[self.owner >= 0], minlength=self.next_id) if self.next_id else np.zeros(0, int)
-        dropped = [i for i in list(self.instances) if counts[i] < min_points]
+        dropped = [i for i, inst in list(self.instances.items()) if counts[i] < min_points
+                   and not (small_ok is not None and counts[i] >= min_small and small_ok(inst))]
         for i in dropped:
             del self.instances[i]
             sel = self.owner == i

@@ -35,6 +35,8 @@ log = get_logger(__name__)
 
 EmitFn = Callable[[dict], None]
 PHASES = ("align", "plan", "views", "reason", "finalize", "done")
+DEVICES = ("sprinkler", "valve")
+"""Terminal devices: small enough to keep below min_instance_points when the VLM names them with confidence."""
 
 
 class SceneCache:
@@ -335,7 +337,7 @@ class SegmentJob(OperationPlanning):
         kept, records = [], []
         for i, (m, pts) in enumerate(zip(masks, per_mask)):
             rec = {"mask": i, "score": float(scores[i]), "pixels": int(m.sum()), "n_points": int(len(pts))}
-            if rec["pixels"] == 0 or len(pts) < L.min_instance_points:
+            if rec["pixels"] == 0 or len(pts) < min(L.min_instance_points, L.min_device_points):
                 rec["decision"] = "dropped: too few scan points behind the mask"
             else:
                 rec["bbox"] = list(mask_bbox(m))
@@ -378,9 +380,14 @@ class SegmentJob(OperationPlanning):
                                 "label": m.label, "probability": m.probability} for m in ans.labels])
 
         assert self.imap is not None
-        for i in kept:
+        for i in list(kept):
             lab, prob = labels.get(i, ("unknown", 0.0))
             rec = records[i]
+            if rec["n_points"] < L.min_instance_points and not (lab in DEVICES and prob >= L.label_prob_min):
+                rec.update({"label": lab, "probability": prob,
+                            "decision": "dropped: too few scan points for anything but a device named with confidence"})
+                kept.remove(i)
+                continue
             ev = Evidence(view=vid, mask=i, score=rec["score"], label=lab, probability=prob,
                           n_points=rec["n_points"], truncated=rec["touches_border"])
             inst_id, decision = self.imap.add_observation(per_mask[i], ev)
@@ -512,7 +519,8 @@ class SegmentJob(OperationPlanning):
                     inst.evidence.append(Evidence(view=vid, mask=rec["mask"], score=rec["score"], label=lab,
                                                   probability=rec["probability"], n_points=rec["n_points"],
                                                   truncated=rec["touches_border"]))
-                    got.append({"instance": inst.id, "label": lab, "probability": ml.probability})
+                    got.append({"instance": inst.id, "label": lab, "probability": ml.probability, "view": vid,
+                                "mask": rec["mask"]})
             self.trace("relabel", f"view {vid}: asked {ans.model} to label {len(kept)} instances again ({why})",
                        view=vid, model=ans.model, labels=[g for g in got if g["instance"] in kept], image=image)
         return got
@@ -654,6 +662,39 @@ class SegmentJob(OperationPlanning):
         if doubtful:
             self._relabel(doubtful, "straight runs whose label is in doubt, on their own points")
 
+    def _small_device(self, inst) -> bool:
+        """True for an instance the VLM named a terminal device with confidence (kept below min_instance_points)."""
+        return inst.label in DEVICES and inst.probability >= self.loop.label_prob_min
+
+    def _relabel_unknowns(self) -> None:
+        """Instances nobody named (every answer 'unknown') are labelled again on their own points once the round's
+        re-cuts have settled, measured against the pipes known by then (a sprinkler head seen before its drop
+        was a pipe is 'unknown'); only a terminal device named with confidence is taken (other answers on such
+        leftovers, mostly pieces of a window or a lamp, are not), and an instance is asked again only when its
+        points changed by more than a fifth."""
+        assert self.imap is not None
+        L = self.loop
+        asked = self.doc.setdefault("unknowns_relabelled", {})
+        ask = []
+        for inst in self.imap.instances.values():
+            n = int((self.imap.owner == inst.id).sum())
+            if inst.label != "unknown" or n < L.min_instance_points:
+                continue
+            before = asked.get(str(inst.id))
+            if before is not None and abs(n - before) <= 0.2 * before:
+                continue
+            ask.append(inst.id)
+            asked[str(inst.id)] = n
+        if not ask:
+            return
+        n_before = {i: len(self.imap.instances[i].evidence) for i in ask}
+        for g in self._relabel(ask, "instances nobody named, on their own points against the pipes known now"):
+            if not (g["label"] in DEVICES and g["probability"] >= L.label_prob_min):
+                inst = self.imap.instances[g["instance"]]
+                inst.evidence = inst.evidence[:n_before[inst.id]]
+                view = next(v for v in self.doc["views"] if v["id"] == g["view"])
+                view["masks"][g["mask"]]["decision"] = "answer not taken: only a device named with confidence is"
+
     def _known_pipes(self) -> list[dict]:
         """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""
         if self.imap is None:
@@ -744,7 +785,7 @@ class SegmentJob(OperationPlanning):
         self.doc["round"] += 1
         rnd = self.doc["round"]
         L = self.loop
-        dropped = self.imap.prune(L.min_instance_points)
+        dropped = self.imap.prune(L.min_instance_points, min_small=L.min_device_points, small_ok=self._small_device)
         if dropped:
             self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
                        instances=dropped)
@@ -797,6 +838,7 @@ class SegmentJob(OperationPlanning):
             if back:
                 self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "
                            "that surface", pairs=[list(p) for p in back])
+            self._relabel_unknowns()
             grown = grow_fixtures(self.imap, self.scene.xyz, planes)
             if grown:
                 self.trace("merge_fragments", f"grew {len(grown)} fixtures over the free scan points and small "
