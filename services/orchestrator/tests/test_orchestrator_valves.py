@@ -45,3 +45,12 @@ def test_a_confident_label_on_a_poor_mask_is_reported_and_a_weak_one_is_not():
     assert too_weak_to_report(unsure_on_poor_mask, L)
     assert not too_weak_to_report(unsure_on_good_mask, L)
     assert too_weak_to_report(guess, L)
+
+
+
+def test_a_sliver_smaller_than_any_device_is_not_named():
+    from asbuilt.orchestrator.results import too_small_to_report
+    from asbuilt.orchestrator.settings import LoopSettings
+
+    L = LoopSettings()
+    assert too_small_to_report(L.min_device_points - 1, L) and not too_small_to_report(L.min_device_points, L)

@@ -249,3 +249,19 @@ def test_a_short_drop_to_its_head_is_no_sprinkler_and_a_bulky_inline_body_is_a_v
     assert _label(backend, stub)[0] != "valve"
     clamp = _features(cylinder(rng, [2.0, 0.0, 2.6], [2.03, 0.0, 2.6], 0.045, n=80, arc=2 * np.pi), (90, 90, 92), pipes=ends)
     assert _label(backend, clamp)[0] != "valve"
+
+
+
+def test_the_front_rim_of_a_basin_is_the_basin_not_a_pipe(backend):
+    rng = np.random.default_rng(19)
+    rim = cylinder(rng, [0.65, 1.57, 0.8], [1.35, 1.57, 0.8], 0.045, n=300, arc=2 * np.pi, noise=0.002)
+    label, p = _label(backend, _features(rim, WHITE))
+    assert label == "basin" and p > 0.6
+    assert _label(backend, _features(rim, GREY))[0] == "pipe"
+
+
+def test_a_white_wall_patch_with_a_pipe_in_front_is_no_urinal_bowl(backend):
+    rng = np.random.default_rng(20)
+    patch = np.concatenate([plane(rng, [1.5, 2.0, 0.65], [1, 0, 0], [0, 0, 1], 0.9, 0.8, n=300),
+                            cylinder(rng, [1.05, 1.93, 0.3], [1.95, 1.93, 0.3], 0.02, n=120)])
+    assert _label(backend, _features(patch, WHITE))[0] != "urinal"

@@ -28,15 +28,13 @@ from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, mer
                       touches_border, visible_pixels)
 from .operations import OperationPlanning, camera_dict, camera_from
 from .ports import Ports
-from .settings import LoopSettings, SegmentInputs, parse_inputs
+from .settings import DEVICES, LoopSettings, SegmentInputs, parse_inputs
 from .state import Checkpoint, atomic_write_bytes
 
 log = get_logger(__name__)
 
 EmitFn = Callable[[dict], None]
 PHASES = ("align", "plan", "views", "reason", "finalize", "done")
-DEVICES = ("sprinkler", "valve")
-"""Terminal devices: small enough to keep below min_instance_points when the VLM names them with confidence."""
 
 
 class SceneCache:

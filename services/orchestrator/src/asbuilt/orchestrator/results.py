@@ -37,6 +37,12 @@ def off_pipe_valves(imap, xyz: np.ndarray, reach_m: float) -> dict[int, str]:
     return out
 
 
+def too_small_to_report(n_points: int, L) -> bool:
+    """True when an instance holds fewer scan points than even a device needs (min_device_points): a sliver a
+    re-cut in the last round left, too small to be named."""
+    return n_points < L.min_device_points
+
+
 def too_weak_to_report(inst, L) -> bool:
     """True when an instance's label is too weak to report as a detection: its probability is under
     report_min_probability, or probability x mask score is under report_min_confidence while the probability
@@ -98,9 +104,11 @@ def write_results(job: "SegmentJob") -> list[str]:
     reason = job.doc.get("reason") or {}
     implausible = off_pipe_valves(imap, job.scene.xyz, L.valve_pipe_m)
     final_label = {}
+    counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id)
     for inst in imap.instances.values():
         weak = too_weak_to_report(inst, L) and _flag_reasons(job, inst, reason)
-        final_label[inst.id] = "unknown" if weak or inst.id in implausible else inst.label
+        small = too_small_to_report(int(counts[inst.id]), L)
+        final_label[inst.id] = "unknown" if weak or small or inst.id in implausible else inst.label
     labels = list(vocab)
     if "unknown" in final_label.values():
         labels.append("unknown")
@@ -117,6 +125,8 @@ def write_results(job: "SegmentJob") -> list[str]:
         label[idx] = labels.index(final_label[inst.id])
         pts = job.scene.xyz[idx]
         flags = _flag_reasons(job, inst, reason, implausible)
+        if too_small_to_report(len(idx), L):
+            flags.append(f"only {len(idx)} scan points (fewer than {L.min_device_points}): not named")
         entry = {
             "id": int(inst.id), "label": final_label[inst.id], "best_label": inst.label,
             "confidence": round(float(inst.probability * min(1.0, inst.best_score)), 4),

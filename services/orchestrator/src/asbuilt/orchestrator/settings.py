@@ -15,6 +15,9 @@ DEFAULT_VOCABULARY = [
     "wall", "floor", "ceiling", "pipe", "valve", "sprinkler",
 ]
 
+DEVICES = ("sprinkler", "valve")
+"""Terminal devices: small enough to keep below min_instance_points when the VLM names them with confidence."""
+
 
 class LoopSettings(BaseModel):
     """Knobs of the active perception loop; every field can be set per job in `inputs.loop` (or top-level)."""

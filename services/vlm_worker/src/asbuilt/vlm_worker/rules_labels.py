@@ -99,7 +99,7 @@ def _pipe_factor(f: dict[str, Any], on: float, off: float, unknown: float) -> fl
 def category_scores(f: dict[str, Any]) -> dict[str, float]:
     """Fuzzy score in 0..1 of every category for one feature dict."""
     e = list(f.get("extent") or [0.0, 0.0, 0.0]) + [0.0, 0.0, 0.0]
-    e1, e2 = float(e[0]), float(e[1])
+    e1, e2, e3 = float(e[0]), float(e[1]), float(e[2])
     normal = f.get("normal") or [0.0, 0.0, 1.0]
     nz = abs(float(normal[2]))
     is_h = ramp(nz, 0.8, 0.95)
@@ -195,9 +195,11 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
     # Wall-hung sanitary ware reaches up to its depth off the wall (a urinal bowl ~0.35 m, a basin ~0.5 m), so a
     # view of its front edge alone is still near the wall.
+    # A urinal is a bowl: deep off the wall and far from flat (a wall patch with a pipe in front is neither).
+    bowl = ramp(e3, 0.1, 0.18) * low(_get(f, "planarity"), 0.6, 0.8)
     s["urinal"] = (
         max(_wall_factor(f, 1.0, 0.3, 0.7), _near_wall(f, 0.4, 0.6, 0.7)) * trap(hf, -0.15, -0.05, 0.7, 0.85) * trap(vs, 0.35, 0.45, 1.2, 1.35)
-        * trap(e1, 0.35, 0.45, 1.2, 1.35) * not_plate * white
+        * trap(e1, 0.35, 0.45, 1.2, 1.35) * bowl * white
     )
     s["basin"] = (
         max(_wall_factor(f, 1.0, 0.3, 0.7), _near_wall(f, 0.55, 0.75, 0.7)) * trap(top, 0.7, 0.78, 1.0, 1.1)
@@ -219,7 +221,6 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A long run hanging in the service zone under the ceiling (pipes with their hangers, seen together) is most
     # likely pipework, but a duct or cable tray looks alike: partial evidence. It must stand out of the
     # ceiling plane (a flat strip of ceiling does not).
-    e3 = float(e[2])
     service_run = (
         (1.0 if f.get("axis_orientation") == "horizontal" else 0.0) * ramp(length, 0.8, 1.2)
         * ramp(_get(f, "linearity"), 0.65, 0.8) * low(bc, 0.5, 0.7) * low(e2, 0.5, 0.7) * ramp(e3, 0.05, 0.08)
@@ -233,7 +234,10 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         ramp(_get(f, "linearity"), 0.9, 0.96) * ramp(length, 0.4, 0.8) * low(e2, 0.08, 0.12) * low(e_ratio, 0.06, 0.1)
         * ramp(bc, 0.025, 0.04)
     )
-    s["pipe"] = (1.0 - 0.8 * edge) * max(
+    # A porcelain fixture's rim is a curved white bar too: where a basin or a urinal explains the segment, the
+    # generic bar weighs less.
+    fixture = max(s["basin"], s["urinal"])
+    s["pipe"] = (1.0 - 0.8 * edge) * (1.0 - 0.5 * fixture) * max(
         max(pipe_fit, section) * ramp(length, 0.05, 0.12) * (1.0 - 0.7 * hugs_wall), 0.95 * thin_run * (1.0 - 0.7 * hugs_wall),
         0.6 * service_run,
     )
