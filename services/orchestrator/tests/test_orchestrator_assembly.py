@@ -70,3 +70,19 @@ def test_a_window_takes_the_pane_beside_it_and_its_deep_reveal_but_not_a_far_pan
     joined = assemble(imap, pts, "window")
     assert sorted(o for _, o in joined) == sorted([ids[1], ids[2]])
     assert ids[3] in imap.instances and ids[4] in imap.instances
+
+
+def test_a_pane_beside_the_window_that_the_vlm_named_only_weakly_is_taken_as_unknown():
+    def pane(x0, x1):
+        return np.vstack([_bar([x0, 0.0, z], [x1, 0.0, z], n=30) for z in np.linspace(1.0, 2.0, 8)])
+
+    left, right = pane(1.0, 1.6), pane(1.62, 2.2)
+    pts = np.vstack([left, right])
+    imap = InstanceMap(len(pts))
+    host, _ = imap.add_observation(np.arange(len(left)), Evidence(0, 0, 0.9, "window", 0.97, len(left)))
+    weak, _ = imap.add_observation(np.arange(len(left), len(pts)), Evidence(1, 0, 0.4, "urinal", 0.39, len(right)))
+    assert assemble(imap, pts, "window", weak_below=0.6) == [(host, weak)]
+    imap2 = InstanceMap(len(pts))
+    imap2.add_observation(np.arange(len(left)), Evidence(0, 0, 0.9, "window", 0.97, len(left)))
+    imap2.add_observation(np.arange(len(left), len(pts)), Evidence(1, 0, 0.9, "urinal", 0.95, len(right)))
+    assert assemble(imap2, pts, "window", weak_below=0.6) == []

@@ -24,14 +24,16 @@ BESIDE_LABELS = ("unknown", "window")
 
 
 def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: float = 0.05, share: float = 0.8,
-             min_points: int = 10, beside_share: float = 0.6, touch_m: float = 0.05) -> list[tuple[int, int]]:
+             min_points: int = 10, beside_share: float = 0.6, touch_m: float = 0.05,
+             weak_below: float = 0.6) -> list[tuple[int, int]]:
     """Join to every `host` instance ("window" or "door", of at least min_points) the instances labelled as its
     PART_LABELS whose points lie, for at least `share` of them, within the host's depth across its plane (its own
     points' 2nd-98th percentile, grown by tol_m: a window's reveals and sill are deeper than its pane) and inside
     its outline grown by grow_m; for hosts in BESIDE_SIZE_M also those lying beside it, for at least `beside_share`
     in its plane, touching it (within touch_m) and spanning together no more than a host can. A part with the
     host's label brings its evidence; a part labelled otherwise brings only its points (its label was the
-    piece's, not the assembly's). xyz (N, 3) metres; returns (host id, joined id) pairs."""
+    piece's, not the assembly's); a part labelled with a probability under `weak_below` counts as unknown (the
+    label it would be reported with). xyz (N, 3) metres; returns (host id, joined id) pairs."""
     from scipy.spatial import cKDTree
 
     joined: list[tuple[int, int]] = []
@@ -49,7 +51,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
         uv = rel @ axes.T
         lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
         d_lo, d_hi = np.percentile(rel @ n, [2.0, 98.0]) + [-tol_m, tol_m]
-        for o in [i for i, inst in imap.instances.items() if i != h and inst.label in PART_LABELS[host]]:
+        for o in [i for i, inst in imap.instances.items() if i != h and _named(inst, weak_below) in PART_LABELS[host]]:
             idx = imap.points_of(o)
             if not len(idx):
                 continue
@@ -58,7 +60,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
             depth = rel @ n
             in_plane = (depth >= d_lo) & (depth <= d_hi)
             inside = in_plane & ((uv >= lo) & (uv <= hi)).all(1)
-            if inside.mean() < share and not (host in BESIDE_SIZE_M and imap.instances[o].label in BESIDE_LABELS
+            if inside.mean() < share and not (host in BESIDE_SIZE_M and _named(imap.instances[o], weak_below) in BESIDE_LABELS
                                                and in_plane.mean() >= beside_share
                                                and _beside(xyz, imap.points_of(h), idx, uv[in_plane], lo, hi,
                                                            BESIDE_SIZE_M[host], touch_m, grow_m, cKDTree)):
@@ -82,3 +84,8 @@ def _beside(xyz: np.ndarray, host_idx: np.ndarray, part_idx: np.ndarray, part_uv
     if span[0] > size_m[0] or span[1] > size_m[1]:
         return False
     return bool(np.isfinite(tree_cls(xyz[host_idx]).query(xyz[part_idx], k=1, distance_upper_bound=touch_m)[0]).any())
+
+
+def _named(inst, weak_below: float) -> str:
+    """An instance's label, or 'unknown' when its probability is under weak_below."""
+    return inst.label if inst.probability >= weak_below else "unknown"

@@ -809,7 +809,7 @@ class SegmentJob(OperationPlanning):
             from .pipes import absorb_pipe_pieces
 
             for host in ("window", "door"):
-                joined = assemble(self.imap, self.scene.xyz, host)
+                joined = assemble(self.imap, self.scene.xyz, host, weak_below=L.report_min_probability)
                 if joined:
                     self.trace("assemble", f"joined {len(joined)} pieces lying in a {host}'s plane and outline to the "
                                f"{host}", pairs=[list(p) for p in joined])
