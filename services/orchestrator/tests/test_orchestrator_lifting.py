@@ -251,15 +251,17 @@ def test_a_main_pipe_is_cut_at_a_tee_and_its_segments_do_not_rejoin():
 
     rng = np.random.default_rng(5)
     main = _tube(rng, [0, 0, 2.8], [4, 0, 2.8], 0.05, 800)
-    branch = _tube(rng, [1.5, 0.0, 3.0], [1.5, 2.0, 3.0], 0.02, 300)
+    branch = _tube(rng, [1.5, 0.0, 2.95], [1.5, 2.0, 2.95], 0.02, 300)
     plain = _tube(rng, [0, 2.5, 2.8], [4, 2.5, 2.8], 0.05, 800)
-    xyz = np.vstack([main, branch, plain])
+    riser = _tube(rng, [3.0, 2.8, 0.3], [3.0, 2.8, 2.8], 0.02, 300)
+    xyz = np.vstack([main, branch, plain, riser])
     m = InstanceMap(len(xyz))
     a, _ = m.add_observation(np.arange(0, 800), _ev(0, 0, "pipe"))
     b, _ = m.add_observation(np.arange(800, 1100), _ev(0, 1, "pipe"))
     c, _ = m.add_observation(np.arange(1100, 1900), _ev(0, 2, "pipe"))
+    m.add_observation(np.arange(1900, 2200), _ev(0, 3, "pipe"))
     cut = split_pipes_at_junctions(m, xyz)
-    assert [p[0] for p in cut] == [a]
+    assert [p[0] for p in cut] == [a], "a riser ending 30 cm beside the plain pipe is no tee on it"
     new = cut[0][1]
     xa, xn = xyz[m.points_of(a), 0], xyz[m.points_of(new), 0]
     assert (xa.max() <= 1.5 + 1e-9 or xa.min() >= 1.5 - 1e-9) and (xn.max() <= 1.5 + 1e-9 or xn.min() >= 1.5 - 1e-9)

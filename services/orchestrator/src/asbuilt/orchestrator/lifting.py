@@ -474,10 +474,12 @@ def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints,
     return out
 
 
-def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: float = 0.3, end_margin_m: float = 0.15,
+def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: float = 0.15, end_margin_m: float = 0.15,
                              min_points: int = 10) -> list[tuple[int, int]]:
     """Cut pipe instances where another pipe branches off mid-run or a device sits on them (a tee, a drop to a
-    sprinkler): a pipe segment runs from joint to joint, as an as-built model counts it. xyz (N, 3) metres.
+    sprinkler): a pipe segment runs from joint to joint, as an as-built model counts it. A joint counts when it
+    lies within the pipe's radius + reach_m of its axis (a riser passing a hand's width beside a main is no tee on
+    it). xyz (N, 3) metres.
     Returns (cut id, new id) pairs; the piece with most points keeps the old id, the others share its evidence."""
     joints = junction_points(imap, xyz, min_points=min_points)
     made: list[tuple[int, int]] = []
