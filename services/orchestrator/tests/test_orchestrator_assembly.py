@@ -86,3 +86,22 @@ def test_a_pane_beside_the_window_that_the_vlm_named_only_weakly_is_taken_as_unk
     imap2.add_observation(np.arange(len(left)), Evidence(0, 0, 0.9, "window", 0.97, len(left)))
     imap2.add_observation(np.arange(len(left), len(pts)), Evidence(1, 0, 0.9, "urinal", 0.95, len(right)))
     assert assemble(imap2, pts, "window", weak_below=0.6) == []
+
+
+def test_a_window_gives_the_wall_face_around_its_opening_back_to_the_wall():
+    from asbuilt.orchestrator.assembly import trim_to_opening
+
+    g = np.arange(0.0, 1.0, 0.05)
+    pane = np.array([[1.0 + x, -0.15, 1.0 + z] for x in g for z in g])          # glazing 15 cm into the wall
+    face_in = np.array([[1.0 + x, 0.0, 1.0] for x in g])                          # the sill's edge on the face
+    face_out = np.array([[x, 0.0, 1.0 + z] for x in np.arange(2.5, 2.95, 0.05) for z in g])
+    wall = np.array([[x, 0.0, z] for x in np.arange(3.0, 4.0, 0.05) for z in np.arange(0.0, 2.5, 0.1)])
+    pts = np.vstack([pane, face_in, face_out, wall])
+    imap = InstanceMap(len(pts))
+    n_win = len(pane) + len(face_in) + len(face_out)
+    win, _ = imap.add_observation(np.arange(n_win), Evidence(0, 0, 0.9, "window", 0.95, n_win))
+    w, _ = imap.add_observation(np.arange(n_win, len(pts)), Evidence(0, 1, 0.9, "wall", 0.95, len(wall)))
+    got = trim_to_opening(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]), reach_m=0.6)
+    assert got == {win: len(face_out)}
+    assert (imap.owner[len(pane) + len(face_in):n_win] == w).all()
+    assert (imap.owner[: len(pane) + len(face_in)] == win).all()

@@ -105,6 +105,13 @@ def test_geometry_keys_describe_the_shapes():
     assert pipe["axis_orientation"] == "horizontal" and abs(pipe["axis"][0]) > 0.99
     light = _features(plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.6, 0.6), WHITE)
     assert light["orientation"] == "horizontal" and light["touches_ceiling"] and light["color_hsv"][2] > 0.9
+    assert door["wall_angle_deg"] < 5
+    screen = _features(plane(rng, [1.0, 2.0 - 0.3, 0.9], [0, 1, 0], [0, 0, 1], 0.45, 0.9), GREY)
+    assert screen["wall_angle_deg"] > 85
+    thin = {"start": [0.0, 0.0, 2.6], "end": [3.0, 0.0, 2.6], "radius": 0.02}
+    thick = {"start": [0.0, 1.0, 2.6], "end": [3.0, 1.0, 2.6], "radius": 0.06}
+    lump = _features(ellipsoid(rng, [1.0, 0.05, 2.6], [0.1, 0.06, 0.06]), GREY, pipes=[thick, thin])
+    assert lump["touches_pipe"] and lump["pipe_radius_m"] == 0.02
 
 
 def test_ambiguous_plate_stays_below_the_threshold(backend):
@@ -249,6 +256,9 @@ def test_a_short_drop_to_its_head_is_no_sprinkler_and_a_bulky_inline_body_is_a_v
     assert _label(backend, stub)[0] != "valve"
     clamp = _features(cylinder(rng, [2.0, 0.0, 2.6], [2.03, 0.0, 2.6], 0.045, n=80, arc=2 * np.pi), (90, 90, 92), pipes=ends)
     assert _label(backend, clamp)[0] != "valve"
+    along_wall = [{"start": [0.0, 1.9, 1.6], "end": [3.0, 1.9, 1.6], "radius": 0.02}]
+    wall_patch = _features(ellipsoid(rng, [1.05, 1.96, 1.6], [0.15, 0.05, 0.1], n=300), (180, 30, 30), pipes=along_wall)
+    assert wall_patch["wall_distance_m"] < 0.01 and _label(backend, wall_patch)[0] != "valve"
 
 
 

@@ -1,6 +1,6 @@
 """Parts of one window or door joined: frame members, mullions, handles and vision panels that separate masks saw as
 pieces of their own (labelled unknown, pipe, valve, vent, window) belong to the window or door whose plane and
-outline hold them."""
+outline hold them; a window gives the wall face around its opening back."""
 
 from __future__ import annotations
 
@@ -34,8 +34,6 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
     host's label brings its evidence; a part labelled otherwise brings only its points (its label was the
     piece's, not the assembly's); a part labelled with a probability under `weak_below` counts as unknown (the
     label it would be reported with). xyz (N, 3) metres; returns (host id, joined id) pairs."""
-    from scipy.spatial import cKDTree
-
     joined: list[tuple[int, int]] = []
     hosts = sorted((i for i, inst in imap.instances.items() if inst.label == host), key=lambda i: -len(imap.points_of(i)))
     for h in hosts:
@@ -44,7 +42,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
         own = xyz[imap.points_of(h)]
         if len(own) < min_points:
             continue
-        plane, inl = ransac_plane(own, 0.02)
+        _, inl = ransac_plane(own, 0.02)
         c, n = fit_plane(own[inl]) if len(inl) >= 3 else fit_plane(own)
         rel = own - c
         axes = plate_axes(n, rel - np.outer(rel @ n, n))
@@ -63,7 +61,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
             if inside.mean() < share and not (host in BESIDE_SIZE_M and _named(imap.instances[o], weak_below) in BESIDE_LABELS
                                                and in_plane.mean() >= beside_share
                                                and _beside(xyz, imap.points_of(h), idx, uv[in_plane], lo, hi,
-                                                           BESIDE_SIZE_M[host], touch_m, grow_m, cKDTree)):
+                                                           BESIDE_SIZE_M[host], touch_m, grow_m)):
                 continue
             imap.owner[idx] = h
             if imap.instances[o].label == host:
@@ -74,18 +72,62 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
 
 
 def _beside(xyz: np.ndarray, host_idx: np.ndarray, part_idx: np.ndarray, part_uv: np.ndarray, lo: np.ndarray,
-            hi: np.ndarray, size_m: tuple[float, float], touch_m: float, grow_m: float, tree_cls) -> bool:
+            hi: np.ndarray, size_m: tuple[float, float], touch_m: float, grow_m: float) -> bool:
     """True when a part's in-plane points (uv (M, 2) in the host's plane axes, level then plumb) extend the host's
     outline [lo, hi] (grown by grow_m) to no more than size_m and some part point lies within touch_m of a host
     point."""
+    from scipy.spatial import cKDTree
+
     if not len(part_uv):
         return False
     span = np.maximum(hi, part_uv.max(0)) - np.minimum(lo, part_uv.min(0)) - 2 * grow_m
     if span[0] > size_m[0] or span[1] > size_m[1]:
         return False
-    return bool(np.isfinite(tree_cls(xyz[host_idx]).query(xyz[part_idx], k=1, distance_upper_bound=touch_m)[0]).any())
+    return bool(np.isfinite(cKDTree(xyz[host_idx]).query(xyz[part_idx], k=1, distance_upper_bound=touch_m)[0]).any())
 
 
 def _named(inst, weak_below: float) -> str:
     """An instance's label, or 'unknown' when its probability is under weak_below."""
     return inst.label if inst.probability >= weak_below else "unknown"
+
+
+def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, face_m: float = 0.02, recess_m: float = 0.04,
+                    grow_m: float = 0.03, reach_m: float = 0.1, min_recessed: int = 10) -> dict[int, int]:
+    """A window is its opening (glazing, frame, reveals and sill, set back from the wall's face): the points of a
+    window instance that lie on the face of the wall plane (P, 4) it sits in (within face_m) outside the outline of
+    its recessed points (beyond recess_m from that face, grown by grow_m) go back to the nearest wall instance
+    within reach_m, or to nobody. xyz (N, 3) metres; returns {window id: points given back}."""
+    from scipy.spatial import cKDTree
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    walls = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "wall"]))[0]
+    tree = cKDTree(xyz[walls]) if len(walls) else None
+    out: dict[int, int] = {}
+    for i in [i for i, inst in imap.instances.items() if inst.label == "window"]:
+        idx = imap.points_of(i)
+        if len(idx) < 2 * min_recessed or not len(planes):
+            continue
+        p = xyz[idx]
+        dist = np.abs(p @ planes[:, :3].T + planes[:, 3])
+        k = int(np.argmin(np.median(dist, axis=0)))
+        n = planes[k, :3]
+        level = np.cross(n, [0.0, 0.0, 1.0])
+        if np.linalg.norm(level) < 0.45:
+            continue
+        level /= np.linalg.norm(level)
+        uv = np.stack([p @ level, p @ np.cross(n, level)], axis=1)
+        recessed, face = dist[:, k] > recess_m, dist[:, k] <= face_m
+        if recessed.sum() < min_recessed:
+            continue
+        lo = np.percentile(uv[recessed], 1.0, axis=0) - grow_m
+        hi = np.percentile(uv[recessed], 99.0, axis=0) + grow_m
+        back = idx[face & ~((uv >= lo) & (uv <= hi)).all(axis=1)]
+        if not len(back):
+            continue
+        owner = np.full(len(back), -1)
+        if tree is not None:
+            d, j = tree.query(xyz[back], k=1)
+            owner[d <= reach_m] = imap.owner[walls[j[d <= reach_m]]]
+        imap.owner[back] = owner
+        out[i] = int(len(back))
+    return out

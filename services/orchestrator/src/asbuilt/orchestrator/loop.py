@@ -805,7 +805,7 @@ class SegmentJob(OperationPlanning):
             self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
-            from .assembly import assemble
+            from .assembly import assemble, trim_to_opening
             from .pipes import absorb_pipe_pieces
 
             for host in ("window", "door"):
@@ -813,6 +813,10 @@ class SegmentJob(OperationPlanning):
                 if joined:
                     self.trace("assemble", f"joined {len(joined)} pieces lying in a {host}'s plane and outline to the "
                                f"{host}", pairs=[list(p) for p in joined])
+            trimmed = trim_to_opening(self.imap, self.scene.xyz, self._site_walls())
+            if trimmed:
+                self.trace("assemble", f"gave the wall face around {len(trimmed)} windows' openings back to the wall",
+                           windows={str(k): v for k, v in trimmed.items()})
             joined = absorb_pipe_pieces(self.imap, self.scene.xyz)
             if joined:
                 self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
