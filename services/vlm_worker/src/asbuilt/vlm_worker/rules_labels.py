@@ -237,10 +237,8 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A porcelain fixture's rim is a curved white bar too: where a basin or a urinal explains the segment, the
     # generic bar weighs less.
     fixture = max(s["basin"], s["urinal"])
-    s["pipe"] = (1.0 - 0.8 * edge) * (1.0 - 0.5 * fixture) * max(
-        max(pipe_fit, section) * ramp(length, 0.05, 0.12) * (1.0 - 0.7 * hugs_wall), 0.95 * thin_run * (1.0 - 0.7 * hugs_wall),
-        0.6 * service_run,
-    )
+    bar = max(max(pipe_fit, section) * ramp(length, 0.05, 0.12), 0.95 * thin_run) * (1.0 - 0.7 * hugs_wall)
+    s["pipe"] = (1.0 - 0.8 * edge) * (1.0 - 0.5 * fixture) * max(bar, 0.6 * service_run)
     end_d = _get(f, "pipe_end_distance_m")
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
     not_pipe = low(_get(f, "cylindricity"), 0.7, 0.9)
