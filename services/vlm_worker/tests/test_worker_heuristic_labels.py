@@ -275,3 +275,13 @@ def test_a_white_wall_patch_with_a_pipe_in_front_is_no_urinal_bowl(backend):
     patch = np.concatenate([plane(rng, [1.5, 2.0, 0.65], [1, 0, 0], [0, 0, 1], 0.9, 0.8, n=300),
                             cylinder(rng, [1.05, 1.93, 0.3], [1.95, 1.93, 0.3], 0.02, n=120)])
     assert _label(backend, _features(patch, WHITE))[0] != "urinal"
+
+
+def test_a_raised_front_seen_whole_a_screen_across_its_wall_and_a_panel_edge_on_are_partition_evidence(backend):
+    rng = np.random.default_rng(21)
+    front = _features(plane(rng, [1.0, 1.2, 0.18 + 0.935], [1, 0, 0], [0, 0, 1], 0.9, 1.87), (60, 80, 150))
+    assert _label(backend, front) >= ("partition", 0.9)
+    screen = _features(plane(rng, [1.0, 2.0 - 0.1 - 0.225, 0.9], [0, 1, 0], [0, 0, 1], 0.45, 0.9), (200, 200, 205))
+    assert not screen["touches_wall"] and _label(backend, screen)[0] == "partition"
+    edge = _features(plane(rng, [2.5, 1.0, 0.2 + 0.9], [0, 1, 0], [0, 0, 1], 0.02, 1.8, n=200), (60, 80, 150))
+    assert _label(backend, edge)[0] != "pipe"
