@@ -674,8 +674,9 @@ class SegmentJob(OperationPlanning):
         L = self.loop
         asked = self.doc.setdefault("unknowns_relabelled", {})
         ask = []
+        counts = np.bincount(self.imap.owner[self.imap.owner >= 0], minlength=self.imap.next_id)
         for inst in self.imap.instances.values():
-            n = int((self.imap.owner == inst.id).sum())
+            n = int(counts[inst.id])
             if inst.label != "unknown" or n < L.min_instance_points:
                 continue
             before = asked.get(str(inst.id))
