@@ -272,6 +272,22 @@ def test_a_pipe_lying_on_the_ceiling_plane_goes_back_to_the_ceiling_and_a_hangin
     assert imap.instances[int(imap.owner[3300])].label == "pipe"
 
 
+def test_a_riser_masked_with_the_wall_strip_behind_it_keeps_its_bar_and_gives_the_strip_back():
+    wall = np.c_[RNG.uniform(0, 3, 3000), RNG.normal(0, 0.003, 3000), RNG.uniform(0, 2.6, 3000)]
+    strip = np.c_[RNG.uniform(1.0, 1.2, 900), RNG.normal(0, 0.003, 900), RNG.uniform(0.3, 2.6, 900)]
+    riser = _pipe([1.1, 0.06, 0.3], [1.1, 0.06, 2.6], r=0.02)
+    riser = riser[riser[:, 1] > 0.055]
+    pts = np.vstack([wall, strip, riser])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(3000), Evidence(0, 0, 0.9, "wall", 0.95, 3000))
+    imap.add_observation(np.arange(3000, len(pts)), Evidence(1, 0, 0.9, "pipe", 0.95, len(pts) - 3000))
+    planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    assert len(stripes_to_surfaces(imap, pts, planes)) == 1
+    assert (imap.owner[3000:3900] == imap.owner[0]).all(), "the strip goes back to the wall"
+    kept = imap.owner[3900:]
+    assert len(set(kept)) == 1 and imap.instances[int(kept[0])].label == "pipe", "the riser stays a pipe"
+
+
 def test_a_basin_grows_over_its_free_rim_and_pieces_but_not_onto_the_wall_or_a_far_pipe():
     wall = np.c_[np.zeros(2000), RNG.uniform(0, 2, 2000), RNG.uniform(0, 2, 2000)]
     ang = RNG.uniform(0, np.pi, 600)

@@ -840,7 +840,8 @@ class SegmentJob(OperationPlanning):
             back = stripes_to_surfaces(self.imap, self.scene.xyz, planes)
             if back:
                 self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "
-                           "that surface", pairs=[list(p) for p in back])
+                           "that surface (a bar among them standing off it stays a pipe)",
+                           pairs=[list(p) for p in back])
             self._relabel_unknowns()
             grown = grow_fixtures(self.imap, self.scene.xyz, planes)
             if grown:

@@ -354,11 +354,26 @@ def stub_heads(imap, xyz: np.ndarray, stubs: list[dict], *, head_m: float = 0.05
     return out
 
 
+def _standing_bar(p: np.ndarray, *, min_points: int, min_length_m: float, max_width: float) -> bool:
+    """Whether (N, 3) metre points are a straight bar: at least min_points, at least min_length_m long, at most
+    max_width as wide (second principal spread over the first)."""
+    if len(p) < min_points:
+        return False
+    c = p - p.mean(axis=0)
+    _, sv, vt = np.linalg.svd(c, full_matrices=False)
+    t = c @ vt[0]
+    return float(t.max() - t.min()) >= min_length_m and sv[1] <= max_width * sv[0]
+
+
 def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
-                        labels: tuple[str, ...] = ("wall", "floor", "ceiling"), reach_m: float = 0.3) -> list[tuple[int, int]]:
+                        labels: tuple[str, ...] = ("wall", "floor", "ceiling"), reach_m: float = 0.3,
+                        standing_m: float = 0.03, bar_points: int = 10, bar_length_m: float = 0.2,
+                        bar_width: float = 0.2) -> list[tuple[int, int]]:
     """Give pipe instances whose points lie on a site plane (P, 4) — median distance at most surface_m, a strip
     of a wall or ceiling that a mask or a cut left as a pipe — to the surface instance on that plane whose
-    points come nearest (within reach_m). xyz (N, 3) metres; returns (surface, stripe) pairs."""
+    points come nearest (within reach_m). A straight bar of the instance's points standing more than standing_m
+    off that plane (a riser clipped to the wall, masked with the wall behind it) stays the pipe; only the rest
+    goes. xyz (N, 3) metres; returns (surface, stripe) pairs."""
     from scipy.spatial import cKDTree
 
     planes = np.asarray(planes, float).reshape(-1, 4)
@@ -396,8 +411,12 @@ def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
             if dist <= best_d:
                 best, best_d = j, dist
         if best is not None:
-            imap.owner[idx] = best
-            del imap.instances[i]
+            off = np.abs(xyz[idx] @ planes[k, :3] + planes[k, 3]) > standing_m
+            if _standing_bar(xyz[idx[off]], min_points=bar_points, min_length_m=bar_length_m, max_width=bar_width):
+                imap.owner[idx[~off]] = best
+            else:
+                imap.owner[idx] = best
+                del imap.instances[i]
             out.append((best, i))
     return out
 
