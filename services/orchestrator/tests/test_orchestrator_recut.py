@@ -6,7 +6,7 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
-                                       join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
+                                       free_pieces_on_pipes, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
                                        stub_heads)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
 from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
@@ -286,6 +286,21 @@ def test_a_riser_masked_with_the_wall_strip_behind_it_keeps_its_bar_and_gives_th
     assert (imap.owner[3000:3900] == imap.owner[0]).all(), "the strip goes back to the wall"
     kept = imap.owner[3900:]
     assert len(set(kept)) == 1 and imap.instances[int(kept[0])].label == "pipe", "the riser stays a pipe"
+
+
+def test_free_points_of_a_drop_under_a_pipe_are_a_piece_but_far_or_wall_points_are_not():
+    main = _pipe([0.2, 1.0, 2.55], [2.8, 1.0, 2.55])
+    drop = _pipe([1.5, 1.0, 2.52], [1.5, 1.0, 2.38], r=0.015)
+    far = _pipe([1.5, 2.0, 1.2], [1.5, 2.0, 1.0], r=0.015)
+    on_wall = np.c_[RNG.uniform(0.5, 0.7, 20), RNG.normal(0, 0.002, 20), RNG.uniform(2.4, 2.5, 20)]
+    pts = np.vstack([main, drop, far, on_wall])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(main)), Evidence(0, 0, 0.9, "pipe", 0.95, len(main)))
+    planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -2.7]])
+    got = free_pieces_on_pipes(imap, pts, planes)
+    assert len(got) == 1 and set(got[0]) == set(range(len(main), len(main) + len(drop)))
+    imap.add_observation(np.arange(len(main), len(main) + len(drop)), Evidence(1, 0, 0.9, "unknown", 0.6, len(drop)))
+    assert free_pieces_on_pipes(imap, pts, planes) == [], "owned points are no free piece"
 
 
 def test_a_basin_grows_over_its_free_rim_and_pieces_but_not_onto_the_wall_or_a_far_pipe():

@@ -586,6 +586,21 @@ class SegmentJob(OperationPlanning):
             self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
                        f"{len(kept)}", candidates=tried, kept=kept)
 
+    def _free_pieces(self) -> None:
+        """Clusters of scan points no instance owns that touch a pipe (`pipes.free_pieces_on_pipes`: a drop or a
+        head every mask left out) are tried as objects of their own (`_candidates`); only a pipe or a terminal
+        device is taken."""
+        from .pipes import free_pieces_on_pipes
+
+        assert self.imap is not None
+        groups = free_pieces_on_pipes(self.imap, self.scene.xyz, self._site_planes(),
+                                      min_points=self.loop.min_device_points)
+        refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
+        tried, kept = self._candidates(groups, "free scan points touching a pipe", refused)
+        if tried:
+            self.trace("free_pieces", f"{len(tried)} clusters of free scan points touch the pipes; the VLM named "
+                       f"{len(kept)} a pipe or a device", candidates=tried, kept=kept)
+
     def _stub_heads(self, stubs: list[dict]) -> None:
         """The lower end of every thinly scanned drop (`pipes.stub_heads`) is tried as the terminal device it should
         end with (`_candidates`), labelled with the drop as the pipe it sits on."""
@@ -661,8 +676,9 @@ class SegmentJob(OperationPlanning):
             self._relabel(doubtful, "straight runs whose label is in doubt, on their own points")
 
     def _small_device(self, inst) -> bool:
-        """True for an instance the VLM named a terminal device with confidence (kept below min_instance_points)."""
-        return inst.label in DEVICES and inst.probability >= self.loop.label_prob_min
+        """True for an instance the VLM named a terminal device or a pipe (a short drop) with confidence: kept below
+        min_instance_points."""
+        return inst.label in (*DEVICES, "pipe") and inst.probability >= self.loop.label_prob_min
 
     def _relabel_unknowns(self) -> None:
         """Instances nobody named (every answer 'unknown') are labelled again on their own points once the round's
@@ -796,6 +812,7 @@ class SegmentJob(OperationPlanning):
             if cut:
                 self.trace("plates", f"re-cut partition instances into {len(cut)} single plates", plates=cut)
             self._surface_handover()
+            self._free_pieces()
             self._drop_ends()
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart)
         if joined:

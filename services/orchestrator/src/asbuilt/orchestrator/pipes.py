@@ -441,6 +441,32 @@ def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: R
     return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
 
 
+def free_pieces_on_pipes(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, link_m: float = 0.04,
+                         reach_m: float = 0.03, min_points: int = 5, max_points: int = 150) -> list[np.ndarray]:
+    """Clusters of the scan points no instance owns, standing more than off_m off every site plane (P, 4), linked
+    closer than link_m, of min_points..max_points, that come within reach_m of a pipe instance: drops, heads and
+    fittings that every mask left out. xyz (N, 3) metres; index arrays."""
+    from scipy.spatial import cKDTree
+
+    free = np.nonzero(imap.owner < 0)[0]
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    if len(planes):
+        free = free[plane_distance(xyz[free], planes) > off_m]
+    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    on_pipes = np.nonzero(np.isin(imap.owner, pipes))[0]
+    if len(free) < min_points or not len(on_pipes):
+        return []
+    comp = connected_parts(xyz[free], link_m)
+    tree = cKDTree(xyz[on_pipes])
+    out = []
+    for k, n in zip(*np.unique(comp, return_counts=True)):
+        if min_points <= n <= max_points:
+            idx = free[comp == k]
+            if float(tree.query(xyz[idx], k=1)[0].min()) <= reach_m:
+                out.append(idx)
+    return out
+
+
 def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07, hang_m: float = 0.6,
               free_m: float = 0.06, min_points: int = 6, max_share: float = 0.7) -> list[np.ndarray]:
     """The lower ends of drops, where a terminal device (a sprinkler head) should be: for every pipe instance of at
