@@ -112,6 +112,8 @@ def test_geometry_keys_describe_the_shapes():
     thick = {"start": [0.0, 1.0, 2.6], "end": [3.0, 1.0, 2.6], "radius": 0.06}
     lump = _features(ellipsoid(rng, [1.0, 0.05, 2.6], [0.1, 0.06, 0.06]), GREY, pipes=[thick, thin])
     assert lump["touches_pipe"] and lump["pipe_radius_m"] == 0.02
+    assert screen["plane_inlier_fraction"] > 0.95 and screen["inlier_planarity"] > 0.9
+    assert pipe["inlier_planarity"] < 0.6, "the band of a pipe around its best plane is no plate"
 
 
 def test_ambiguous_plate_stays_below_the_threshold(backend):
@@ -150,6 +152,12 @@ def _label(backend, f):
     task = LabelMasksTask(image=np.zeros((4, 4, 3), np.uint8), mask_ids=[1], vocabulary=list(DEFAULT_VOCABULARY), features={1: f})
     lab = backend.answer(task).labels[0]
     return lab.label, lab.probability
+
+
+def _confident(backend, f, label, p_min=0.9):
+    """Whether the backend names the segment `label` with probability at least p_min."""
+    got, p = _label(backend, f)
+    return got == label and p >= p_min
 
 
 def hung_pipe(rng, x0, x1, y, z, r, rods_to_z, n=1200):
@@ -191,7 +199,7 @@ def test_raised_plate_on_a_wall_line_is_a_partition_and_a_floor_to_ceiling_plate
 def test_only_a_panel_sized_bright_patch_on_the_ceiling_is_a_light(backend):
     rng = np.random.default_rng(12)
     lamp = _features(plane(rng, [1.0, 1.0, 2.97], [1, 0, 0], [0, 1, 0], 1.2, 0.3), LAMP)
-    assert _label(backend, lamp) >= ("light", 0.9)
+    assert _confident(backend, lamp, "light")
     strip = _features(plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.8, 0.06), LAMP)
     assert _label(backend, strip)[0] == "ceiling"
     bright_field = _features(plane(rng, [1.5, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 2.0, 0.9), LAMP)
@@ -210,7 +218,7 @@ def test_slender_strip_hugging_a_wall_below_the_service_zone_is_not_a_confident_
     label, p = _label(backend, _features(riser, GREY))
     assert label in ("pipe", "unknown") and p < 0.9
     service = _features(cylinder(rng, [0.0, 1.0, 2.6], [3.0, 1.0, 2.6], 0.03), GREY)
-    assert _label(backend, service) >= ("pipe", 0.9)
+    assert _confident(backend, service, "pipe")
 
 
 def test_door_frame_strip_and_lower_leaf_are_doors_below_the_confident_level(backend):
@@ -238,7 +246,7 @@ def test_thin_pipe_seen_from_below_through_range_noise_is_a_pipe_but_a_ceiling_e
     underside = cylinder(rng, [0.0, 0.5, 2.93], [2.2, 0.5, 2.93], 0.018, n=120, noise=0.005)
     underside[:, 2] = 2.93 - np.abs(underside[:, 2] - 2.93)
     f = _features(underside, GREY)
-    assert f["linearity"] > 0.95 and _label(backend, f) >= ("pipe", 0.9)
+    assert f["linearity"] > 0.95 and _confident(backend, f, "pipe")
     strip = _features(plane(rng, [1.1, 0.5, 2.998], [1, 0, 0], [0, 1, 0], 2.2, 0.03, n=120), GREY)
     assert _label(backend, strip)[0] != "pipe"
 
@@ -251,7 +259,7 @@ def test_a_short_drop_to_its_head_is_no_sprinkler_and_a_bulky_inline_body_is_a_v
             {"start": [1.2, 0.0, 2.6], "end": [3.0, 0.0, 2.6], "radius": 0.04}]
     body = np.concatenate([ellipsoid(rng, [1.05, 0.0, 2.6], [0.15, 0.08, 0.08], n=300),
                            cylinder(rng, [1.05, 0.0, 2.68], [1.05, 0.0, 2.8], 0.01, n=40, arc=2 * np.pi)])
-    assert _label(backend, _features(body, (180, 30, 30), pipes=ends)) >= ("valve", 0.9)
+    assert _confident(backend, _features(body, (180, 30, 30), pipes=ends), "valve")
     stub = _features(cylinder(rng, [1.2, 0.0, 2.6], [1.55, 0.0, 2.6], 0.04, n=200), GREY, pipes=ends)
     assert _label(backend, stub)[0] != "valve"
     clamp = _features(cylinder(rng, [2.0, 0.0, 2.6], [2.03, 0.0, 2.6], 0.045, n=80, arc=2 * np.pi), (90, 90, 92), pipes=ends)
@@ -260,6 +268,27 @@ def test_a_short_drop_to_its_head_is_no_sprinkler_and_a_bulky_inline_body_is_a_v
     wall_patch = _features(ellipsoid(rng, [1.05, 1.96, 1.6], [0.15, 0.05, 0.1], n=300), (180, 30, 30), pipes=along_wall)
     assert wall_patch["wall_distance_m"] < 0.01 and _label(backend, wall_patch)[0] != "valve"
 
+
+
+def test_a_thinly_scanned_drop_under_its_pipe_is_a_pipe_but_a_hanger_up_to_the_ceiling_and_a_head_are_not(backend):
+    for seed in range(5):
+        rng = np.random.default_rng(100 + seed)
+        drop = cylinder(rng, [1.5, 0.0, 2.575], [1.5, 0.0, 2.44], 0.016, n=10, noise=0.005)
+        assert _confident(backend, _features(drop, GREY, pipes=[PIPE]), "pipe"), seed
+        assert not _confident(backend, _features(drop, GREY), "pipe"), "no known pipe above it: no drop"
+    hanger = cylinder(rng, [1.0, 0.0, 2.625], [1.0, 0.0, 2.99], 0.005, n=12, noise=0.005)
+    assert not _confident(backend, _features(hanger, GREY, pipes=[PIPE]), "pipe")
+    head = ellipsoid(rng, [1.5, 0.0, 2.41], [0.03, 0.03, 0.025], n=14, lower_half=True)
+    assert _label(backend, _features(head, (200, 40, 40), pipes=[PIPE]))[0] != "pipe"
+
+
+def test_a_screen_masked_with_a_piece_of_the_urinal_beside_it_is_still_a_partition(backend):
+    rng = np.random.default_rng(25)
+    screen = plane(rng, [1.0, 2.0 - 0.225, 0.9], [0, 1, 0], [0, 0, 1], 0.45, 0.9, n=300)
+    bowl = ellipsoid(rng, [1.25, 1.85, 0.75], [0.15, 0.15, 0.25], n=100)
+    f = _features(np.concatenate([screen, bowl]), WHITE)
+    assert f["planarity"] < 0.6 and f["plane_inlier_fraction"] > 0.7
+    assert _label(backend, f)[0] == "partition"
 
 
 def test_the_front_rim_of_a_basin_is_the_basin_not_a_pipe(backend):
@@ -280,7 +309,7 @@ def test_a_white_wall_patch_with_a_pipe_in_front_is_no_urinal_bowl(backend):
 def test_a_raised_front_seen_whole_a_screen_across_its_wall_and_a_panel_edge_on_are_partition_evidence(backend):
     rng = np.random.default_rng(21)
     front = _features(plane(rng, [1.0, 1.2, 0.18 + 0.935], [1, 0, 0], [0, 0, 1], 0.9, 1.87), (60, 80, 150))
-    assert _label(backend, front) >= ("partition", 0.9)
+    assert _confident(backend, front, "partition")
     screen = _features(plane(rng, [1.0, 2.0 - 0.1 - 0.225, 0.9], [0, 1, 0], [0, 0, 1], 0.45, 0.9), (200, 200, 205))
     assert not screen["touches_wall"] and _label(backend, screen)[0] == "partition"
     edge = _features(plane(rng, [2.5, 1.0, 0.2 + 0.9], [0, 1, 0], [0, 0, 1], 0.02, 1.8, n=200), (60, 80, 150))

@@ -26,6 +26,9 @@ World frame: metres, z up. Keys (units in brackets):
   share of points on that circle and the angle the inliers cover seen from its centre (a pipe seen from one side
   covers 90-180°; a flat strip or an L-shaped edge fits a wide circle over a small angle). 0 when no circle fits.
 - `length_m` [m] extent along `axis`.
+- `plane_inlier_fraction` [0..1] share of the points within 15 mm of the segment's best RANSAC plane;
+  `inlier_planarity` [0..1] `planarity` of those points alone (a screen masked with a piece of the urinal beside it
+  is still mostly one flat plate).
 - `touches_floor`, `touches_ceiling` [bool] within `contact_tol_m` of the floor / ceiling height.
 - `wall_distance_m` [m] (only with `walls`) smallest distance from the points to any wall plane (5th percentile);
   `touches_wall` [bool] within `contact_tol_m`; `on_wall_plane` [bool] planar, parallel to a wall (normals within 15°)
@@ -48,9 +51,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import InputError
+from .planes import ransac_plane
 
 _ORIENT_COS = float(np.cos(np.deg2rad(20.0)))
 _SIN20 = float(np.sin(np.deg2rad(20.0)))
+_PLANE_TOL_M = 0.015
+"""Points this close to a segment's best RANSAC plane count as lying on it (scan noise plus panel relief)."""
 
 
 def _orientation_of_normal(n: np.ndarray) -> str:
@@ -154,6 +160,13 @@ def _robust_section(uv: np.ndarray, max_radius: float, samples: int = 64, max_po
     return rad, float(inl.mean()), float(np.degrees(2 * np.pi - gaps.max()))
 
 
+def _planarity(pts: np.ndarray) -> float:
+    """1 - sqrt(l3 / l2) of the (M, 3) points' covariance eigenvalues (1 for a thin plate)."""
+    q = pts - pts.mean(axis=0)
+    ev = np.sort(np.clip(np.linalg.eigvalsh(q.T @ q / max(len(q) - 1, 1)), 1e-18, None))[::-1]
+    return float(1.0 - np.sqrt(ev[2] / ev[1]))
+
+
 def _walls_array(walls: Any) -> np.ndarray:
     w = np.asarray(walls, dtype=np.float64)
     if w.ndim != 2 or w.shape[1] != 4:
@@ -254,6 +267,9 @@ def segment_features(
     out["cylindricity"] = float(out["linearity"] * quality * depth) if 0 < radius < out["length_m"] else 0.0
     sr, sf, sa = _robust_section(proj[:, 1:3], max_radius=max(0.003, 0.5 * out["length_m"]))
     out["section_radius_m"], out["section_inlier_fraction"], out["section_arc_deg"] = sr, sf, sa
+    _, inl = ransac_plane(pts, _PLANE_TOL_M, iterations=100, seed=0)
+    out["plane_inlier_fraction"] = float(len(inl) / len(pts))
+    out["inlier_planarity"] = _planarity(pts[inl]) if len(inl) >= 4 else 0.0
     out["touches_floor"] = bool(out["height_above_floor_m"] <= contact_tol_m)
     out["touches_ceiling"] = bool(out["below_ceiling_m"] <= contact_tol_m)
     if walls is not None:

@@ -104,7 +104,10 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     nz = abs(float(normal[2]))
     is_h = ramp(nz, 0.8, 0.95)
     is_v = low(nz, 0.2, 0.4)
-    flat = ramp(_get(f, "planarity"), 0.6, 0.85)
+    # A plate with a few points of what stands beside it (a urinal's rim, the wall behind a screen's edge) is
+    # still a plate: most of its points on one plane, and those flat.
+    on_plane = ramp(_get(f, "plane_inlier_fraction"), 0.6, 0.75) * ramp(_get(f, "inlier_planarity"), 0.6, 0.85)
+    flat = max(ramp(_get(f, "planarity"), 0.6, 0.85), on_plane)
     vs = _get(f, "vertical_span_m")
     hs = _get(f, "horizontal_span_m")
     hf = _get(f, "height_above_floor_m")
@@ -237,7 +240,13 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A porcelain fixture's rim is a curved white bar too: where a basin or a urinal explains the segment, the
     # generic bar weighs less.
     fixture = max(s["basin"], s["urinal"])
-    bar = max(max(pipe_fit, section) * ramp(length, 0.05, 0.12), 0.95 * thin_run) * (1.0 - 0.7 * hugs_wall)
+    # A sprinkler drop is a short upright bar hanging from the pipe above it, clear of the ceiling (a hanger
+    # rises to it) and too long and straight for the head at its foot.
+    drop = (
+        (1.0 if axis_v else 0.0) * ramp(vs, 0.07, 0.09) * low(hs, 0.06, 0.09) * ramp(_get(f, "linearity"), 0.55, 0.65)
+        * (1.0 if f.get("touches_pipe") else 0.0) * ramp(bc, 0.04, 0.08) * low(bc, 0.6, 0.9)
+    )
+    bar = max(max(pipe_fit, section) * ramp(length, 0.05, 0.12), 0.95 * thin_run, 0.95 * drop) * (1.0 - 0.7 * hugs_wall)
     s["pipe"] = (1.0 - 0.8 * edge) * (1.0 - 0.5 * fixture) * max(bar, 0.6 * service_run)
     end_d = _get(f, "pipe_end_distance_m")
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
