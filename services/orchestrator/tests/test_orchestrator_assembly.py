@@ -1,5 +1,6 @@
-"""Window and door assembly on constructed scan points: frame pieces in the window's plane and outline join the
-window, a pipe crossing in front of it and a door beside it do not; a door takes its handle and vision panel."""
+"""Window, door and luminaire assembly on constructed scan points: frame pieces in the window's plane and outline
+join the window, a pipe crossing in front of it and a door beside it do not; a door takes its handle and vision
+panel; a luminaire takes its edge strip."""
 
 from __future__ import annotations
 
@@ -105,3 +106,17 @@ def test_a_window_gives_the_wall_face_around_its_opening_back_to_the_wall():
     assert got == {win: len(face_out)}
     assert (imap.owner[len(pane) + len(face_in):n_win] == w).all()
     assert (imap.owner[: len(pane) + len(face_in)] == win).all()
+
+
+def test_a_luminaire_takes_its_edge_strip_but_not_a_pipe_run_along_the_ceiling_or_one_hanging_below():
+    def panel(x0, x1, y0, y1, z=2.7):
+        return np.vstack([_bar([x0, y, z], [x1, y, z], n=30, noise=0.002) for y in np.linspace(y0, y1, 10)])
+
+    light = panel(1.0, 1.6, 1.0, 1.6)
+    strip = _bar([1.0, 1.63, 2.69], [1.6, 1.63, 2.69], n=40, noise=0.002)
+    run = _bar([0.0, 0.97, 2.68], [3.0, 0.97, 2.68], n=150, noise=0.002)
+    below = _bar([1.0, 1.3, 2.55], [1.6, 1.3, 2.55], n=40, noise=0.002)
+    pts, imap, ids = _map([(light, "light"), (strip, "pipe"), (run, "pipe"), (below, "pipe")])
+    assert assemble(imap, pts, "light") == [(ids[0], ids[1])]
+    assert len(imap.points_of(ids[0])) == len(light) + len(strip)
+    assert ids[2] in imap.instances and ids[3] in imap.instances

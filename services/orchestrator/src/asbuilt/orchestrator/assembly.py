@@ -1,6 +1,6 @@
-"""Parts of one window or door joined: frame members, mullions, handles and vision panels that separate masks saw as
-pieces of their own (labelled unknown, pipe, valve, vent, window) belong to the window or door whose plane and
-outline hold them; a window gives the wall face around its opening back."""
+"""Parts of one window, door or luminaire joined: frame members, mullions, handles, vision panels and diffuser edges
+that separate masks saw as pieces of their own (labelled unknown, pipe, valve, vent, window) belong to the window,
+door or luminaire whose plane and outline hold them; a window gives the wall face around its opening back."""
 
 from __future__ import annotations
 
@@ -12,23 +12,29 @@ from .lifting import fit_plane
 from .plates import plate_axes
 
 PART_LABELS = {"window": ("unknown", "pipe", "valve", "window"),
-               "door": ("unknown", "pipe", "valve", "vent", "window", "door")}
+               "door": ("unknown", "pipe", "valve", "vent", "window", "door"),
+               "light": ("unknown", "pipe", "light")}
 """What each assembly takes in: a door takes its vision panel (labelled window) too."""
 
-BESIDE_SIZE_M = {"window": (3.0, 2.4)}
-"""Hosts that also take in-plane pieces beside them (a glazing split into panes by separate masks), and the
-largest (width, height) in metres the host and those pieces may span together."""
+DEPTH_TOL_M = {"window": 0.06, "door": 0.06, "light": 0.03}
+"""How far beyond its own points' depth a host takes parts: a window's reveals and sill are deeper than its pane,
+a luminaire's frame is not."""
 
-BESIDE_LABELS = ("unknown", "window")
-"""Labels of the pieces taken from beside a host (a pipe passing in front of a window is not one)."""
+BESIDE_SIZE_M = {"window": (3.0, 2.4), "light": (1.4, 0.8)}
+"""Hosts that also take in-plane pieces beside them (a glazing split into panes by separate masks, a diffuser's
+edge strip), and the largest (width, height) in metres the host and those pieces may span together."""
+
+BESIDE_LABELS = {"window": ("unknown", "window"), "light": ("unknown", "pipe", "light")}
+"""Labels of the pieces taken from beside a host (a pipe passing in front of a window is not one; a strip at the
+ceiling beside a luminaire, too short to be a run, is its frame)."""
 
 
-def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: float = 0.05, share: float = 0.8,
+def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: float = 0.8,
              min_points: int = 10, beside_share: float = 0.6, touch_m: float = 0.05,
              weak_below: float = 0.6) -> list[tuple[int, int]]:
-    """Join to every `host` instance ("window" or "door", of at least min_points) the instances labelled as its
+    """Join to every `host` instance ("window", "door" or "light", of at least min_points) the instances labelled as its
     PART_LABELS whose points lie, for at least `share` of them, within the host's depth across its plane (its own
-    points' 2nd-98th percentile, grown by tol_m: a window's reveals and sill are deeper than its pane) and inside
+    points' 2nd-98th percentile, grown by DEPTH_TOL_M) and inside
     its outline grown by grow_m; for hosts in BESIDE_SIZE_M also those lying beside it, for at least `beside_share`
     in its plane, touching it (within touch_m) and spanning together no more than a host can. A part with the
     host's label brings its evidence; a part labelled otherwise brings only its points (its label was the
@@ -48,6 +54,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
         axes = plate_axes(n, rel - np.outer(rel @ n, n))
         uv = rel @ axes.T
         lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
+        tol_m = DEPTH_TOL_M[host]
         d_lo, d_hi = np.percentile(rel @ n, [2.0, 98.0]) + [-tol_m, tol_m]
         for o in [i for i, inst in imap.instances.items() if i != h and _named(inst, weak_below) in PART_LABELS[host]]:
             idx = imap.points_of(o)
@@ -58,8 +65,8 @@ def assemble(imap, xyz: np.ndarray, host: str, *, tol_m: float = 0.06, grow_m: f
             depth = rel @ n
             in_plane = (depth >= d_lo) & (depth <= d_hi)
             inside = in_plane & ((uv >= lo) & (uv <= hi)).all(1)
-            if inside.mean() < share and not (host in BESIDE_SIZE_M and _named(imap.instances[o], weak_below) in BESIDE_LABELS
-                                               and in_plane.mean() >= beside_share
+            beside_ok = host in BESIDE_SIZE_M and _named(imap.instances[o], weak_below) in BESIDE_LABELS[host]
+            if inside.mean() < share and not (beside_ok and in_plane.mean() >= beside_share
                                                and _beside(xyz, imap.points_of(h), idx, uv[in_plane], lo, hi,
                                                            BESIDE_SIZE_M[host], touch_m, grow_m)):
                 continue

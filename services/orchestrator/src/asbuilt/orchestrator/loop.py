@@ -826,7 +826,7 @@ class SegmentJob(OperationPlanning):
             from .assembly import assemble, trim_to_opening
             from .pipes import absorb_pipe_pieces
 
-            for host in ("window", "door"):
+            for host in ("window", "door", "light"):
                 joined = assemble(self.imap, self.scene.xyz, host, weak_below=L.report_min_probability)
                 if joined:
                     self.trace("assemble", f"joined {len(joined)} pieces lying in a {host}'s plane and outline to the "
