@@ -104,10 +104,11 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     nz = abs(float(normal[2]))
     is_h = ramp(nz, 0.8, 0.95)
     is_v = low(nz, 0.2, 0.4)
-    # A plate with a few points of what stands beside it (a urinal's rim, the wall behind a screen's edge) is
-    # still a plate: most of its points on one plane, and those flat.
+    flat = ramp(_get(f, "planarity"), 0.6, 0.85)
+    # A partition masked with a few points of what stands beside it (a urinal's rim, the wall behind a screen's
+    # edge) is still a plate: most of its points on one plane, and those flat.
     on_plane = ramp(_get(f, "plane_inlier_fraction"), 0.6, 0.75) * ramp(_get(f, "inlier_planarity"), 0.6, 0.85)
-    flat = max(ramp(_get(f, "planarity"), 0.6, 0.85), on_plane)
+    plate = max(flat, on_plane)
     vs = _get(f, "vertical_span_m")
     hs = _get(f, "horizontal_span_m")
     hf = _get(f, "height_above_floor_m")
@@ -175,7 +176,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     )
     on_wall = bool(f.get("on_wall_plane"))
     cubicle = (
-        is_v * flat * trap(vs, 1.2, 1.5, 1.95, 2.1) * trap(hs, 0.3, 0.6, 3.0, 5.0)
+        is_v * plate * trap(vs, 1.2, 1.5, 1.95, 2.1) * trap(hs, 0.3, 0.6, 3.0, 5.0)
         * trap(hf, 0.03, 0.08, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (max(0.2, free_standing) if on_wall else 1.0)
     )
     # A urinal screen: a 0.8-1.1 m tall, 0.4-0.7 m deep plate mounted 0.3-0.7 m up, standing out from a wall
@@ -184,7 +185,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     across = ramp(angle, 55.0, 75.0) * _near_wall(f, 0.12, 0.2, 0.0) if angle is not None else 0.0
     across_wall = 1.0 if f.get("touches_wall") and not on_wall else (0.5 if "touches_wall" not in f else across)
     screen = (
-        is_v * flat * trap(vs, 0.6, 0.75, 1.1, 1.3) * trap(hs, 0.3, 0.4, 0.7, 0.9) * trap(hf, 0.25, 0.35, 0.65, 0.8)
+        is_v * plate * trap(vs, 0.6, 0.75, 1.1, 1.3) * trap(hs, 0.3, 0.4, 0.7, 0.9) * trap(hf, 0.25, 0.35, 0.65, 0.8)
         * across_wall
     )
     # Seen edge-on, a cubicle panel or a urinal screen is a 2-3 cm upright bar ending at its plate's height,
