@@ -203,6 +203,22 @@ def test_the_free_lower_end_of_a_drop_is_where_its_device_is_and_a_drop_onto_a_f
     assert (truth[ends[0]] == 1).all() and pts[ends[0], 2].max() < 1.95 + 0.07 + 0.02
 
 
+def test_an_unnamed_drop_seen_with_its_head_gives_the_head_as_its_free_lower_end():
+    branch = _pipe([0.0, 1.0, 2.5], [2.0, 1.0, 2.5])
+    drop = _pipe([1.0, 1.0, 2.47], [1.0, 1.0, 2.38], r=0.012, step=0.03)
+    head = RNG.normal(0, 0.015, (25, 3)) + [1.0, 1.0, 2.34]
+    parts = [branch, drop, head]
+    pts = np.vstack(parts)
+    truth = _truth(parts)
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.nonzero(truth == 0)[0], Evidence(0, 0, 0.9, "pipe", 0.95, int((truth == 0).sum())))
+    unnamed = np.nonzero(truth > 0)[0]
+    imap.add_observation(unnamed, Evidence(1, 0, 0.9, "unknown", 0.6, len(unnamed)))
+    assert drop_ends(imap, pts, ceiling_z=2.7) == [], "only pipes by default"
+    ends = drop_ends(imap, pts, ceiling_z=2.7, labels=("unknown",), max_share=0.9)
+    assert len(ends) == 1 and (truth[ends[0]] == 2).mean() > 0.8 and (truth[ends[0]] == 2).sum() >= 20
+
+
 def test_a_small_piece_on_a_runs_axis_joins_it_and_a_branch_beside_it_does_not():
     run = _pipe([0.0, 0.0, 2.3], [2.0, 0.0, 2.3])
     piece = _pipe([2.05, 0.0, 2.3], [2.13, 0.0, 2.3])

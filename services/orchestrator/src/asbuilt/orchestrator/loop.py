@@ -574,14 +574,17 @@ class SegmentJob(OperationPlanning):
                        "the VLM named with confidence, the rest went back to the surface", candidates=tried, kept=kept)
 
     def _drop_ends(self) -> None:
-        """The free lower end of every drop (a vertical pipe hanging from the service zone) is tried as the terminal
-        device it should end with (`_candidates`); a drop with no device stays whole."""
+        """The free lower end of every drop (a vertical pipe hanging from the service zone, or an unnamed one seen
+        with its head, which then makes most of it) is tried as the terminal device it should end with
+        (`_candidates`); a drop with no device stays whole."""
         from .pipes import drop_ends
         from .surfaces import SURFACES
 
         assert self.imap is not None
-        tried, kept = self._candidates(drop_ends(self.imap, self.scene.xyz, self.doc["site"]["ceiling_z"]),
-                                       "the free lower end of a drop", set(SURFACES) | {"pipe"})
+        ceiling_z = self.doc["site"]["ceiling_z"]
+        ends = (drop_ends(self.imap, self.scene.xyz, ceiling_z)
+                + drop_ends(self.imap, self.scene.xyz, ceiling_z, labels=("unknown",), max_share=0.9))
+        tried, kept = self._candidates(ends, "the free lower end of a drop", set(SURFACES) | {"pipe"})
         if tried:
             self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
                        f"{len(kept)}", candidates=tried, kept=kept)

@@ -468,11 +468,13 @@ def free_pieces_on_pipes(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: fl
 
 
 def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07, hang_m: float = 0.6,
-              free_m: float = 0.06, min_points: int = 6, max_share: float = 0.7) -> list[np.ndarray]:
-    """The lower ends of drops, where a terminal device (a sprinkler head) should be: for every pipe instance of at
-    least min_points that runs plumb (within about 25 degrees), reaches within hang_m of the ceiling and has no
-    other instance's point within free_m below its lowest point, the points within device_m of that end (at least
-    3, at most max_share of the instance). xyz (N, 3) metres (z up); index arrays."""
+              free_m: float = 0.06, min_points: int = 6, max_share: float = 0.7,
+              labels: tuple[str, ...] = ("pipe",)) -> list[np.ndarray]:
+    """The lower ends of drops, where a terminal device (a sprinkler head) should be: for every instance labelled
+    one of `labels` (a pipe; an unnamed drop seen with its head) of at least min_points that runs plumb (within
+    about 25 degrees), reaches within hang_m of the ceiling and has no other instance's point within free_m below
+    its lowest point, the points within device_m of that end (at least 3, at most max_share of the instance).
+    xyz (N, 3) metres (z up); index arrays."""
     from scipy.spatial import cKDTree
 
     others_all = np.nonzero(imap.owner >= 0)[0]
@@ -480,7 +482,7 @@ def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07
     out = []
     for inst in imap.instances.values():
         idx = imap.points_of(inst.id)
-        if inst.label != "pipe" or len(idx) < min_points or tree is None:
+        if inst.label not in labels or len(idx) < min_points or tree is None:
             continue
         _, d = fit_axis(xyz[idx])
         z = xyz[idx, 2]
