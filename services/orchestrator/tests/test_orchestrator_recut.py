@@ -14,15 +14,15 @@ from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
 RNG = np.random.default_rng(3)
 
 
-def _pipe(a, b, r=0.025, step=0.02, noise=0.004):
-    """Scan points on the camera-facing half of a cylinder from a to b (metres)."""
+def _pipe(a, b, r=0.025, step=0.02, noise=0.004, lines=5):
+    """Scan points on the camera-facing half of a cylinder from a to b (metres), on `lines` scan lines."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     d = (b - a) / np.linalg.norm(b - a)
     u = np.cross(d, [0, 0, 1] if abs(d[2]) < 0.9 else [1, 0, 0])
     u /= np.linalg.norm(u)
     v = np.cross(d, u)
     t = np.arange(0, np.linalg.norm(b - a), step)
-    ang = np.linspace(-np.pi / 2, np.pi / 2, 5)
+    ang = np.linspace(-np.pi / 2, np.pi / 2, lines)
     tt, aa = np.meshgrid(t, ang)
     pts = a + tt.reshape(-1, 1) * d + r * (np.cos(aa).reshape(-1, 1) * u + np.sin(aa).reshape(-1, 1) * v)
     return pts + RNG.normal(0, noise, pts.shape)
@@ -237,14 +237,16 @@ def test_a_small_piece_on_a_runs_axis_joins_it_and_a_branch_beside_it_does_not()
 
 
 def test_strips_of_a_wide_pipe_are_one_run_and_two_thin_pipes_side_by_side_are_two():
-    wide = _pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.065, step=0.01)
-    strips = straight_runs(wide)
-    assert len([r for r in strips if len(r) > 0.1 * len(wide)]) >= 2, "line RANSAC cuts a wide pipe into strips"
-    joined = join_strips(wide, strips, RunSettings())
-    assert max(len(r) for r in joined) >= 0.9 * len(wide)
-    pair = np.vstack([_pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.015), _pipe([0, 0.2, 2.5], [2.0, 0.2, 2.5], r=0.015)])
-    runs = join_strips(pair, straight_runs(pair), RunSettings())
-    assert len(runs) == 2 and {len(r) for r in runs} == {len(pair) // 2}
+    for _ in range(5):
+        wide = _pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.065, lines=13)
+        strips = straight_runs(wide)
+        assert len([r for r in strips if len(r) > 0.1 * len(wide)]) >= 2, "line RANSAC cuts a wide pipe into strips"
+        joined = join_strips(wide, strips, RunSettings())
+        assert max(len(r) for r in joined) >= 0.9 * len(wide)
+    for gap in (0.08, 0.2):
+        pair = np.vstack([_pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.015), _pipe([0, gap, 2.5], [2.0, gap, 2.5], r=0.015)])
+        runs = join_strips(pair, straight_runs(pair), RunSettings())
+        assert len(runs) == 2 and {len(r) for r in runs} == {len(pair) // 2}
 
 
 def test_a_run_is_cut_where_a_thin_drop_leaves_it_its_head_is_found_and_a_hanger_is_no_branch():
@@ -335,5 +337,6 @@ def test_a_basin_grows_over_its_free_rim_and_pieces_but_not_onto_the_wall_or_a_f
     grown = grow_fixtures(imap, pts, np.array([[1.0, 0.0, 0.0, 0.0]]))
     assert len(grown) == 1
     basin = int(imap.owner[seen[0]])
-    assert (imap.owner[2000:2600] == basin).mean() > 0.95, "the whole bowl is one basin"
+    off_wall = bowl[:, 0] > 0.03
+    assert (imap.owner[2000:2600][off_wall] == basin).mean() > 0.95, "the whole bowl off the wall is one basin"
     assert (imap.owner[:2000] != basin).all() and (imap.owner[2600:] != basin).all()

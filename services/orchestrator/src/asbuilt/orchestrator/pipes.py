@@ -108,55 +108,67 @@ def _cross_section(points: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def join_strips(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> list[np.ndarray]:
-    """Runs that are strips of one pipe wider than the line tolerance joined into one: parallel (within
-    s.parallel_deg), overlapping along their axis over half the shorter one, and lying together on one
-    cross-section circle of radius above s.tol_m and at most s.max_radius_m (s.strip_share of their points
-    within its band) whose seen side has no empty stretch over s.arc_gap_deg (two pipes side by side leave
-    one between them). (N, 3) metre points; runs are index arrays into them."""
+    """Runs that are strips of one pipe wider than the line tolerance joined into one. Largest first, each run is
+    fitted together with the runs parallel to it (within s.parallel_deg), overlapping it along its axis over half
+    the shorter one and within two radii: one robust cross-section circle of radius above s.tol_m and at most
+    s.max_radius_m. The runs with s.strip_share of their points within its band join, when the seen side of the
+    circle has no empty stretch over s.arc_gap_deg (two pipes side by side leave one between them). Fitting the
+    whole group at once finds the circle that two strips alone leave open. (N, 3) metre points; runs are index
+    arrays into them."""
     from asbuilt.core.features import robust_circle
 
     runs = list(runs)
     cos_par = np.cos(np.deg2rad(s.parallel_deg))
-    joined = True
-    while joined:
-        joined = False
+    changed = True
+    while changed:
+        changed = False
         axes = []
         for r in runs:
             c, d = fit_axis(points[r])
             t = (points[r] - c) @ d
             axes.append((c, d, float(t.min()), float(t.max())))
-        pairs = []
-        for a in range(len(runs)):
-            ca, da, a0, a1 = axes[a]
-            for b in range(a + 1, len(runs)):
-                cb, db, _, _ = axes[b]
-                if abs(float(da @ db)) < cos_par:
-                    continue
-                rel = cb - ca
-                gap = float(np.linalg.norm(rel - (rel @ da) * da))
-                if gap > 2.0 * s.max_radius_m:
-                    continue
-                tb = (points[runs[b]] - ca) @ da
-                overlap = min(a1, float(tb.max())) - max(a0, float(tb.min()))
-                if overlap < 0.5 * min(a1 - a0, float(tb.max() - tb.min())):
-                    continue
-                pairs.append((gap, a, b))
-        for _, a, b in sorted(pairs):
-            both = np.concatenate([runs[a], runs[b]])
-            d = axes[a][1] if len(runs[a]) >= len(runs[b]) else axes[b][1]
-            uv = _cross_section(points[both], d)
+        for a in sorted(range(len(runs)), key=lambda k: -len(runs[k])):
+            group = [a] + [b for b in range(len(runs)) if b != a and _beside_run(points[runs[b]], axes[a], axes[b][1],
+                                                                                  cos_par, 2.0 * s.max_radius_m)]
+            if len(group) < 2:
+                continue
+            da = axes[a][1]
+            uv = _cross_section(points[np.concatenate([runs[k] for k in group])], da)
             fit = robust_circle(uv, s.max_radius_m)
-            if fit is None or fit[1] <= s.tol_m or fit[2].mean() < s.strip_share:
+            if fit is None or fit[1] <= s.tol_m:
                 continue
             centre, _, inl = fit
-            ang = np.sort(np.arctan2(uv[inl, 1] - centre[1], uv[inl, 0] - centre[0]))
+            bounds = np.cumsum([0] + [len(runs[k]) for k in group])
+            members = [q for q in range(len(group)) if inl[bounds[q]:bounds[q + 1]].mean() >= s.strip_share]
+            if 0 not in members or len(members) < 2:
+                continue
+            sel = np.concatenate([np.arange(bounds[q], bounds[q + 1]) for q in members])
+            sel = sel[inl[sel]]
+            ang = np.sort(np.arctan2(uv[sel, 1] - centre[1], uv[sel, 0] - centre[0]))
             gaps = np.sort(np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi])))
             if len(gaps) < 2 or gaps[-2] > np.deg2rad(s.arc_gap_deg):
                 continue
-            runs = [r for k, r in enumerate(runs) if k not in (a, b)] + [both]
-            joined = True
+            joined = {group[q] for q in members}
+            runs = [r for k, r in enumerate(runs) if k not in joined] + [np.concatenate([runs[k] for k in sorted(joined)])]
+            changed = True
             break
     return runs
+
+
+def _beside_run(p: np.ndarray, axis: tuple[np.ndarray, np.ndarray, float, float], d: np.ndarray, cos_par: float,
+                reach_m: float) -> bool:
+    """Whether a run of (M, 3) points with direction d lies along the run `axis` (centre, direction, t0, t1):
+    parallel (|cos| at least cos_par), its centre within reach_m of that axis and overlapping it over half the
+    shorter of the two."""
+    c, da, a0, a1 = axis
+    if abs(float(da @ d)) < cos_par:
+        return False
+    rel = p.mean(axis=0) - c
+    if float(np.linalg.norm(rel - (rel @ da) * da)) > reach_m:
+        return False
+    tb = (p - c) @ da
+    overlap = min(a1, float(tb.max())) - max(a0, float(tb.min()))
+    return overlap >= 0.5 * min(a1 - a0, float(tb.max() - tb.min()))
 
 
 def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> list[np.ndarray]:
