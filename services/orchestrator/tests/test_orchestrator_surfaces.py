@@ -1,12 +1,13 @@
 """Off-surface hand-over on constructed scan points: a luminaire's rim goes from the ceiling to the luminaire, a
-luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays."""
+luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
+scanned as lines far apart, is one free cluster."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.surfaces import off_surface_candidates, reclaim_off_surface
+from asbuilt.orchestrator.surfaces import free_clusters, off_surface_candidates, reclaim_off_surface
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -61,3 +62,17 @@ def test_a_luminaire_swallowed_by_the_ceiling_is_a_candidate_and_the_ceiling_is_
     flat = _map(len(ceiling), [(np.arange(len(ceiling)), "ceiling")])
     assert off_surface_candidates(flat, pts[ceiling], PLANES) == []
     assert reclaim_off_surface(flat, pts[ceiling], PLANES) == {}
+
+
+def test_a_plate_no_mask_covered_is_one_free_cluster_and_free_ceiling_points_and_crumbs_are_none():
+    pts, ceiling, light_a, light_b = _scene()
+    lines = [np.c_[np.full(40, x), np.linspace(1.0, 2.0, 40), np.full(40, 1.2)] for x in np.arange(0.2, 0.8, 0.09)]
+    plate = np.vstack(lines) + RNG.normal(0, 0.003, (40 * len(lines), 3))
+    crumbs = RNG.normal(0, 0.01, (20, 3)) + [2.0, 0.5, 1.0]
+    pts = np.vstack([pts, plate, crumbs])
+    n_plate = len(plate)
+    imap = _map(len(pts), [(light_a, "light"), (light_b, "light")])
+    got = free_clusters(imap, pts, PLANES)
+    start = len(pts) - n_plate - len(crumbs)
+    assert len(got) == 1 and set(got[0]) == set(range(start, start + n_plate))
+

@@ -590,14 +590,21 @@ class SegmentJob(OperationPlanning):
                        f"{len(kept)}", candidates=tried, kept=kept)
 
     def _free_pieces(self) -> None:
-        """Clusters of scan points no instance owns that touch a pipe (`pipes.free_pieces_on_pipes`: a drop or a
-        head every mask left out) are tried as objects of their own (`_candidates`); only a pipe or a terminal
-        device is taken."""
+        """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
+        (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, then small ones
+        touching a pipe (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a
+        terminal device."""
         from .pipes import free_pieces_on_pipes
+        from .surfaces import SURFACES, free_clusters
 
         assert self.imap is not None
-        groups = free_pieces_on_pipes(self.imap, self.scene.xyz, self._site_planes(),
-                                      min_points=self.loop.min_device_points)
+        planes = self._site_planes()
+        tried, kept = self._candidates(free_clusters(self.imap, self.scene.xyz, planes), "free scan points",
+                                       set(SURFACES) | {"pipe"})
+        if tried:
+            self.trace("free_pieces", f"{len(tried)} large clusters of free scan points; the VLM named {len(kept)} "
+                       "with confidence", candidates=tried, kept=kept)
+        groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
         refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
         tried, kept = self._candidates(groups, "free scan points touching a pipe", refused)
         if tried:

@@ -1,6 +1,6 @@
 """Walls, floor and ceiling give up the scan points that stand off their plane: to the object beside them (a
 luminaire's frame, a grille's rim), or as candidate objects of their own to be labelled (a luminaire the ceiling
-masks swallowed whole)."""
+masks swallowed whole); clusters of points no instance owns are candidates too."""
 
 from __future__ import annotations
 
@@ -72,3 +72,20 @@ def off_surface_candidates(imap, xyz: np.ndarray, planes: np.ndarray,
     comp = connected_parts(xyz[cand], s.link_m)
     ids, counts = np.unique(comp, return_counts=True)
     return [cand[comp == k] for k, c in zip(ids, counts) if c >= s.min_points]
+
+
+def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, link_m: float = 0.12,
+                  min_points: int = 60) -> list[np.ndarray]:
+    """Clusters (index arrays of at least min_points) of the scan points no instance owns, standing more than off_m
+    off every site plane (P, 4), linked closer than link_m (a plate seen at a grazing angle scans as lines far
+    apart): objects no mask covered, such as a cubicle side seen edge-on. xyz (N, 3) metres."""
+    free = np.nonzero(imap.owner < 0)[0]
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    if len(planes):
+        free = free[plane_distance(xyz[free], planes) > off_m]
+    if len(free) < min_points:
+        return []
+    comp = connected_parts(xyz[free], link_m)
+    ids, counts = np.unique(comp, return_counts=True)
+    return [free[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+
