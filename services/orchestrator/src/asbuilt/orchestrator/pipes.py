@@ -460,10 +460,9 @@ def free_pieces_on_pipes(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: fl
     fittings that every mask left out. xyz (N, 3) metres; index arrays."""
     from scipy.spatial import cKDTree
 
-    free = np.nonzero(imap.owner < 0)[0]
-    planes = np.asarray(planes, float).reshape(-1, 4)
-    if len(planes):
-        free = free[plane_distance(xyz[free], planes) > off_m]
+    from .surfaces import free_off_plane
+
+    free = free_off_plane(imap, xyz, planes, off_m)
     pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
     on_pipes = np.nonzero(np.isin(imap.owner, pipes))[0]
     if len(free) < min_points or not len(on_pipes):

@@ -74,15 +74,19 @@ def off_surface_candidates(imap, xyz: np.ndarray, planes: np.ndarray,
     return [cand[comp == k] for k, c in zip(ids, counts) if c >= s.min_points]
 
 
+def free_off_plane(imap, xyz: np.ndarray, planes: np.ndarray, off_m: float) -> np.ndarray:
+    """Indices of the scan points no instance owns that stand more than off_m off every site plane (P, 4)."""
+    free = np.nonzero(imap.owner < 0)[0]
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    return free[plane_distance(xyz[free], planes) > off_m] if len(planes) else free
+
+
 def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, link_m: float = 0.12,
                   min_points: int = 60) -> list[np.ndarray]:
     """Clusters (index arrays of at least min_points) of the scan points no instance owns, standing more than off_m
     off every site plane (P, 4), linked closer than link_m (a plate seen at a grazing angle scans as lines far
     apart): objects no mask covered, such as a cubicle side seen edge-on. xyz (N, 3) metres."""
-    free = np.nonzero(imap.owner < 0)[0]
-    planes = np.asarray(planes, float).reshape(-1, 4)
-    if len(planes):
-        free = free[plane_distance(xyz[free], planes) > off_m]
+    free = free_off_plane(imap, xyz, planes, off_m)
     if len(free) < min_points:
         return []
     comp = connected_parts(xyz[free], link_m)
