@@ -15,11 +15,9 @@ from asbuilt.orchestrator.loop import SceneCache, SegmentJob, camera_dict
 from asbuilt.orchestrator.settings import LoopSettings
 
 
-def _job(tmp_path, *, n_max=5, coverage=0.95, extra=None):
+def _job(tmp_path, *, n_max=5, coverage=0.95):
     rng = np.random.default_rng(0)
     box = rng.uniform([0, 0, 0], [4, 4, 2.5], (2000, 3))
-    if extra is not None:
-        box = np.vstack([box, extra])
     scene = SceneRef(scan_id="s", splat_path=str(tmp_path / "splat.ply"), cloud_path=str(tmp_path / "cloud.ply"))
     doc = SegmentJob.new_doc("job-1", "segment", {"n_max": n_max, "coverage_threshold": coverage}, scene,
                              str(tmp_path / "out"), LoopSettings())
@@ -175,27 +173,6 @@ def test_doubtful_pipe_runs_are_labelled_again_once_on_their_own_points(tmp_path
     job._relabel_doubtful_runs([{"instance": unsure, "points": 2 * runs[1]["points"]}])
     assert len(job.ports.asked) == 2, "a run that changed is asked again"
     assert any(e["data"].get("step") == "relabel" for e in events)
-
-
-def test_a_pipe_that_is_no_pipe_on_its_own_points_is_unnamed_and_a_true_pipe_stays(tmp_path):
-    from asbuilt.orchestrator import overlay
-
-    rng = np.random.default_rng(7)
-    t, a = rng.uniform(0, 1.0, 600), rng.uniform(0, 2 * np.pi, 600)
-    pipe = np.c_[1.5 + t, 2.0 + 0.03 * np.cos(a), 1.8 + 0.03 * np.sin(a)]
-    job, box, cam, events = _job(tmp_path, coverage=0.0, extra=pipe)
-    job.ports = _RulesLabeller()
-    (job.ckpt.dir / "views").mkdir(parents=True, exist_ok=True)
-    (job.ckpt.dir / "views" / "000_rgb.png").write_bytes(overlay.png_bytes(np.full((72, 96, 3), 128, np.uint8)))
-    blob = _near(box[:2000], [2.0, 2.0, 1.2], 0.6)
-    wrong, _ = job.imap.add_observation(blob, Evidence(0, 0, 0.9, "pipe", 0.95, len(blob)))
-    right, _ = job.imap.add_observation(np.arange(2000, len(box)), Evidence(0, 1, 0.9, "pipe", 0.95, len(pipe)))
-    job._recheck_pipes()
-    assert job.imap.instances[wrong].label == "unknown" and job.imap.instances[right].label == "pipe"
-    assert any(e["data"].get("step") == "relabel" and e["data"].get("instances") == [wrong] for e in events)
-    asked = len(job.ports.asked)
-    job._recheck_pipes()
-    assert len(job.ports.asked) == asked, "an unchanged pipe is not asked again"
 
 
 def test_a_focus_that_would_look_at_a_wall_moves_to_where_it_sees_its_target(tmp_path):

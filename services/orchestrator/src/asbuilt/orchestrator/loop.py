@@ -11,7 +11,6 @@ import json
 import math
 import threading
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -721,41 +720,6 @@ class SegmentJob(OperationPlanning):
                 view = next(v for v in self.doc["views"] if v["id"] == g["view"])
                 view["masks"][g["mask"]]["decision"] = "answer not taken: only a device named with confidence is"
 
-    def _recheck_pipes(self) -> None:
-        """Pipe instances are labelled again on their own points once the round's re-cuts have settled: their label
-        came from masks that also held what the cuts took away (a window's frame, a basin's rim). One the VLM no
-        longer calls a pipe keeps only that answer, as unnamed. An instance is asked again only when its points
-        changed by more than a fifth."""
-        assert self.imap is not None
-        L = self.loop
-        asked = self.doc.setdefault("pipes_rechecked", {})
-        counts = np.bincount(self.imap.owner[self.imap.owner >= 0], minlength=self.imap.next_id)
-        ask = []
-        for inst in self.imap.instances.values():
-            n = int(counts[inst.id])
-            if inst.label != "pipe" or n < L.min_device_points:
-                continue
-            before = asked.get(str(inst.id))
-            if before is not None and abs(n - before) <= 0.2 * before:
-                continue
-            ask.append(inst.id)
-            asked[str(inst.id)] = n
-        if not ask:
-            return
-        n_before = {i: len(self.imap.instances[i].evidence) for i in ask}
-        dropped = []
-        for g in self._relabel(ask, "pipes on their own points after the round's re-cuts"):
-            if g["label"] == "pipe":
-                continue
-            inst = self.imap.instances[g["instance"]]
-            inst.evidence = [replace(e, label="unknown") for e in inst.evidence[n_before[inst.id]:]]
-            dropped.append(inst.id)
-            view = next(v for v in self.doc["views"] if v["id"] == g["view"])
-            view["masks"][g["mask"]]["decision"] = f"no longer a pipe on its own points ({g['label']}): unnamed"
-        if dropped:
-            self.trace("relabel", f"{len(dropped)} of {len(ask)} pipes asked again on their own points are no pipes; "
-                       "they are unnamed now", instances=dropped)
-
     def _known_pipes(self) -> list[dict]:
         """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""
         if self.imap is None:
@@ -905,7 +869,6 @@ class SegmentJob(OperationPlanning):
                 self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "
                            "that surface (a bar among them standing off it stays a pipe)",
                            pairs=[list(p) for p in back])
-            self._recheck_pipes()
             self._relabel_unknowns()
             grown = grow_fixtures(self.imap, self.scene.xyz, planes)
             if grown:
