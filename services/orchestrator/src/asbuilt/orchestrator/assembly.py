@@ -41,6 +41,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: f
     piece's, not the assembly's); a part labelled with a probability under `weak_below` counts as unknown (the
     label it would be reported with). xyz (N, 3) metres; returns (host id, joined id) pairs."""
     joined: list[tuple[int, int]] = []
+    tol_m = DEPTH_TOL_M[host]
     hosts = sorted((i for i, inst in imap.instances.items() if inst.label == host), key=lambda i: -len(imap.points_of(i)))
     for h in hosts:
         if h not in imap.instances:
@@ -54,7 +55,6 @@ def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: f
         axes = plate_axes(n, rel - np.outer(rel @ n, n))
         uv = rel @ axes.T
         lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
-        tol_m = DEPTH_TOL_M[host]
         d_lo, d_hi = np.percentile(rel @ n, [2.0, 98.0]) + [-tol_m, tol_m]
         for o in [i for i, inst in imap.instances.items() if i != h and _named(inst, weak_below) in PART_LABELS[host]]:
             idx = imap.points_of(o)

@@ -9,6 +9,7 @@ import numpy as np
 
 from .lifting import Evidence, Instance, fit_axis, pipe_axis
 from .recut import connected_parts, plane_distance, recut_instances
+from .surfaces import free_off_plane
 
 
 @dataclass(frozen=True)
@@ -459,8 +460,6 @@ def free_pieces_on_pipes(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: fl
     closer than link_m, of min_points..max_points, that come within reach_m of a pipe instance: drops, heads and
     fittings that every mask left out. xyz (N, 3) metres; index arrays."""
     from scipy.spatial import cKDTree
-
-    from .surfaces import free_off_plane
 
     free = free_off_plane(imap, xyz, planes, off_m)
     pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
