@@ -19,6 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("bench-agent"), help="working folder (default ./bench-agent)")
     parser.add_argument("--max-views", type=int, default=None, help="view cap per job (default: the orchestrator's)")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per-job limit in seconds")
+    parser.add_argument("--modes", default=",".join(MODES),
+                        help=f"comma-separated modes to run per site (default {','.join(MODES)})")
 
 
 def _run_job(client, scan_id: str, inputs: dict, out: Path, timeout_s: float) -> tuple[dict, float]:
@@ -66,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
     from asbuilt.synth import generate_site, write_site
 
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    unknown = sorted(set(modes) - set(MODES))
+    if unknown or not modes:
+        raise AsbuiltError(f"--modes takes {', '.join(MODES)}; got {args.modes!r}")
     out = args.out.resolve()
     extra = {"max_views": args.max_views} if args.max_views else {}
     rows = []
@@ -81,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
                 if r.status_code != 201:
                     raise AsbuiltError(f"upload refused: {_problem(r)}")
                 scan_id = r.json()["id"]
-                for mode, inputs in MODES.items():
+                for mode in modes:
+                    inputs = MODES[mode]
                     sys.stderr.write(f"site {seed}, {mode}\n")
                     res_dir = out / f"site-{seed}" / mode
                     _, wall = _run_job(client, scan_id, {**inputs, **extra}, res_dir, args.timeout)
