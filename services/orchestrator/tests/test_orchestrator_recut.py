@@ -340,3 +340,24 @@ def test_a_basin_grows_over_its_free_rim_and_pieces_but_not_onto_the_wall_or_a_f
     off_wall = bowl[:, 0] > 0.03
     assert (imap.owner[2000:2600][off_wall] == basin).mean() > 0.95, "the whole bowl off the wall is one basin"
     assert (imap.owner[:2000] != basin).all() and (imap.owner[2600:] != basin).all()
+
+
+def test_fronts_are_cut_at_a_joint_whose_side_end_another_instance_holds_and_points_spread_behind_are_no_joint():
+    step = 0.012
+    fronts = [_plate([x0, 1.52, 0.1], [x1 - x0, 0, 0], [0, 0, 1.8], step=step) for x0, x1 in ((0.0, 0.885), (0.915, 1.8))]
+    joint = _plate([0.89, 1.545, 0.1], [0.02, 0, 0], [0, 0, 1.8], step=step)
+    pts = np.vstack(fronts + [joint])
+    n_a, n_ab = len(fronts[0]), len(fronts[0]) + len(fronts[1])
+    assert not seam_between(pts[:n_a], pts[n_a:n_ab]), "the joint is narrower than an empty strip the scan shows"
+    assert seam_between(pts[:n_a], pts[n_a:n_ab], context=pts[n_ab:])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(n_ab), Evidence(0, 0, 0.8, "partition", 0.9, n_ab))
+    imap.add_observation(np.arange(n_ab, len(pts)), Evidence(0, 1, 0.6, "unknown", 0.6, len(pts) - n_ab))
+    resegment_plates(imap, pts)
+    assert imap.owner[0] != imap.owner[n_a] and len(set(imap.owner[:n_a])) == 1 and len(set(imap.owner[n_a:n_ab])) == 1
+    behind = np.c_[RNG.uniform(0, 1.8, 20000), RNG.normal(1.55, 0.003, 20000), RNG.uniform(0.1, 1.9, 20000)]
+    pts = np.vstack([fronts[0], fronts[1], behind])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(n_ab), Evidence(0, 0, 0.8, "partition", 0.9, n_ab))
+    imap.add_observation(np.arange(n_ab, len(pts)), Evidence(0, 1, 0.6, "unknown", 0.6, len(pts) - n_ab))
+    assert not resegment_plates(imap, pts), "points spread behind the whole plate mark no joint"

@@ -627,13 +627,20 @@ class SegmentJob(OperationPlanning):
                    f"end of {len(kept)}", candidates=tried, kept=kept)
 
     def _seam_apart(self, a: int, b: int) -> bool:
-        """Two partition instances with a seam between them stay two plates."""
-        from .plates import seam_between
+        """Two partition instances with a seam between them, or a plate abutting both, stay two plates; the scan
+        points of other instances near them count as seen into a seam, the other partitions near them as plates
+        that may abut."""
+        from .plates import PlateSettings, near_box, seam_between
 
         assert self.imap is not None
         if not self.loop.recut_by_geometry or self.imap.instances[a].label != "partition":
             return False
-        return seam_between(self.scene.xyz[self.imap.points_of(a)], self.scene.xyz[self.imap.points_of(b)])
+        xyz, owner = self.scene.xyz, self.imap.owner
+        pa, pb = xyz[self.imap.points_of(a)], xyz[self.imap.points_of(b)]
+        near = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m)
+        others = np.unique(owner[near & (owner != a) & (owner != b) & (owner >= 0)])
+        cutters = [xyz[self.imap.points_of(int(i))] for i in others if self.imap.instances[int(i)].label == "partition"]
+        return seam_between(pa, pb, context=xyz[near & (owner != a) & (owner != b)], cutters=cutters)
 
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the

@@ -30,6 +30,11 @@ class PlateSettings:
     """Widest seam: two coplanar plates butt with a narrow joint, a wider strip is a real opening."""
     seam_side_m: float = 0.1
     """Both plates beside a seam reach at least this far from it."""
+    seam_behind_m: float = 0.06
+    """Scan points of other instances this close to a plate's plane (beyond seam_depth_m), inside its outline, may
+    be the end of the plate behind a joint, seen through it."""
+    seam_min_points: int = 5
+    """Fewest points seen into a seam."""
 
 
 def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.ndarray]:
@@ -81,14 +86,15 @@ def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list
 
 def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: float) -> list[float]:
     """Positions along an in-plane axis where a plate has a seam: a strip at most s.seam_max_m wide whose
-    s.seam_bin_m bins have few points on the plane and together many off it (the scan sees into the joint), or
-    that is empty over at least min_empty_m (wider than the scan's point spacing), between dense parts reaching
-    s.seam_side_m on both sides. u (N,) metres along the axis, off (N,) bool: beyond s.seam_depth_m of the plane."""
+    s.seam_bin_m bins have few points on the plane and together many off it, more densely than the plate beside
+    it (the scan sees into the joint), or that is empty over at least min_empty_m (wider than the scan's point
+    spacing), between dense parts reaching s.seam_side_m on both sides. u (N,) metres along the axis, off (N,)
+    bool: beyond s.seam_depth_m of the plane."""
     lo = float(u.min())
     nbin = int((float(u.max()) - lo) / s.seam_bin_m) + 1
     b = np.minimum(((u - lo) / s.seam_bin_m).astype(int), nbin - 1)
-    total = np.bincount(b, minlength=nbin)
     on = np.bincount(b[~off], minlength=nbin)
+    behind = np.bincount(b[off], minlength=nbin)
     dense = float(np.median(on[on > 0])) if (on > 0).any() else 0.0
     if dense < 3:
         return []
@@ -104,7 +110,9 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: fl
         while j < nbin and seam[j]:
             j += 1
         width = (j - k) * s.seam_bin_m
-        seen_into = int((total[k:j] - on[k:j]).sum()) >= 0.3 * dense
+        into = float(behind[k:j].sum())
+        beside = float(behind[k - side:k].sum() + behind[j:j + side].sum()) / (2 * side)
+        seen_into = into >= max(0.3 * dense, s.seam_min_points) and into / (j - k) >= 3.0 * beside
         empty = width >= min_empty_m and on[k:j].max() <= 0.1 * dense
         flanked = (j <= nbin - side and on[k - side:k].sum() >= side * 0.5 * dense
                    and on[j:j + side].sum() >= side * 0.5 * dense)
@@ -124,11 +132,26 @@ def plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
     return np.linalg.svd(flat - flat.mean(0), full_matrices=False)[2][:2]
 
 
-def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings) -> list[np.ndarray]:
+def _seen_beside(context: np.ndarray | None, c: np.ndarray, n: np.ndarray, flat: np.ndarray,
+                 s: PlateSettings) -> np.ndarray:
+    """(K, 3) in-plane offsets from c of the context points inside the outline (bounding box) of a plate's in-plane
+    offsets flat (N, 3), beyond s.seam_depth_m and within s.seam_behind_m of its plane (centre c, unit normal n)."""
+    if context is None or not len(context):
+        return np.zeros((0, 3))
+    rel = context - c
+    d = rel @ n
+    fc = rel - d[:, None] * n
+    inside = (fc >= flat.min(0)).all(1) & (fc <= flat.max(0)).all(1)
+    return fc[inside & (np.abs(d) > s.seam_depth_m) & (np.abs(d) <= s.seam_behind_m)]
+
+
+def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
+                 context: np.ndarray | None = None) -> list[np.ndarray]:
     """Plates cut at seams: two coplanar plates butted with a narrow joint (cubicle fronts in a row, the end of the
     side plate behind showing in the joint) scan as one plane with a strip that is empty or set back. Each piece's
     points are binned across both in-plane axes (`plate_axes`, `_seam_cuts`); the seam's own off-plane points are
-    left out.
+    left out. context (M, 3), other scan points near the plates: those inside a piece's outline within
+    s.seam_behind_m of its plane count as seen into a seam too (the side plate's end that a mask gave to the side).
     pieces index (N, 3) metre points."""
     from scipy.spatial import cKDTree
 
@@ -143,11 +166,13 @@ def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings)
         d = rel @ n
         flat = rel - d[:, None] * n
         off = np.abs(d) > s.seam_depth_m
+        seen = _seen_beside(context, c, n, flat, s)
         spacing = float(np.median(cKDTree(flat[~off]).query(flat[~off], k=2)[0][:, 1])) if (~off).sum() > 2 else 0.0
         label = np.zeros(len(p), int)
         for axis in plate_axes(n, flat):
             u = flat @ axis
-            cuts = _seam_cuts(u, off, s, max(3 * s.seam_bin_m, 3.0 * spacing))
+            cuts = _seam_cuts(np.r_[u, seen @ axis], np.r_[off, np.ones(len(seen), bool)], s,
+                              max(3 * s.seam_bin_m, 3.0 * spacing))
             label = label * (len(cuts) + 1) + np.searchsorted(np.sort(cuts), u)
         if label.max() == 0:
             out.append(piece)
@@ -159,11 +184,13 @@ def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings)
     return out
 
 
-def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings()) -> bool:
-    """Whether two coplanar plates' (N, 3) and (M, 3) metre points are parted by a seam (`cut_at_seams` on their
-    union puts most of a and most of b in different pieces)."""
+def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings(), *,
+                 context: np.ndarray | None = None, cutters: list[np.ndarray] = ()) -> bool:
+    """Whether two coplanar plates' (N, 3) and (M, 3) metre points are parted by a seam or by a plate abutting
+    them (`cut_at_abutments` against the cutters' point arrays, then `cut_at_seams` with the context points, on
+    their union, put most of a and most of b in different pieces)."""
     both = np.vstack([a, b])
-    pieces = cut_at_seams(both, [np.arange(len(both))], s)
+    pieces = cut_at_seams(both, cut_at_abutments(both, [np.arange(len(both))], list(cutters), s), s, context)
     if len(pieces) < 2:
         return False
     owner = np.full(len(both), -1)
@@ -173,6 +200,11 @@ def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings(
     if not (side_a >= 0).any() or not (side_b >= 0).any():
         return False
     return int(np.bincount(side_a[side_a >= 0]).argmax()) != int(np.bincount(side_b[side_b >= 0]).argmax())
+
+
+def near_box(xyz: np.ndarray, p: np.ndarray, margin_m: float) -> np.ndarray:
+    """(N,) bool: which of the (N, 3) points lie in the axis-aligned box of the (K, 3) points p grown by margin_m."""
+    return ((xyz >= p.min(0) - margin_m) & (xyz <= p.max(0) + margin_m)).all(1)
 
 
 def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSettings = PlateSettings()) -> list[dict]:
@@ -189,7 +221,8 @@ def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSe
     cutters = [xyz[idx[p]] for idx, pieces in found.values() for p in pieces if len(p) >= s.min_points]
     out: list[dict] = []
     for inst_id, (idx, pieces) in found.items():
-        pieces = cut_at_seams(xyz[idx], cut_at_abutments(xyz[idx], pieces, cutters, s), s)
+        context = xyz[near_box(xyz, xyz[idx], s.seam_behind_m) & (imap.owner != inst_id)]
+        pieces = cut_at_seams(xyz[idx], cut_at_abutments(xyz[idx], pieces, cutters, s), s, context)
         pieces = [p for p in pieces if len(p) >= s.min_points]
         if len(pieces) >= 2:
             out.extend(recut_instances(imap, [inst_id], idx, pieces, xyz, attach_m=s.attach_m))
