@@ -55,7 +55,7 @@ def scene(rng):
     """name -> (points, colours, expected label, extra segment_features kwargs)."""
     return {
         "door": (plane(rng, [1.0, 2.0, 1.05], [1, 0, 0], [0, 0, 1], 0.9, 2.1), GREY, "door", {}),
-        "window": (plane(rng, [4.0, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.2, 1.0), GREY, "window", {}),
+        "window": (plane(rng, [4.1, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.2, 1.0), GREY, "window", {}),
         "wall": (plane(rng, [0.0, 2.0, 1.5], [1, 0, 0], [0, 0, 1], 4.0, 3.0), GREY, "wall", {}),
         "floor": (plane(rng, [1.5, 0.0, 0.0], [1, 0, 0], [0, 1, 0], 3.0, 3.0), GREY, "floor", {}),
         "ceiling": (plane(rng, [1.5, 0.0, 3.0], [1, 0, 0], [0, 1, 0], 3.0, 3.0), GREY, "ceiling", {}),
@@ -185,6 +185,8 @@ def test_glazing_set_back_into_the_wall_is_a_window(backend):
     assert label == "window" and p >= 0.9
     far = plane(rng, [4.6, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.2, 1.0)
     assert _label(backend, _features(far, (128, 158, 178)))[0] != "window"
+    flush = _features(plane(rng, [4.0, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.2, 1.0), (128, 158, 178))
+    assert flush["on_wall_plane"] and _label(backend, flush)[0] != "window", "a patch of the wall face is no glazing"
 
 
 def test_raised_plate_on_a_wall_line_is_a_partition_and_a_floor_to_ceiling_plate_a_wall(backend):

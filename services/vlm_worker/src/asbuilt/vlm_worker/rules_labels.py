@@ -165,14 +165,15 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     jamb = (1.0 if axis_v else 0.0) * trap(hs, 0.03, 0.05, 0.15, 0.25) * ramp(vs, 0.2, 0.5) * max(on_floor, at_head)
     head = (1.0 if axis_h else 0.0) * trap(hs, 0.5, 0.7, 1.1, 1.3) * low(vs, 0.2, 0.3) * at_head
     s["door"] = max(full_door, 0.75 * leaf_part, 0.6 * against_wall * max(jamb, head))
-    # Glazing sits in the wall's thickness, up to ~0.25 m behind its face and parallel to it; sills from 0.3 m
-    # (living spaces) to 1.8 m (high washroom windows); a partial view of a pane starts higher; mullions split
-    # panes to 0.25 m.
+    # Glazing sits in the wall's thickness, up to ~0.25 m behind its face and parallel to it (a patch lying on
+    # the wall's face is the wall); sills from 0.3 m (living spaces) to 1.8 m (high washroom windows); a partial
+    # view of a pane starts higher; mullions split panes to 0.25 m.
     angle = _get(f, "wall_angle_deg")
     along_wall = low(angle, 25.0, 40.0) if angle is not None else 1.0
     s["window"] = (
         is_v * flat * trap(hf, 0.3, 0.6, 1.85, 2.2) * trap(vs, 0.3, 0.5, 1.8, 2.2)
         * trap(hs, 0.15, 0.25, 2.5, 4.0) * _near_wall(f, 0.25, 0.4, 0.8) * (1.0 - 0.8 * reaches_ceiling) * along_wall
+        * (0.3 if f.get("on_wall_plane") else 1.0)
     )
     on_wall = bool(f.get("on_wall_plane"))
     cubicle = (
