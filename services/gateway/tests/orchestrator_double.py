@@ -1,5 +1,5 @@
-"""Test double of the orchestrator (not the real one): serves JOB_SUBMIT / JOB_CONTROL / JOB_LIST over zenoh,
-publishes job events and writes small result files, checkpointing each step so a restarted double resumes.
+"""Test double of the orchestrator (not the real one): serves JOB_SUBMIT / JOB_CONTROL / JOB_LIST / JOB_EVENT_LOG
+over zenoh, publishes (and logs) job events and writes small result files, checkpointing each step so a restarted double resumes.
 
 Run: python orchestrator_double.py --state DIR [--steps N] [--step-s S] [--flagged K]
 A job with inputs seed == 13 ends failed, seed == 99 is refused (InputError); JOB_SUBMIT is idempotent per job_id.
@@ -22,7 +22,7 @@ from asbuilt.core import keys
 from asbuilt.core.bus import Bus
 from asbuilt.core.errors import InputError, NotFound
 from asbuilt.core.messages import JobEvent
-from asbuilt.core.messages.jobs import Empty, JobControl, JobList, JobState, JobSubmit
+from asbuilt.core.messages.jobs import Empty, JobControl, JobEventList, JobEventsQuery, JobList, JobState, JobSubmit
 
 
 def _png(width: int, height: int, rgb: tuple[int, int, int]) -> bytes:
@@ -82,11 +82,13 @@ class Double:
 
     def _event(self, job: dict, kind: str, **fields) -> None:
         job["seq"] += 1
-        self.bus.publish(keys.JOB_EVENTS.at(job_id=job["job_id"]),
-                         JobEvent(job_id=job["job_id"], seq=job["seq"], kind=kind, ts=time.time(), **fields))
+        ev = JobEvent(job_id=job["job_id"], seq=job["seq"], kind=kind, ts=time.time(), **fields)
+        job.setdefault("events", []).append(ev.model_dump())
+        self.bus.publish(keys.JOB_EVENTS.at(job_id=job["job_id"]), ev)
 
     def _state(self, job: dict) -> JobState:
-        return JobState(job_id=job["job_id"], status=job["status"], progress=job["progress"], message=job["message"])
+        return JobState(job_id=job["job_id"], status=job["status"], progress=job["progress"], message=job["message"],
+                        last_seq=job["seq"])
 
     def _run(self, job: dict) -> None:
         sub = job["submit"]
@@ -138,6 +140,14 @@ class Double:
                 self.cancel.add(req.job_id)
             return self._state(job)
 
+    def events(self, req: JobEventsQuery) -> JobEventList:
+        with self.lock:
+            job = self.jobs.get(req.job_id)
+            if job is None:
+                raise NotFound(f"no job {req.job_id}")
+            logged = [JobEvent(**e) for e in job.get("events", []) if e["seq"] > req.after]
+            return JobEventList(events=logged[: req.limit])
+
     def list(self, _req: Empty) -> JobList:
         with self.lock:
             return JobList(jobs=[self._state(j) for j in self.jobs.values()])
@@ -157,6 +167,7 @@ def main() -> int:
     bus.serve(keys.JOB_SUBMIT, double.submit)
     bus.serve(keys.JOB_CONTROL, double.control)
     bus.serve(keys.JOB_LIST, double.list, inline=True)
+    bus.serve(keys.JOB_EVENT_LOG, double.events)
     bus.declare_liveliness()
     sys.stderr.write("orchestrator double ready\n")
     stop = threading.Event()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import httpx
 
 from conftest import orchestrator_double_args
@@ -23,12 +25,16 @@ def test_gateway_sigkill_mid_job_then_restart_job_completes(start_gateway, start
         job = _start_job(c, tmp_path)
         wait_status(c, job, ("running",))
     gw.kill9()
+    time.sleep(1.0)
     gw2 = start_gateway(data_dir=data, port=gw.port)
     with httpx.Client(base_url=gw2.url, timeout=10) as c:
         body = wait_status(c, job, ("successful", "failed"), timeout_s=20)
         assert body["status"] == "successful", body
         events = sse_events(c, job)
         assert events[-1]["data"]["status"] == "successful"
+        published = [int(e["id"]) for e in events if not e["data"].get("data", {}).get("final")]
+        assert published == list(range(1, len(published) + 1)) and len(published) == 2 * 8 + 1, \
+            "the events published while the gateway was down are back-filled from the orchestrator's log"
         assert c.get(f"/v1/jobs/{job}/results/model.ifc").status_code == 200
 
 

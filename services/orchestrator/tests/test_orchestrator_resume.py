@@ -14,7 +14,7 @@ import pytest
 from asbuilt.core import keys
 from asbuilt.core.bus import Bus
 from asbuilt.core.messages import SceneRef
-from asbuilt.core.messages.jobs import JobControl, JobSubmit
+from asbuilt.core.messages.jobs import JobControl, JobEventsQuery, JobSubmit
 from asbuilt.core.settings import BusSettings
 
 pytestmark = pytest.mark.slow
@@ -76,6 +76,14 @@ def test_killed_orchestrator_resumes_the_job_from_its_checkpoint(backing_service
             assert final["seq"] > seq_before
             st = bus.request(keys.JOB_CONTROL, JobControl(job_id="job-resume", action="status"), timeout_s=10)
             assert st.status == "successful" and "labelled.ply" in st.results
+            assert st.last_seq == final["seq"]
+            logged = bus.request(keys.JOB_EVENT_LOG, JobEventsQuery(job_id="job-resume"), timeout_s=10).events
+            seqs = [e.seq for e in logged]
+            assert seqs == sorted(set(seqs)) and seqs[-1] == final["seq"]
+            assert {e.seq for e in events} <= set(seqs), "every published event is in the orchestrator's log"
+            tail = bus.request(keys.JOB_EVENT_LOG, JobEventsQuery(job_id="job-resume", after=seq_before, limit=5),
+                               timeout_s=10).events
+            assert [e.seq for e in tail] == [q for q in seqs if q > seq_before][:5]
             resumed_events = [e for e in events if e.seq > seq_before]
             assert resumed_events and all(b.seq > a.seq for a, b in zip(resumed_events, resumed_events[1:]))
     finally:

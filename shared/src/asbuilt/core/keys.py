@@ -16,7 +16,7 @@ from .messages import (
     VlmResponse,
 )
 from .messages.common import Ack, CapabilityRequest
-from .messages.jobs import Empty, JobControl, JobList, JobState, JobSubmit
+from .messages.jobs import Empty, JobControl, JobEventList, JobEventsQuery, JobList, JobState, JobSubmit
 from .messages.reasoner import ReasonRequest, ReasonResult
 from .messages.vlm import VlmBrokerStats
 
@@ -51,6 +51,8 @@ VLM_WORKER_TASK = Endpoint("asbuilt/vlm_worker/instance/{instance}/task", VlmReq
 JOB_SUBMIT = Endpoint("asbuilt/orchestrator/jobs/submit", JobSubmit, JobState)
 JOB_CONTROL = Endpoint("asbuilt/orchestrator/jobs/control", JobControl, JobState)
 JOB_LIST = Endpoint("asbuilt/orchestrator/jobs/list", Empty, JobList)
+JOB_EVENT_LOG = Endpoint("asbuilt/orchestrator/jobs/events", JobEventsQuery, JobEventList)
+"""Events of a job logged by the orchestrator that holds it: a gateway back-fills what it missed while down."""
 JOB_EVENTS = Topic("asbuilt/jobs/{job_id}/events", JobEvent)
 """Progress and trace events of one job; subscribe to `asbuilt/jobs/*/events` for all."""
 ALL_JOB_EVENTS = Topic("asbuilt/jobs/*/events", JobEvent)

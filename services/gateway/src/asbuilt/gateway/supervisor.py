@@ -18,7 +18,7 @@ from asbuilt.core import keys
 from asbuilt.core.errors import AsbuiltError, DataError
 from asbuilt.core.logging import get_logger, log_context
 from asbuilt.core.messages import JobEvent, SceneRef
-from asbuilt.core.messages.jobs import Empty, JobControl, JobState, JobSubmit
+from asbuilt.core.messages.jobs import Empty, JobControl, JobEventList, JobEventsQuery, JobState, JobSubmit
 
 from .db import Database
 from .export.results import export_job
@@ -64,15 +64,16 @@ class Supervisor:
 
     # events from the orchestrator
 
-    def on_event(self, ev: JobEvent) -> None:
-        """Persist one event (dedup on job_id, seq) and apply it to the job row."""
+    def on_event(self, ev: JobEvent) -> bool:
+        """Persist one event (dedup on job_id, seq) and apply it to the job row; True when it was new."""
         with log_context(job_id=ev.job_id):
             if not self.db.add_event(ev.model_dump()):
-                return
+                return False
             if ev.kind == "progress":
                 self._running(ev.job_id, ev.progress, ev.message)
             elif ev.kind == "status":
                 self._apply_status(ev.job_id, ev.status, ev.progress, ev.message)
+            return True
 
     def _running(self, job_id: str, progress: float | None, message: str) -> None:
         job = self.db.job(job_id)
@@ -97,9 +98,34 @@ class Supervisor:
                 log.info("job %s", status, extra={"fields": {"reason": message}})
 
     def apply_state(self, job: dict, state: JobState) -> None:
-        """Apply the orchestrator's JobState to a job row."""
+        """Apply the orchestrator's JobState to a job row, after back-filling the events it published that are
+        not stored here (sent while this gateway was down)."""
         self.db.update_job(job["id"], unknown_since=None)
+        self.backfill(job["id"], state.last_seq)
         self._apply_status(job["id"], state.status, state.progress, state.message)
+
+    def backfill(self, job_id: str, last_seq: int) -> int:
+        """Ask the orchestrator for the events of a job up to last_seq that are not stored here and ingest them
+        in order (`on_event`); returns how many were new. Best effort: a failed request is retried next pass."""
+        if self.bus is None or last_seq <= 0 or not self.db.missing_seqs(job_id, last_seq):
+            return 0
+        new, after = 0, 0
+        while after < last_seq:
+            try:
+                replies = self.bus.request_all(keys.JOB_EVENT_LOG, JobEventsQuery(job_id=job_id, after=after),
+                                               timeout_s=self.settings.submit_timeout_s)
+            except AsbuiltError as exc:
+                log.warning("event back-fill failed: %s", exc.message)
+                return new
+            logs = [r for r in replies if isinstance(r, JobEventList) and r.events]
+            if not logs:
+                break
+            events = max(logs, key=lambda r: r.events[-1].seq).events
+            new += sum(self.on_event(ev) for ev in events)
+            after = events[-1].seq
+        if new:
+            log.info("back-filled %d events", new)
+        return new
 
     # finishing: exports, then successful
 

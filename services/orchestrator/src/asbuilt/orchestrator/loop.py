@@ -127,7 +127,8 @@ class SegmentJob(OperationPlanning):
         return self._sim
 
     def emit(self, kind: str, message: str, data: dict | None = None) -> None:
-        """Record and publish one event; trace events also go into the job's trace."""
+        """Record, log (for a gateway that missed it) and publish one event; trace events also go into the job's
+        trace."""
         self.doc["seq"] += 1
         atomic_write_bytes(self._seq_path, str(self.doc["seq"]).encode())
         ev = {"job_id": self.doc["job_id"], "seq": self.doc["seq"], "kind": kind, "progress": self.doc["progress"],
@@ -135,6 +136,7 @@ class SegmentJob(OperationPlanning):
         if kind == "trace":
             self.doc["trace"].append({"seq": ev["seq"], "ts": ev["ts"], "step": (data or {}).get("step", ""),
                                       "message": message, "data": data or {}})
+        self.ckpt.log_event(ev)
         self.emit_fn(ev)
 
     def trace(self, step: str, message: str, **data: Any) -> None:

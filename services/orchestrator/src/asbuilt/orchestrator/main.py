@@ -15,7 +15,7 @@ from .settings import OrchestratorSettings
 
 
 def setup(bus: Bus, settings: OrchestratorSettings) -> JobManager:
-    """Serve JOB_SUBMIT / JOB_CONTROL / JOB_LIST, publish JOB_EVENTS, resume unfinished checkpoints."""
+    """Serve JOB_SUBMIT / JOB_CONTROL / JOB_LIST / JOB_EVENT_LOG, publish JOB_EVENTS, resume unfinished checkpoints."""
     jobs_dir = Path(settings.jobs_dir or Path(settings.data_dir) / "jobs")
     manager = JobManager(
         BusPorts(bus),
@@ -28,6 +28,7 @@ def setup(bus: Bus, settings: OrchestratorSettings) -> JobManager:
     bus.serve(keys.JOB_SUBMIT, manager.submit)
     bus.serve(keys.JOB_CONTROL, manager.control)
     bus.serve(keys.JOB_LIST, manager.list_jobs, inline=True)
+    bus.serve(keys.JOB_EVENT_LOG, manager.events)
     if settings.resume_on_start:
         manager.resume_all()
     return manager

@@ -11,7 +11,7 @@ from typing import Callable
 from asbuilt.core.errors import DataError, InputError, NotFound, NotImplementedCapability
 from asbuilt.core.logging import get_logger
 from asbuilt.core.messages import JobEvent
-from asbuilt.core.messages.jobs import JobControl, JobList, JobState, JobSubmit
+from asbuilt.core.messages.jobs import JobControl, JobEventList, JobEventsQuery, JobList, JobState, JobSubmit
 
 from .loop import SegmentJob
 from .ports import Ports
@@ -27,7 +27,8 @@ FINAL = ("successful", "failed", "dismissed")
 def job_state(doc: dict) -> JobState:
     """The JobState message of a job document."""
     return JobState(job_id=doc["job_id"], status=doc["status"], progress=float(doc["progress"]),
-                    message=str(doc.get("message", "")), results=list(doc.get("results", [])))
+                    message=str(doc.get("message", "")), results=list(doc.get("results", [])),
+                    last_seq=int(doc.get("seq", 0)))
 
 
 class JobManager:
@@ -95,6 +96,15 @@ class JobManager:
                     doc["finished"] = time.time()
                     Checkpoint(doc["out_dir"]).save(doc, Checkpoint(doc["out_dir"]).load()[1])
             return job_state(doc)
+
+    def events(self, req: JobEventsQuery) -> JobEventList:
+        """The events of a job logged after req.after (NotFound for a job this orchestrator does not hold)."""
+        with self._lock:
+            doc = self._docs.get(req.job_id)
+        if doc is None:
+            raise NotFound(f"no job {req.job_id!r} on this orchestrator")
+        logged = Checkpoint(doc["out_dir"]).events(req.after, req.limit)
+        return JobEventList(events=[JobEvent(**ev) for ev in logged])
 
     def list_jobs(self, _req: object = None) -> JobList:
         with self._lock:

@@ -15,6 +15,7 @@ from asbuilt.core.errors import DataError
 
 STATE_DIR = ".state"
 STATE_FILE = "state.json"
+EVENT_LOG = "events.jsonl"
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -88,6 +89,35 @@ class Checkpoint:
         except (OSError, ValueError, KeyError) as exc:
             raise DataError(self.path, f"unreadable job checkpoint ({exc})") from exc
         return doc, arrays
+
+    def log_event(self, event: dict) -> None:
+        """Append one published event to the job's event log (`events.jsonl`, one JSON object per line; a line a
+        crash cut short is closed first, so it costs only itself)."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        line = (json.dumps(event, default=_json_default) + "\n").encode()
+        with (self.dir / EVENT_LOG).open("ab+") as f:
+            if f.tell() > 0:
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) != b"\n":
+                    line = b"\n" + line
+            f.write(line)
+
+    def events(self, after: int = 0, limit: int = 1000) -> list[dict]:
+        """Logged events with seq > after, in seq order, at most `limit`; a line cut short by a crash is skipped."""
+        try:
+            lines = (self.dir / EVENT_LOG).read_text(encoding="utf-8").splitlines()
+        except FileNotFoundError:
+            return []
+        out: dict[int, dict] = {}
+        for line in lines:
+            try:
+                ev = json.loads(line)
+                seq = int(ev["seq"])
+            except (ValueError, KeyError, TypeError):
+                continue
+            if seq > after:
+                out[seq] = ev
+        return [out[k] for k in sorted(out)[:limit]]
 
     def asset(self, name: str) -> Path:
         """Path for a per-job file kept with the state (view images)."""

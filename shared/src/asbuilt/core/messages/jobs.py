@@ -7,6 +7,7 @@ from typing import Any, Literal
 from pydantic import Field
 
 from .base import Message
+from .common import JobEvent
 from .render import SceneRef
 
 JobStatus = Literal["accepted", "running", "successful", "failed", "dismissed"]
@@ -37,12 +38,28 @@ class JobState(Message):
     progress: float = 0.0
     message: str = ""
     results: list[str] = Field(default_factory=list)
+    last_seq: int = 0
+    """Sequence number of the last event the orchestrator published for the job (0: none yet)."""
 
 
 class JobList(Message):
     """Jobs an orchestrator instance holds."""
 
     jobs: list[JobState] = Field(default_factory=list)
+
+
+class JobEventsQuery(Message):
+    """Ask for the events of a job the orchestrator logged after sequence number `after` (at most `limit`)."""
+
+    job_id: str
+    after: int = 0
+    limit: int = Field(default=1000, ge=1, le=10000)
+
+
+class JobEventList(Message):
+    """Logged events of a job, in sequence order."""
+
+    events: list[JobEvent] = Field(default_factory=list)
 
 
 class Empty(Message):
