@@ -316,3 +316,16 @@ def test_a_raised_front_seen_whole_a_screen_across_its_wall_and_a_panel_edge_on_
     assert not screen["touches_wall"] and _label(backend, screen)[0] == "partition"
     edge = _features(plane(rng, [2.5, 1.0, 0.2 + 0.9], [0, 1, 0], [0, 0, 1], 0.02, 1.8, n=200), (60, 80, 150))
     assert _label(backend, edge)[0] != "pipe"
+
+
+def test_a_basin_as_tall_as_it_is_wide_is_a_basin_and_urinals_taller_than_wide_stay_urinals(backend):
+    rng = np.random.default_rng(31)
+    basin = ellipsoid(rng, [1.2, 1.75, 0.69], [0.27, 0.25, 0.25], n=300)
+    label, p = _label(backend, _features(basin, WHITE))
+    assert label == "basin" and p >= 0.9
+    wall_hung = ellipsoid(rng, [2.2, 1.8, 0.75], [0.19, 0.16, 0.33], n=300)
+    standing = ellipsoid(rng, [3.0, 1.8, 0.53], [0.19, 0.18, 0.52], n=300)
+    for urinal in (wall_hung, standing):
+        label, p = _label(backend, _features(urinal, WHITE))
+        assert label == "urinal" and p >= 0.9
+

@@ -204,11 +204,12 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     bowl = ramp(e3, 0.1, 0.18) * low(_get(f, "planarity"), 0.6, 0.8)
     s["urinal"] = (
         max(_wall_factor(f, 1.0, 0.3, 0.7), _near_wall(f, 0.4, 0.6, 0.7)) * trap(hf, -0.15, -0.05, 0.7, 0.85) * trap(vs, 0.35, 0.45, 1.2, 1.35)
-        * trap(e1, 0.35, 0.45, 1.2, 1.35) * bowl * white
+        * trap(e1, 0.35, 0.45, 1.2, 1.35) * bowl * white * ramp(vs / hs if vs is not None and hs else None, 0.9, 1.2)
     )
     s["basin"] = (
         max(_wall_factor(f, 1.0, 0.3, 0.7), _near_wall(f, 0.55, 0.75, 0.7)) * trap(top, 0.7, 0.78, 1.0, 1.1)
         * trap(vs, 0.03, 0.08, 0.6, 0.75) * trap(e1, 0.15, 0.3, 0.75, 0.9) * not_plate * white
+        * low(vs / hs if vs is not None and hs else None, 1.3, 1.6)
     )
     slender = ramp(length / radius, 3.0, 6.0) if length is not None and radius else 0.0
     pipe_fit = cyl * trap(radius, 0.008, 0.012, 0.08, 0.15) * slender
