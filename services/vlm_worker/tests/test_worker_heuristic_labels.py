@@ -329,3 +329,12 @@ def test_a_basin_as_tall_as_it_is_wide_is_a_basin_and_urinals_taller_than_wide_s
         label, p = _label(backend, _features(urinal, WHITE))
         assert label == "urinal" and p >= 0.9
 
+
+def test_a_tee_of_thin_pipes_seen_together_lies_flat_and_is_no_valve(backend):
+    rng = np.random.default_rng(32)
+    run = [{"start": [0.0, 0.0, 2.6], "end": [3.0, 0.0, 2.6], "radius": 0.016}]
+    tee = np.concatenate([cylinder(rng, [1.3, 0.0, 2.6], [1.75, 0.0, 2.6], 0.016, n=120),
+                          cylinder(rng, [1.5, 0.0, 2.6], [1.5, 0.21, 2.6], 0.016, n=60)])
+    f = _features(tee, (200, 120, 90), pipes=run)
+    assert f["extent"][2] < 0.15 * f["extent"][0]
+    assert _label(backend, f)[0] != "valve"

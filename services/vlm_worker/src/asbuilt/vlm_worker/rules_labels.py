@@ -257,9 +257,10 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     valve_size = trap(e1, 0.06, 0.1, 0.5, 0.65) if f.get("touches_pipe") else trap(e1, 0.06, 0.1, 0.3, 0.45)
     # A valve is known by the pipe it sits on (inline, the pipes end at its flanges, or on a run): without any
     # known pipe a small lump (a handle, a bracket) is not one. Its body and handle make it bulky where a piece
-    # of pipe is a bar, and several times thicker than its pipe where a clamp or a fitting barely is. It stands
+    # of pipe is a bar (and a lump in three dimensions, where a tee or a bend of thin pipes lies flat), and
+    # several times thicker than its pipe where a clamp or a fitting barely is. It stands
     # off the wall with its pipe: points on the wall plane itself are the wall (or a window or door in it).
-    bulky = ramp(e_ratio, 0.35, 0.5) * low(_get(f, "linearity"), 0.5, 0.65)
+    bulky = ramp(e_ratio, 0.35, 0.5) * low(_get(f, "linearity"), 0.5, 0.65) * ramp(e3 / e1 if e1 > 0 else None, 0.1, 0.15)
     pipe_r = _get(f, "pipe_radius_m")
     thick = ramp(e2 / (2.0 * pipe_r), 1.6, 2.4) if pipe_r else 0.6
     off_wall = ramp(_get(f, "wall_distance_m"), 0.01, 0.03) if "wall_distance_m" in f else 1.0
