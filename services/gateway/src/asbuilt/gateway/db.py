@@ -217,11 +217,6 @@ class Database:
             )
             return cur.rowcount > 0
 
-    def last_seq(self, job_id: str) -> int:
-        """Highest event seq stored for a job (-1: none)."""
-        rows = self._all("SELECT COALESCE(MAX(seq), -1) AS seq FROM events WHERE job_id = ?", (job_id,))
-        return int(rows[0]["seq"])
-
     def missing_seqs(self, job_id: str, upto: int) -> int:
         """How many of the seqs 1..upto are not stored for a job."""
         rows = self._all("SELECT COUNT(DISTINCT seq) AS n FROM events WHERE job_id = ? AND seq BETWEEN 1 AND ?",

@@ -639,10 +639,10 @@ class SegmentJob(OperationPlanning):
             return False
         xyz, owner = self.scene.xyz, self.imap.owner
         pa, pb = xyz[self.imap.points_of(a)], xyz[self.imap.points_of(b)]
-        near = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m)
-        others = np.unique(owner[near & (owner != a) & (owner != b) & (owner >= 0)])
+        rest = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m) & (owner != a) & (owner != b)
+        others = np.unique(owner[rest & (owner >= 0)])
         cutters = [xyz[self.imap.points_of(int(i))] for i in others if self.imap.instances[int(i)].label == "partition"]
-        return seam_between(pa, pb, context=xyz[near & (owner != a) & (owner != b)], cutters=cutters)
+        return seam_between(pa, pb, context=xyz[rest], cutters=cutters)
 
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
