@@ -217,11 +217,16 @@ class Database:
             )
             return cur.rowcount > 0
 
-    def missing_seqs(self, job_id: str, upto: int) -> int:
-        """How many of the seqs 1..upto are not stored for a job."""
-        rows = self._all("SELECT COUNT(DISTINCT seq) AS n FROM events WHERE job_id = ? AND seq BETWEEN 1 AND ?",
-                         (job_id, upto))
-        return max(0, int(upto) - int(rows[0]["n"]))
+    def first_missing_seq(self, job_id: str, upto: int) -> int | None:
+        """The lowest of the seqs 1..upto not stored for a job, None when all are."""
+        row = self._one(
+            "SELECT CASE WHEN NOT EXISTS (SELECT 1 FROM events WHERE job_id = ? AND seq = 1) THEN 1 ELSE"
+            " (SELECT MIN(e.seq) + 1 FROM events e WHERE e.job_id = ? AND e.seq >= 1 AND NOT EXISTS"
+            " (SELECT 1 FROM events f WHERE f.job_id = e.job_id AND f.seq = e.seq + 1)) END AS seq",
+            (job_id, job_id),
+        )
+        seq = int(row["seq"]) if row and row["seq"] is not None else 1
+        return seq if seq <= upto else None
 
     def events(self, job_id: str, after: int = -1, limit: int = 500) -> list[dict]:
         """Events of a job with seq > after, in seq order (data decoded)."""

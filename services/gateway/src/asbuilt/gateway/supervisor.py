@@ -42,6 +42,7 @@ class Supervisor:
         self._thread = threading.Thread(target=self._loop, name="gateway-supervisor", daemon=True)
         self._finisher = ThreadPoolExecutor(max_workers=2, thread_name_prefix="gateway-finish")
         self._finishing: set[str] = set()
+        self._backfilled: dict[str, int] = {}
         self._lock = threading.Lock()
         self.last_error = ""
 
@@ -105,11 +106,16 @@ class Supervisor:
         self._apply_status(job["id"], state.status, state.progress, state.message)
 
     def backfill(self, job_id: str, last_seq: int) -> int:
-        """Ask the orchestrator for the events of a job up to last_seq that are not stored here and ingest them
-        in order (`on_event`); returns how many were new. Best effort: a failed request is retried next pass."""
-        if self.bus is None or last_seq <= 0 or not self.db.missing_seqs(job_id, last_seq):
+        """Ask the orchestrator for the events of a job from the first one up to last_seq not stored here, and
+        ingest them in order (`on_event`); returns how many were new. A job is asked once per last_seq (a seq the
+        orchestrator never logged, cut off by its crash, is not asked for again). Best effort: a failed request is
+        retried next pass."""
+        if self.bus is None or last_seq <= self._backfilled.get(job_id, 0):
             return 0
-        new, after = 0, 0
+        first = self.db.first_missing_seq(job_id, last_seq)
+        if first is None:
+            return 0
+        new, after = 0, first - 1
         while after < last_seq:
             try:
                 replies = self.bus.request_all(keys.JOB_EVENT_LOG, JobEventsQuery(job_id=job_id, after=after),
@@ -123,6 +129,7 @@ class Supervisor:
             events = max(logs, key=lambda r: r.events[-1].seq).events
             new += sum(self.on_event(ev) for ev in events)
             after = events[-1].seq
+        self._backfilled[job_id] = last_seq
         if new:
             log.info("back-filled %d events", new)
         return new
