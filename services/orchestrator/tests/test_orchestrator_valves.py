@@ -54,3 +54,29 @@ def test_a_sliver_smaller_than_any_device_is_not_named():
 
     L = LoopSettings()
     assert too_small_to_report(L.min_device_points - 1, L) and not too_small_to_report(L.min_device_points, L)
+
+
+def _seen_tube(x0, x1, radius, n, rng, *, y=1.0, z=2.3):
+    """(n, 3) points of the half of a tube along x (radius metres) that a scanner below sees, 2 mm noise."""
+    x = rng.uniform(x0, x1, n)
+    a = rng.uniform(-0.55 * np.pi, 0.55 * np.pi, n)
+    return np.column_stack([x, y + radius * np.sin(a), z - radius * np.cos(a)]) + rng.normal(0, 0.002, (n, 3))
+
+
+def test_a_collar_named_valve_goes_back_to_its_pipe_and_a_valve_body_stays():
+    from asbuilt.orchestrator.pipes import fittings_not_valves
+
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        r = rng.uniform(0.016, 0.05)
+        pipe = _seen_tube(0.0, 2.0, r, 300, rng)
+        collar = _seen_tube(0.5, 0.56, 1.2 * r, 25, rng)
+        body = _seen_tube(1.45, 1.55, 1.85 * r, 40, rng)
+        pts = np.vstack([pipe, collar, body])
+        imap = InstanceMap(len(pts))
+        for k, (lo, hi, lab) in enumerate([(0, 300, "pipe"), (300, 325, "valve"), (325, 365, "valve")]):
+            imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
+        pipe_id, collar_id, valve_id = (int(imap.owner[i]) for i in (0, 300, 325))
+        assert fittings_not_valves(imap, pts) == [(pipe_id, collar_id)], seed
+        assert (imap.owner[300:325] == pipe_id).all() and imap.instances[pipe_id].label == "pipe"
+        assert imap.instances[valve_id].label == "valve" and (imap.owner[325:] == valve_id).all()

@@ -506,3 +506,56 @@ def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07
         if 3 <= len(end) <= max_share * len(idx):
             out.append(end)
     return out
+
+
+def fittings_not_valves(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m: float = 0.2, off_m: float = 0.08,
+                        beside_m: float = 0.4, keep: float = 2.0, min_pipe_points: int = 10) -> list[tuple[int, int]]:
+    """Give back to its pipe every 'valve' that is a fitting on it: a collar, a clamp band or an elbow hugs the
+    pipe where a valve's body and flanges bulge 1.6-1.9 radii out. The host is the pipe whose axis, extended by
+    reach_m at its ends, passes closest to the valve's centre (within off_m). Distances are taken from the centre
+    of the host's cross-section circle: when the median distance of the valve's points is under `ratio` times
+    that of the host's own points within beside_m along the axis, the valve is a fitting. Its points within
+    `keep` times that pipe distance join the host; the rest (a hanger rod, a patch of ceiling) are left unowned;
+    the valve's votes go with it. xyz (N, 3) metres; returns (pipe id, valve id) pairs."""
+    pipes = {}
+    for inst in imap.instances.values():
+        if inst.label == "pipe":
+            idx = imap.points_of(inst.id)
+            if len(idx) >= min_pipe_points:
+                pipes[inst.id] = (idx, pipe_axis(xyz[idx]))
+    out = []
+    for inst in [i for i in imap.instances.values() if i.label == "valve"]:
+        idx = imap.points_of(inst.id)
+        if len(idx) < 3:
+            continue
+        p = xyz[idx]
+        centre = p.mean(axis=0)
+        best, host = off_m, None
+        for pid, (_, (c, d, t0, t1, _)) in pipes.items():
+            rel = centre - c
+            t = float(rel @ d)
+            off = float(np.linalg.norm(rel - t * d))
+            if t0 - reach_m <= t <= t1 + reach_m and off <= best:
+                best, host = off, pid
+        if host is None:
+            continue
+        q = xyz[pipes[host][0]]
+        c, d, *_ = pipe_section_axis(q)
+        tq = (q - c) @ d
+        beside = np.abs(tq - float((centre - c) @ d)) <= beside_m
+        q = q[beside] if beside.sum() >= 5 else q
+
+        def radial(x: np.ndarray) -> np.ndarray:
+            rel = x - c
+            return np.linalg.norm(rel - (rel @ d)[:, None] * d, axis=1)
+
+        pipe_r = float(np.median(radial(q)))
+        r = radial(p)
+        if float(np.median(r)) >= ratio * pipe_r:
+            continue
+        hug = r <= keep * pipe_r
+        imap.owner[idx[hug]] = host
+        imap.owner[idx[~hug]] = -1
+        del imap.instances[inst.id]
+        out.append((host, inst.id))
+    return out
