@@ -64,7 +64,7 @@ def _seen_tube(x0, x1, radius, n, rng, *, y=1.0, z=2.3):
 
 
 def test_a_collar_named_valve_goes_back_to_its_pipe_and_a_valve_body_stays():
-    from asbuilt.orchestrator.pipes import fittings_not_valves
+    from asbuilt.orchestrator.pipes import fittings_not_devices
 
     for seed in range(6):
         rng = np.random.default_rng(seed)
@@ -77,6 +77,32 @@ def test_a_collar_named_valve_goes_back_to_its_pipe_and_a_valve_body_stays():
         for k, (lo, hi, lab) in enumerate([(0, 300, "pipe"), (300, 325, "valve"), (325, 365, "valve")]):
             imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
         pipe_id, collar_id, valve_id = (int(imap.owner[i]) for i in (0, 300, 325))
-        assert fittings_not_valves(imap, pts) == [(pipe_id, collar_id)], seed
+        assert fittings_not_devices(imap, pts) == [(pipe_id, collar_id)], seed
         assert (imap.owner[300:325] == pipe_id).all() and imap.instances[pipe_id].label == "pipe"
         assert imap.instances[valve_id].label == "valve" and (imap.owner[325:] == valve_id).all()
+
+
+def test_a_stretch_of_a_run_named_sprinkler_goes_back_to_it_and_a_head_below_its_drop_stays():
+    from asbuilt.orchestrator.pipes import fittings_not_devices
+
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        r = rng.uniform(0.016, 0.03)
+        run = _seen_tube(0.0, 2.0, r, 300, rng)
+        stretch = _seen_tube(0.8, 0.86, r, 15, rng)
+        drop = _seen_tube(0.0, 0.18, 0.018, 60, rng)[:, [1, 2, 0]] * [1, 1, -1] + [0.5, -0.3, 2.1]
+        head = np.array([1.5, 2.0, 1.88]) + rng.normal(0, 0.01, (20, 3))
+        pts = np.vstack([run, stretch, drop, head])
+        imap = InstanceMap(len(pts))
+        spans = [(0, 300, "pipe"), (300, 315, "sprinkler"), (315, 375, "pipe"), (375, 395, "sprinkler")]
+        for k, (lo, hi, lab) in enumerate(spans):
+            imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
+        run_id, stretch_id, head_id = (int(imap.owner[i]) for i in (0, 300, 375))
+        assert fittings_not_devices(imap, pts) == [(run_id, stretch_id)], seed
+        assert imap.instances[head_id].label == "sprinkler" and (imap.owner[375:] == head_id).all()
+        level = pts.copy()
+        level[375:, 2] += 0.12
+        imap = InstanceMap(len(pts))
+        for k, (lo, hi, lab) in enumerate(spans):
+            imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
+        assert (int(imap.owner[315]), head_id) in fittings_not_devices(imap, level), "a 'head' level with its pipe"

@@ -843,7 +843,7 @@ class SegmentJob(OperationPlanning):
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
             from .assembly import assemble, trim_to_opening
-            from .pipes import absorb_pipe_pieces, fittings_not_valves
+            from .pipes import absorb_pipe_pieces, fittings_not_devices
 
             for host in ("window", "door", "light"):
                 joined = assemble(self.imap, self.scene.xyz, host, weak_below=L.report_min_probability)
@@ -858,10 +858,11 @@ class SegmentJob(OperationPlanning):
             if joined:
                 self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
                            "them", pairs=[list(p) for p in joined])
-            back = fittings_not_valves(self.imap, self.scene.xyz)
+            back = fittings_not_devices(self.imap, self.scene.xyz)
             if back:
-                self.trace("merge_fragments", f"gave {len(back)} 'valves' hugging a pipe (a collar, a clamp, an "
-                           "elbow; no valve body bulging out) back to that pipe", pairs=[list(p) for p in back])
+                self.trace("merge_fragments", f"gave {len(back)} 'valves' and 'sprinklers' hugging a pipe (a collar, "
+                           "a clamp, an elbow, a stretch of the run; no valve body bulging out, no head below a drop) "
+                           "back to that pipe", pairs=[list(p) for p in back])
         cut = split_pipes_at_junctions(self.imap, self.scene.xyz)
         if cut:
             self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "

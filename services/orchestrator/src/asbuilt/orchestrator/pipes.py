@@ -508,15 +508,18 @@ def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07
     return out
 
 
-def fittings_not_valves(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m: float = 0.2, off_m: float = 0.08,
-                        beside_m: float = 0.4, keep: float = 2.0, min_pipe_points: int = 10) -> list[tuple[int, int]]:
-    """Give back to its pipe every 'valve' that is a fitting on it: a collar, a clamp band or an elbow hugs the
-    pipe where a valve's body and flanges bulge 1.6-1.9 radii out. The host is the pipe whose axis, extended by
-    reach_m at its ends, passes closest to the valve's centre (within off_m). Distances are taken from the centre
-    of the host's cross-section circle: when the median distance of the valve's points is under `ratio` times
-    that of the host's own points within beside_m along the axis, the valve is a fitting. Its points within
-    `keep` times that pipe distance join the host; the rest (a hanger rod, a patch of ceiling) are left unowned;
-    the valve's votes go with it. xyz (N, 3) metres; returns (pipe id, valve id) pairs."""
+def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m: float = 0.2, off_m: float = 0.08,
+                         beside_m: float = 0.4, keep: float = 2.0, hang_m: float = 0.01,
+                         min_pipe_points: int = 10) -> list[tuple[int, int]]:
+    """Give back to its pipe every 'valve' or 'sprinkler' that is a piece or a fitting of it: a collar, a clamp
+    band or an elbow hugs the pipe where a valve's body and flanges bulge 1.6-1.9 radii out, and a sprinkler
+    head hangs below the lower end of its drop, never level with a run. The host is the pipe whose axis, extended
+    by reach_m at its ends, passes closest to the device's centre (within off_m). Distances are taken from the
+    centre of the host's cross-section circle: when the median distance of the device's points is under `ratio`
+    times that of the host's own points within beside_m along the axis (and, for a sprinkler, its centre is not
+    more than hang_m below the host's lowest point), the device is part of the pipe. Its points within `keep`
+    times that pipe distance join the host; the rest (a hanger rod, a patch of ceiling) are left unowned; the
+    device's votes go with it. xyz (N, 3) metres, z up; returns (pipe id, device id) pairs."""
     pipes = {}
     for inst in imap.instances.values():
         if inst.label == "pipe":
@@ -524,7 +527,7 @@ def fittings_not_valves(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m: 
             if len(idx) >= min_pipe_points:
                 pipes[inst.id] = (idx, pipe_axis(xyz[idx]))
     out = []
-    for inst in [i for i in imap.instances.values() if i.label == "valve"]:
+    for inst in [i for i in imap.instances.values() if i.label in ("valve", "sprinkler")]:
         idx = imap.points_of(inst.id)
         if len(idx) < 3:
             continue
@@ -540,6 +543,8 @@ def fittings_not_valves(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m: 
         if host is None:
             continue
         q = xyz[pipes[host][0]]
+        if inst.label == "sprinkler" and float(centre[2]) < float(q[:, 2].min()) - hang_m:
+            continue
         c, d, *_ = pipe_section_axis(q)
         tq = (q - c) @ d
         beside = np.abs(tq - float((centre - c) @ d)) <= beside_m
