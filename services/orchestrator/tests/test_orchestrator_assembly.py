@@ -1,6 +1,7 @@
 """Window, door and luminaire assembly on constructed scan points: frame pieces in the window's plane and outline
-join the window, a pipe crossing in front of it and a door beside it do not; a door takes its handle and vision
-panel; a luminaire takes its edge strip."""
+join the window, a pipe crossing in front of it and a door beside it do not; a window takes its sill, head and jamb
+bars but not a pipe passing it nor the wall below it; a door takes its handle and vision panel; a luminaire takes its
+edge strip."""
 
 from __future__ import annotations
 
@@ -73,6 +74,15 @@ def test_a_window_takes_the_pane_beside_it_and_its_deep_reveal_but_not_a_far_pan
     assert ids[3] in imap.instances and ids[4] in imap.instances
 
 
+def test_a_window_does_not_take_the_wall_patch_below_it_down_to_the_floor():
+    window = np.vstack([_bar([1.0, 0.0, z], [2.2, 0.0, z], n=40) for z in np.linspace(1.0, 2.0, 8)])
+    below = np.vstack([_bar([0.6, 0.0, z], [2.6, 0.0, z], n=50) for z in np.linspace(0.0, 1.0, 12)])
+    beside = np.vstack([_bar([2.22, 0.0, z], [2.9, 0.0, z], n=20) for z in np.linspace(1.05, 1.95, 8)])
+    pts, imap, ids = _map([(window, "window"), (below, "unknown"), (beside, "unknown")])
+    assert assemble(imap, pts, "window") == [(ids[0], ids[2])]
+    assert ids[1] in imap.instances
+
+
 def test_a_pane_beside_the_window_that_the_vlm_named_only_weakly_is_taken_as_unknown():
     def pane(x0, x1):
         return np.vstack([_bar([x0, 0.0, z], [x1, 0.0, z], n=30) for z in np.linspace(1.0, 2.0, 8)])
@@ -120,3 +130,22 @@ def test_a_luminaire_takes_its_edge_strip_but_not_a_pipe_run_along_the_ceiling_o
     assert assemble(imap, pts, "light") == [(ids[0], ids[1])]
     assert len(imap.points_of(ids[0])) == len(light) + len(strip)
     assert ids[2] in imap.instances and ids[3] in imap.instances
+
+
+def test_a_window_takes_its_sill_and_head_bars_but_not_a_pipe_passing_it_or_a_riser_in_front():
+    from asbuilt.orchestrator.assembly import join_trims
+
+    pane = np.vstack([_bar([1.0, 0.0, z], [2.0, 0.0, z], n=40) for z in np.linspace(1.0, 2.0, 9)])
+    sill = _bar([1.0, 0.06, 0.93], [1.95, 0.06, 0.93], n=40)
+    head = _bar([1.1, -0.12, 2.08], [1.9, -0.12, 2.08], n=30)
+    jamb = _bar([2.06, -0.05, 1.05], [2.06, -0.05, 1.9], n=30)
+    run = _bar([0.0, 0.06, 2.05], [4.0, 0.06, 2.05], n=160)
+    riser = _bar([1.5, 0.07, 0.0], [1.5, 0.07, 2.6], n=100)
+    shelf = _bar([1.1, 0.4, 0.93], [1.9, 0.4, 0.93], n=30)
+    parts = [(pane, "window"), (sill, "pipe"), (head, "unknown"), (jamb, "pipe"), (run, "pipe"), (riser, "pipe"),
+             (shelf, "pipe")]
+    pts, imap, ids = _map(parts)
+    joined = join_trims(imap, pts)
+    assert sorted(o for _, o in joined) == sorted(ids[1:4])
+    assert len(imap.points_of(ids[0])) == len(pane) + len(sill) + len(head) + len(jamb)
+    assert all(i in imap.instances for i in ids[4:])

@@ -1,6 +1,7 @@
 """Parts of one window, door or luminaire joined: frame members, mullions, handles, vision panels and diffuser edges
 that separate masks saw as pieces of their own (labelled unknown, pipe, valve, vent, window) belong to the window,
-door or luminaire whose plane and outline hold them; a window gives the wall face around its opening back."""
+door or luminaire whose plane and outline hold them, a window's head, sill and jambs to the window whose edges they
+run along; a window gives the wall face around its opening back."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 
 from asbuilt.core.planes import ransac_plane
 
-from .lifting import fit_plane
+from .lifting import fit_plane, principal_direction
 from .plates import plate_axes
 
 PART_LABELS = {"window": ("unknown", "pipe", "valve", "window"),
@@ -24,6 +25,11 @@ BESIDE_SIZE_M = {"window": (3.0, 2.4), "light": (1.4, 0.8)}
 """Hosts that also take in-plane pieces beside them (a glazing split into panes by separate masks, a diffuser's
 edge strip), and the largest (width, height) in metres the host and those pieces may span together."""
 
+BESIDE_LEVEL_M = {"window": 0.2}
+"""Hosts whose pieces beside them stand level with them: how far beyond the host's own top and bottom (its outline
+across the level axis, grown by grow_m) the piece's points (5th-95th percentile) may reach; panes beside a window
+share its sill and head, a patch of the wall below it down to the floor is no pane."""
+
 BESIDE_LABELS = {"window": ("unknown", "window"), "light": ("unknown", "pipe", "light")}
 """Labels of the pieces taken from beside a host (a pipe passing in front of a window is not one; a strip at the
 ceiling beside a luminaire, too short to be a run, is its frame)."""
@@ -36,7 +42,8 @@ def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: f
     PART_LABELS whose points lie, for at least `share` of them, within the host's depth across its plane (its own
     points' 2nd-98th percentile, grown by DEPTH_TOL_M) and inside
     its outline grown by grow_m; for hosts in BESIDE_SIZE_M also those lying beside it, for at least `beside_share`
-    in its plane, touching it (within touch_m) and spanning together no more than a host can. A part with the
+    in its plane, touching it (within touch_m), level with it (BESIDE_LEVEL_M) and spanning together no more than
+    a host can. A part with the
     host's label brings its evidence; a part labelled otherwise brings only its points (its label was the
     piece's, not the assembly's); a part labelled with a probability under `weak_below` counts as unknown (the
     label it would be reported with). xyz (N, 3) metres; returns (host id, joined id) pairs."""
@@ -67,6 +74,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: f
             inside = in_plane & ((uv >= lo) & (uv <= hi)).all(1)
             beside_ok = host in BESIDE_SIZE_M and _named(imap.instances[o], weak_below) in BESIDE_LABELS[host]
             if inside.mean() < share and not (beside_ok and in_plane.mean() >= beside_share
+                                               and _level(uv[in_plane], lo, hi, BESIDE_LEVEL_M.get(host))
                                                and _beside(xyz, imap.points_of(h), idx, uv[in_plane], lo, hi,
                                                            BESIDE_SIZE_M[host], touch_m, grow_m)):
                 continue
@@ -76,6 +84,62 @@ def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: f
             del imap.instances[o]
             joined.append((h, o))
     return joined
+
+
+TRIM_LABELS = ("unknown", "pipe")
+"""What a window takes as its trim: a head, sill or jamb board seen edge-on scans as a straight bar."""
+
+
+def join_trims(imap, xyz: np.ndarray, *, beyond_m: float = 0.15, overhang_m: float = 0.1, depth_m: float = 0.25,
+               width_m: float = 0.08, parallel_cos: float = 0.95, share: float = 0.9, min_points: int = 10,
+               weak_below: float = 0.6) -> list[tuple[int, int]]:
+    """Join to every window (of at least min_points) the bars along its edges that masks saw apart, labelled
+    TRIM_LABELS: the head and the sill, level, and the jambs, plumb, which stand up to a reveal's depth behind
+    the pane or a board's width in front of it. A bar counts when its axis runs along one of the window's
+    in-plane axes (|cos| ≥ parallel_cos), it is no wider than width_m across that axis in the window's plane (its
+    points' 5th-95th percentile: a patch of the wall below the sill is no bar), all its points lie within depth_m
+    of the window's plane, and `share` of them lie within beyond_m of the window's outline edge across that axis
+    (the outline of its own points' 1st-99th percentile: an incomplete window's trim lies beyond it) and along the
+    outline grown by overhang_m (a pipe passing the window runs on past its sides). The bar brings its points,
+    not its votes. xyz (N, 3) metres; returns (window id, joined id) pairs."""
+    joined: list[tuple[int, int]] = []
+    hosts = sorted((i for i, inst in imap.instances.items() if inst.label == "window"),
+                   key=lambda i: -len(imap.points_of(i)))
+    for h in hosts:
+        own = xyz[imap.points_of(h)]
+        if len(own) < min_points:
+            continue
+        _, inl = ransac_plane(own, 0.02)
+        c, n = fit_plane(own[inl]) if len(inl) >= 3 else fit_plane(own)
+        rel = own - c
+        axes = plate_axes(n, rel - np.outer(rel @ n, n))
+        lo, hi = np.percentile(rel @ axes.T, [1.0, 99.0], axis=0)
+        for o in [i for i, inst in imap.instances.items() if i != h and _named(inst, weak_below) in TRIM_LABELS]:
+            idx = imap.points_of(o)
+            if len(idx) < 3:
+                continue
+            p = xyz[idx]
+            if float(np.abs((p - c) @ n).max()) > depth_m:
+                continue
+            d = principal_direction(p)
+            q = (p - c) @ axes.T
+            if not any(_along_edge(q, k, lo, hi, beyond_m, overhang_m) >= share for k in (0, 1)
+                       if abs(float(d @ axes[k])) >= parallel_cos
+                       and float(np.subtract(*np.percentile(q[:, 1 - k], [95.0, 5.0]))) <= width_m):
+                continue
+            imap.owner[idx] = h
+            del imap.instances[o]
+            joined.append((h, o))
+    return joined
+
+
+def _along_edge(q: np.ndarray, k: int, lo: np.ndarray, hi: np.ndarray, beyond_m: float, overhang_m: float) -> float:
+    """Share of in-plane points q (M, 2) that lie along the outline [lo, hi] on axis k (grown by overhang_m) and
+    within beyond_m of its lower or upper edge on the other axis."""
+    j = 1 - k
+    along = (q[:, k] >= lo[k] - overhang_m) & (q[:, k] <= hi[k] + overhang_m)
+    across = (np.abs(q[:, j] - lo[j]) <= beyond_m) | (np.abs(q[:, j] - hi[j]) <= beyond_m)
+    return float((along & across).mean())
 
 
 def _beside(xyz: np.ndarray, host_idx: np.ndarray, part_idx: np.ndarray, part_uv: np.ndarray, lo: np.ndarray,
@@ -91,6 +155,17 @@ def _beside(xyz: np.ndarray, host_idx: np.ndarray, part_idx: np.ndarray, part_uv
     if span[0] > size_m[0] or span[1] > size_m[1]:
         return False
     return bool(np.isfinite(cKDTree(xyz[host_idx]).query(xyz[part_idx], k=1, distance_upper_bound=touch_m)[0]).any())
+
+
+def _level(part_uv: np.ndarray, lo: np.ndarray, hi: np.ndarray, reach_m: float | None) -> bool:
+    """True when a part's in-plane points (uv (M, 2), level then plumb) stay, for their 5th-95th percentile, within
+    reach_m beyond the host's outline [lo, hi] across the level axis (always True when reach_m is None)."""
+    if reach_m is None:
+        return True
+    if not len(part_uv):
+        return False
+    bottom, top = np.percentile(part_uv[:, 1], [5.0, 95.0])
+    return bool(bottom >= lo[1] - reach_m and top <= hi[1] + reach_m)
 
 
 def _named(inst, weak_below: float) -> str:

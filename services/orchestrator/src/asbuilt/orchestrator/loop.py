@@ -842,7 +842,7 @@ class SegmentJob(OperationPlanning):
             self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
-            from .assembly import assemble, trim_to_opening
+            from .assembly import assemble, join_trims, trim_to_opening
             from .pipes import absorb_pipe_pieces, fittings_not_devices
 
             for host in ("window", "door", "light"):
@@ -850,6 +850,10 @@ class SegmentJob(OperationPlanning):
                 if joined:
                     self.trace("assemble", f"joined {len(joined)} pieces lying in a {host}'s plane and outline to the "
                                f"{host}", pairs=[list(p) for p in joined])
+            joined = join_trims(self.imap, self.scene.xyz, weak_below=L.report_min_probability)
+            if joined:
+                self.trace("assemble", f"joined {len(joined)} bars running along a window's edges (its head, sill "
+                           "or jambs) to the window", pairs=[list(p) for p in joined])
             trimmed = trim_to_opening(self.imap, self.scene.xyz, self._site_walls())
             if trimmed:
                 self.trace("assemble", f"gave the wall face around {len(trimmed)} windows' openings back to the wall",
