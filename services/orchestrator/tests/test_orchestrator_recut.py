@@ -7,7 +7,7 @@ import numpy as np
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
                                        free_pieces_on_pipes, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
-                                       stub_heads)
+                                       stub_heads, touching_pipes)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
 from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
 
@@ -167,6 +167,29 @@ def test_an_unknown_pipe_with_the_wall_behind_it_is_cut_to_the_pipe_and_a_bowl_i
     bmap.add_observation(np.arange(len(bowl)), Evidence(0, 0, 0.8, "unknown", 0.3, len(bowl)))
     assert split_off_runs(bmap, 0, bowl, np.array([[0.0, 1.0, 0.0, 0.0]])) == []
 
+
+
+def test_an_unknown_junction_touching_a_run_is_cut_into_its_runs_and_a_bar_frame_away_from_pipes_is_not():
+    main = _pipe([0.0, 1.0, 2.4], [1.0, 1.0, 2.4])
+    stub = _pipe([1.0, 1.0, 2.4], [1.4, 1.0, 2.4])
+    drop = _pipe([1.2, 1.0, 2.37], [1.2, 1.0, 1.95], r=0.015, step=0.015, lines=3)
+    frame = np.vstack([_pipe([3.0, 0.0, 1.0], [4.0, 0.0, 1.0], r=0.02), _pipe([3.5, 0.0, 1.02], [3.5, 0.0, 1.9], r=0.02)])
+    parts = [main, np.vstack([stub, drop]), frame]
+    pts = np.vstack(parts)
+    truth = _truth(parts)
+    imap = InstanceMap(len(pts))
+    ids = [imap.add_observation(np.nonzero(truth == k)[0], Evidence(k, 0, 0.8, lab, 0.9, int((truth == k).sum())))[0]
+           for k, lab in enumerate(["pipe", "unknown", "unknown"])]
+    planes = np.array([[0.0, 0.0, 1.0, -2.6]])
+    assert touching_pipes(imap, pts, ids[1:]) == {ids[1]}
+    assert split_off_runs(imap, ids[1], pts, planes) == [], "no surface behind it: not a run plus its wall"
+    made = split_off_runs(imap, ids[1], pts, planes, min_surface=0.0)
+    assert len(made) == 2
+    n_stub, n_drop = len(stub), len(drop)
+    owners = imap.owner[len(main):len(main) + n_stub + n_drop]
+    a, b = np.bincount(owners[:n_stub]).argmax(), np.bincount(owners[n_stub:]).argmax()
+    assert a != b and (owners[:n_stub] == a).mean() > 0.8 and (owners[n_stub:] == b).mean() > 0.9
+    assert touching_pipes(imap, pts, [ids[2]]) == set()
 
 def test_an_unknown_holding_two_basins_and_the_wall_between_is_cut_into_the_basins_and_one_basin_is_not():
     wall = _plate([0.0, 0.0, 0.6], [1.6, 0, 0], [0, 0, 0.5], step=0.02)

@@ -646,23 +646,27 @@ class SegmentJob(OperationPlanning):
 
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
-        surface behind it cut to their runs and labelled again."""
-        from .pipes import resegment_pipes, split_off_runs
+        surface behind it, or straight runs touching a pipe (a junction's stub, drop and head seen apart from the
+        run), cut to their runs and labelled again."""
+        from .pipes import resegment_pipes, split_off_runs, touching_pipes
         from .recut import split_off_fixtures
 
         assert self.imap is not None
         planes = self._site_planes()
         fresh: list[int] = []
         parts: list[int] = []
-        for inst in [i for i in self.imap.instances.values() if i.label == "unknown"]:
-            made = split_off_runs(self.imap, inst.id, self.scene.xyz, planes)
+        unknown = [i.id for i in self.imap.instances.values() if i.label == "unknown"]
+        on_pipes = touching_pipes(self.imap, self.scene.xyz, unknown)
+        for inst_id in unknown:
+            made = split_off_runs(self.imap, inst_id, self.scene.xyz, planes,
+                                  min_surface=0.0 if inst_id in on_pipes else 0.35)
             fresh.extend(r["instance"] for r in made if r["points"] >= self.loop.min_instance_points)
             if not made:
-                made = split_off_fixtures(self.imap, inst.id, self.scene.xyz, planes)
+                made = split_off_fixtures(self.imap, inst_id, self.scene.xyz, planes)
                 parts.extend(r["instance"] for r in made if r["points"] >= self.loop.min_instance_points)
         if fresh:
             self.trace("pipe_runs", f"cut {len(fresh)} straight runs out of unknown instances that held a pipe and the "
-                       "surface behind it", instances=fresh)
+                       "surface behind it, or touched a pipe", instances=fresh)
             self._relabel(fresh, "straight runs cut out of an unknown instance")
         if parts:
             self.trace("fixtures", f"cut {len(parts)} separate fixtures out of unknown instances that held several and "

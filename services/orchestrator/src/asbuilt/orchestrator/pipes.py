@@ -439,10 +439,10 @@ def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: R
     """Cut an instance that is a pipe run and a patch of the wall or ceiling behind it (a mask that leaked) into
     its straight runs: at most max_runs straight runs must explain `explained` of the points off the site's
     planes (P, 4) (a bowl or a box needs many more), and at least min_surface of the points must lie on a plane
-    (a window's mullions or a door's frame, also straight bars, come with little of the wall). The
-    surface points go to the nearest other instance close by, or to nobody; the runs keep the instance's evidence
-    until they are labelled again. xyz (N, 3) metres; returns the records of `recut_instances`, [] when the
-    instance is not such a run."""
+    (a window's mullions or a door's frame, also straight bars, come with little of the wall; 0 for an instance
+    touching a pipe, a junction seen apart from its run). The surface points go to the nearest other instance
+    close by, or to nobody; the runs keep the instance's evidence until they are labelled again. xyz (N, 3)
+    metres; returns the records of `recut_instances`, [] when the instance is not such a run."""
     idx = imap.points_of(inst_id)
     off = np.nonzero(plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > s.surface_m)[0]
     if len(off) < 2 * s.min_points or len(off) > (1.0 - min_surface) * len(idx):
@@ -452,6 +452,24 @@ def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: R
     if sum(len(r) for r in runs) < explained * len(off):
         return []
     return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
+
+
+def touching_pipes(imap, xyz: np.ndarray, ids: list[int], *, reach_m: float = 0.03) -> set[int]:
+    """The instances of `ids` with a scan point within reach_m of a pipe instance's point (a junction's drop, head
+    or stub that a mask saw apart from its run). xyz (N, 3) metres."""
+    from scipy.spatial import cKDTree
+
+    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    on_pipes = np.nonzero(np.isin(imap.owner, pipes))[0]
+    if not len(on_pipes):
+        return set()
+    tree = cKDTree(xyz[on_pipes])
+    out = set()
+    for i in ids:
+        idx = imap.points_of(i)
+        if len(idx) and np.isfinite(tree.query(xyz[idx], k=1, distance_upper_bound=reach_m)[0]).any():
+            out.add(i)
+    return out
 
 
 def free_pieces_on_pipes(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, link_m: float = 0.04,
