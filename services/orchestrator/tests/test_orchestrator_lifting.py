@@ -271,6 +271,24 @@ def test_a_main_pipe_is_cut_at_a_tee_and_its_segments_do_not_rejoin():
     assert {a, new, b, c} <= set(m.instances)
 
 
+
+def test_a_branch_is_cut_at_a_drop_kept_from_a_few_points_but_not_at_a_sliver():
+    from asbuilt.orchestrator.lifting import split_pipes_at_junctions
+
+    rng = np.random.default_rng(6)
+    branch = _tube(rng, [0, 0, 2.45], [4, 0, 2.45], 0.025, 400)
+    drop = np.column_stack([np.full(7, 2.0), np.zeros(7), np.linspace(2.40, 2.22, 7)]) + rng.normal(0, 0.003, (7, 3))
+    sliver = np.array([[3.0, 0.0, 2.40], [3.0, 0.0, 2.37], [3.0, 0.0, 2.34]])
+    xyz = np.vstack([branch, drop, sliver])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, 400), _ev(0, 0, "pipe"))
+    m.add_observation(np.arange(400, 407), _ev(0, 1, "pipe"))
+    m.add_observation(np.arange(407, 410), _ev(0, 2, "pipe"))
+    cut = split_pipes_at_junctions(m, xyz)
+    assert len(cut) == 1 and cut[0][0] == a
+    xa, xn = xyz[m.points_of(a), 0], xyz[m.points_of(cut[0][1]), 0]
+    assert min(xa.max(), xn.max()) <= 2.0 + 1e-9 <= max(xa.min(), xn.min()) + 2e-9
+
 def test_unsure_close_ups_do_not_flip_a_label_a_clear_view_gave():
     m = InstanceMap(50)
     a, _ = m.add_observation(np.arange(0, 40), _ev(0, 0, "light", prob=0.95, score=0.9))

@@ -475,13 +475,14 @@ def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints,
 
 
 def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: float = 0.15, end_margin_m: float = 0.15,
-                             min_points: int = 10) -> list[tuple[int, int]]:
+                             min_points: int = 10, joint_points: int = 5) -> list[tuple[int, int]]:
     """Cut pipe instances where another pipe branches off mid-run or a device sits on them (a tee, a drop to a
     sprinkler): a pipe segment runs from joint to joint, as an as-built model counts it. A joint counts when it
     lies within the pipe's radius + reach_m of its axis (a riser passing a hand's width beside a main is no tee on
-    it). xyz (N, 3) metres.
+    it) and comes from an instance of at least joint_points (a short drop kept from that many points is a tee);
+    cut runs and their pieces have at least min_points. xyz (N, 3) metres.
     Returns (cut id, new id) pairs; the piece with most points keeps the old id, the others share its evidence."""
-    joints = junction_points(imap, xyz, min_points=min_points)
+    joints = junction_points(imap, xyz, min_points=joint_points)
     made: list[tuple[int, int]] = []
     for inst in list(imap.instances.values()):
         if inst.label != "pipe":
