@@ -321,3 +321,22 @@ def test_touching_parts_of_one_basin_join_but_neighbouring_basins_stay_apart():
     pairs = merge_compact_fragments(m, xyz)
     assert [set(p) for p in pairs] == [{a, b}]
     assert c in m.instances and len(m.instances) == 2
+
+
+def test_a_urinal_rim_named_a_basin_joins_the_urinal_but_a_basin_beside_it_stays():
+    from asbuilt.orchestrator.lifting import join_sanitary_pieces
+
+    rng = np.random.default_rng(8)
+    urinal = rng.uniform([0.0, 0.0, 0.4], [0.4, 0.35, 1.0], (150, 3))
+    rim = rng.uniform([0.0, 0.3, 0.95], [0.4, 0.4, 1.0], (25, 3))
+    basin = rng.uniform([1.0, 0.0, 0.8], [1.5, 0.45, 0.9], (150, 3))
+    big = rng.uniform([0.42, 0.0, 0.4], [0.7, 0.35, 0.9], (80, 3))
+    xyz = np.vstack([urinal, rim, basin, big])
+    m = InstanceMap(len(xyz))
+    u, _ = m.add_observation(np.arange(0, 150), _ev(0, 0, "urinal"))
+    r, _ = m.add_observation(np.arange(150, 175), _ev(0, 1, "basin"))
+    b, _ = m.add_observation(np.arange(175, 325), _ev(0, 2, "basin"))
+    g, _ = m.add_observation(np.arange(325, 405), _ev(0, 3, "basin"))
+    assert join_sanitary_pieces(m, xyz) == [(u, r)]
+    assert m.instances[u].label == "urinal" and len(m.points_of(u)) == 175
+    assert {b, g} <= set(m.instances), "a basin beside it and a piece over a third of its size stay"

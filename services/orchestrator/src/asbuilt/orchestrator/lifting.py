@@ -572,3 +572,35 @@ def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[s
             if changed:
                 break
     return merged
+
+
+def join_sanitary_pieces(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = ("basin", "urinal"),
+                         ratio: float = 0.34, gap_m: float = 0.06) -> list[tuple[int, int]]:
+    """Join a small piece named one sanitary fixture (a basin) to the fixture of another sanitary label (a urinal)
+    it touches: the rim or the bowl's edge of a urinal that a mask saw alone. The piece has under `ratio` of the
+    fixture's points, comes within gap_m of it, and together they fit the fixture's size (`COMPACT_SIZES_M`, the
+    diagonal of their 2nd-98th percentile box); smallest pieces first, each to the first such fixture. The piece
+    brings its points, not its votes. xyz (N, 3) metres; returns (fixture id, piece id) pairs."""
+    from scipy.spatial import cKDTree
+
+    ids = [i for i, inst in imap.instances.items() if inst.label in labels]
+    idx = {i: imap.points_of(i) for i in ids}
+    joined: list[tuple[int, int]] = []
+    for b in sorted((i for i in ids if len(idx[i])), key=lambda i: len(idx[i])):
+        pb = xyz[idx[b]]
+        for a in ids:
+            host = imap.instances.get(a)
+            if (a == b or host is None or host.label == imap.instances[b].label
+                    or len(idx[b]) > ratio * len(idx[a])):
+                continue
+            lo, hi = np.percentile(np.concatenate([xyz[idx[a]], pb]), [2.0, 98.0], axis=0)
+            if float(np.linalg.norm(hi - lo)) > COMPACT_SIZES_M[host.label]:
+                continue
+            if float(cKDTree(xyz[idx[a]]).query(pb, k=1)[0].min()) > gap_m:
+                continue
+            imap.owner[idx[b]] = a
+            idx[a] = np.concatenate([idx[a], idx[b]])
+            del imap.instances[b]
+            joined.append((a, b))
+            break
+    return joined

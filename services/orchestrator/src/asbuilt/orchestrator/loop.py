@@ -23,8 +23,8 @@ from asbuilt.core.messages import AnchorPair, Camera, LabelMasksTask, SceneRef, 
 from asbuilt.core.messages.reasoner import InstanceInput, InstanceView, ReasonRequest, ReasonResult, SiteContext
 
 from . import overlay
-from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, merge_compact_fragments,
-                      merge_coplanar_fragments, pipe_axis, split_pipes_at_junctions,
+from .lifting import (Evidence, InstanceMap, Similarity, assign_mask_points, join_sanitary_pieces,
+                      merge_compact_fragments, merge_coplanar_fragments, pipe_axis, split_pipes_at_junctions,
                       touches_border, visible_pixels)
 from .operations import OperationPlanning, camera_dict, camera_from
 from .ports import Ports
@@ -844,6 +844,11 @@ class SegmentJob(OperationPlanning):
         joined = merge_compact_fragments(self.imap, self.scene.xyz)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
+                       pairs=[list(p) for p in joined])
+        joined = join_sanitary_pieces(self.imap, self.scene.xyz)
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} small pieces named basin or urinal to the fixture of "
+                       "the other kind that they touch and fit (a urinal's rim seen alone and named a basin)",
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
             from .assembly import assemble, join_trims, trim_to_opening
