@@ -56,13 +56,9 @@ def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: f
         own = xyz[imap.points_of(h)]
         if len(own) < min_points:
             continue
-        _, inl = ransac_plane(own, 0.02)
-        c, n = fit_plane(own[inl]) if len(inl) >= 3 else fit_plane(own)
-        rel = own - c
-        axes = plate_axes(n, rel - np.outer(rel @ n, n))
-        uv = rel @ axes.T
+        c, n, axes, uv = _host_frame(own)
         lo, hi = uv.min(0) - grow_m, uv.max(0) + grow_m
-        d_lo, d_hi = np.percentile(rel @ n, [2.0, 98.0]) + [-tol_m, tol_m]
+        d_lo, d_hi = np.percentile((own - c) @ n, [2.0, 98.0]) + [-tol_m, tol_m]
         for o in [i for i, inst in imap.instances.items() if i != h and _named(inst, weak_below) in PART_LABELS[host]]:
             idx = imap.points_of(o)
             if not len(idx):
@@ -109,11 +105,8 @@ def join_trims(imap, xyz: np.ndarray, *, beyond_m: float = 0.15, overhang_m: flo
         own = xyz[imap.points_of(h)]
         if len(own) < min_points:
             continue
-        _, inl = ransac_plane(own, 0.02)
-        c, n = fit_plane(own[inl]) if len(inl) >= 3 else fit_plane(own)
-        rel = own - c
-        axes = plate_axes(n, rel - np.outer(rel @ n, n))
-        lo, hi = np.percentile(rel @ axes.T, [1.0, 99.0], axis=0)
+        c, n, axes, uv = _host_frame(own)
+        lo, hi = np.percentile(uv, [1.0, 99.0], axis=0)
         for o in [i for i, inst in imap.instances.items() if i != h and _named(inst, weak_below) in TRIM_LABELS]:
             idx = imap.points_of(o)
             if len(idx) < 3:
@@ -131,6 +124,16 @@ def join_trims(imap, xyz: np.ndarray, *, beyond_m: float = 0.15, overhang_m: flo
             del imap.instances[o]
             joined.append((h, o))
     return joined
+
+
+def _host_frame(own: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(centre (3,), unit normal (3,), in-plane axes (2, 3), in-plane coordinates (N, 2)) of a host's (N, 3) points:
+    the plane through its RANSAC inliers (2 cm), level and plumb axes for an upright host."""
+    _, inl = ransac_plane(own, 0.02)
+    c, n = fit_plane(own[inl]) if len(inl) >= 3 else fit_plane(own)
+    rel = own - c
+    axes = plate_axes(n, rel - np.outer(rel @ n, n))
+    return c, n, axes, rel @ axes.T
 
 
 def _along_edge(q: np.ndarray, k: int, lo: np.ndarray, hi: np.ndarray, beyond_m: float, overhang_m: float) -> float:
