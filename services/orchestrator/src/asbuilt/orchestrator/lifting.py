@@ -530,6 +530,13 @@ COMPACT_SIZES_M = {"basin": 0.9, "urinal": 1.0, "light": 1.4, "vent": 0.8, "valv
 """Largest plausible extent (AABB diagonal, metres) of one fixture of each compact label."""
 
 
+def fits_one(points: np.ndarray, size_m: float) -> bool:
+    """True when (N, 3) metre points fit one fixture of size_m: the diagonal of their 2nd-98th percentile box (a
+    few stray points of the wall behind do not count) is at most size_m."""
+    lo, hi = np.percentile(points, [2.0, 98.0], axis=0)
+    return float(np.linalg.norm(hi - lo)) <= size_m
+
+
 def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[str, float] = COMPACT_SIZES_M,
                             gap_m: float = 0.06, sample: int = 1500) -> list[tuple[int, int]]:
     """Join touching same-label instances of compact fixtures (basin, urinal, light, ...) when together they still
@@ -556,9 +563,7 @@ def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[s
                 tree = None
                 for b in order[a_pos + 1:]:
                     pb = xyz[idx[b]]
-                    both = np.concatenate([pa, pb])
-                    lo, hi = np.percentile(both, [2.0, 98.0], axis=0)
-                    if float(np.linalg.norm(hi - lo)) > sizes[label]:
+                    if not fits_one(np.concatenate([pa, pb]), sizes[label]):
                         continue
                     tree = tree or cKDTree(sa)
                     if float(tree.query(pb, k=1)[0].min()) > gap_m:
@@ -593,8 +598,7 @@ def join_sanitary_pieces(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[st
             if (a == b or host is None or host.label == imap.instances[b].label
                     or len(idx[b]) > ratio * len(idx[a])):
                 continue
-            lo, hi = np.percentile(np.concatenate([xyz[idx[a]], pb]), [2.0, 98.0], axis=0)
-            if float(np.linalg.norm(hi - lo)) > COMPACT_SIZES_M[host.label]:
+            if not fits_one(np.concatenate([xyz[idx[a]], pb]), COMPACT_SIZES_M[host.label]):
                 continue
             if float(cKDTree(xyz[idx[a]]).query(pb, k=1)[0].min()) > gap_m:
                 continue

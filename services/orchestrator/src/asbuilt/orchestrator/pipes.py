@@ -454,13 +454,17 @@ def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: R
     return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
 
 
+def pipe_points(imap) -> np.ndarray:
+    """Indices (K,) of the scan points owned by pipe instances."""
+    return np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "pipe"]))[0]
+
+
 def touching_pipes(imap, xyz: np.ndarray, ids: list[int], *, reach_m: float = 0.03) -> set[int]:
     """The instances of `ids` with a scan point within reach_m of a pipe instance's point (a junction's drop, head
     or stub that a mask saw apart from its run). xyz (N, 3) metres."""
     from scipy.spatial import cKDTree
 
-    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
-    on_pipes = np.nonzero(np.isin(imap.owner, pipes))[0]
+    on_pipes = pipe_points(imap)
     if not len(on_pipes):
         return set()
     tree = cKDTree(xyz[on_pipes])
@@ -480,8 +484,7 @@ def free_pieces_on_pipes(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: fl
     from scipy.spatial import cKDTree
 
     free = free_off_plane(imap, xyz, planes, off_m)
-    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
-    on_pipes = np.nonzero(np.isin(imap.owner, pipes))[0]
+    on_pipes = pipe_points(imap)
     if len(free) < min_points or not len(on_pipes):
         return []
     comp = connected_parts(xyz[free], link_m)
@@ -568,12 +571,8 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
         beside = np.abs(tq - float((centre - c) @ d)) <= beside_m
         q = q[beside] if beside.sum() >= 5 else q
 
-        def radial(x: np.ndarray) -> np.ndarray:
-            rel = x - c
-            return np.linalg.norm(rel - (rel @ d)[:, None] * d, axis=1)
-
-        pipe_r = float(np.median(radial(q)))
-        r = radial(p)
+        pipe_r = float(np.median(np.linalg.norm(_cross_section(q - c, d), axis=1)))
+        r = np.linalg.norm(_cross_section(p - c, d), axis=1)
         if float(np.median(r)) >= ratio * pipe_r:
             continue
         hug = r <= keep * pipe_r
