@@ -384,3 +384,22 @@ def test_fronts_are_cut_at_a_joint_whose_side_end_another_instance_holds_and_poi
     imap.add_observation(np.arange(n_ab), Evidence(0, 0, 0.8, "partition", 0.9, n_ab))
     imap.add_observation(np.arange(n_ab, len(pts)), Evidence(0, 1, 0.6, "unknown", 0.6, len(pts) - n_ab))
     assert not resegment_plates(imap, pts), "points spread behind the whole plate mark no joint"
+
+
+def test_a_joint_seen_between_sparse_scan_columns_cuts_the_fronts_and_the_end_behind_is_a_plate_of_its_own():
+    z = np.arange(0.1, 1.9, 0.012)
+
+    def columns(xs, y):
+        return np.array([[x, y + RNG.normal(0, 0.002), zz] for x in xs for zz in z])
+
+    front_a = columns(np.arange(0.885, 0.0, -0.03), 1.52)
+    front_b = columns(np.arange(0.975, 1.8, 0.03), 1.52)
+    end = columns([0.895, 0.905], 1.545)
+    pts = np.vstack([front_a, front_b, end])
+    n_a, n_ab = len(front_a), len(front_a) + len(front_b)
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.8, "partition", 0.9, len(pts)))
+    assert resegment_plates(imap, pts)
+    owner = imap.owner
+    assert len(set(owner[:n_a])) == 1 and len(set(owner[n_a:n_ab])) == 1 and owner[0] != owner[n_a]
+    assert len(set(owner[n_ab:])) == 1 and owner[n_ab] not in (owner[0], owner[n_a]), "the end behind the joint"

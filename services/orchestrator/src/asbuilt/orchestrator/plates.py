@@ -27,7 +27,8 @@ class PlateSettings:
     seam_depth_m: float = 0.015
     """A point this far off its plate's plane lies in a seam (the end of a plate behind the joint)."""
     seam_max_m: float = 0.08
-    """Widest seam: two coplanar plates butt with a narrow joint, a wider strip is a real opening."""
+    """Widest seam: two coplanar plates butt with a narrow joint, a wider strip is a real opening. A strip the scan
+    sees into is as wide as the points seen in it (the sparse scan columns of the plates beside it do not count)."""
     seam_side_m: float = 0.1
     """Both plates beside a seam reach at least this far from it."""
     seam_behind_m: float = 0.06
@@ -84,12 +85,14 @@ def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list
     return out
 
 
-def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: float) -> list[float]:
-    """Positions along an in-plane axis where a plate has a seam: a strip at most s.seam_max_m wide whose
-    s.seam_bin_m bins have few points on the plane and together many off it, more densely than the plate beside
-    it (the scan sees into the joint), or that is empty over at least min_empty_m (wider than the scan's point
+def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings,
+               min_empty_m: float) -> list[tuple[float, tuple[float, float] | None]]:
+    """Seams along an in-plane axis of a plate: a strip at most s.seam_max_m wide whose s.seam_bin_m bins have
+    few points on the plane and, with the bin on either side, many off it, more densely than the plate beside it
+    (the scan sees into the joint), or that is empty over at least min_empty_m (wider than the scan's point
     spacing), between dense parts reaching s.seam_side_m on both sides. u (N,) metres along the axis, off (N,)
-    bool: beyond s.seam_depth_m of the plane."""
+    bool: beyond s.seam_depth_m of the plane. Returns (position, span of the points seen in the joint or None for
+    an empty strip) per seam, in metres along the axis."""
     lo = float(u.min())
     nbin = int((float(u.max()) - lo) / s.seam_bin_m) + 1
     b = np.minimum(((u - lo) / s.seam_bin_m).astype(int), nbin - 1)
@@ -99,6 +102,7 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: fl
     if dense < 3:
         return []
     seam = on <= 0.25 * dense
+    mean = float(on.mean())
     side = int(np.ceil(s.seam_side_m / s.seam_bin_m))
     cuts = []
     k = side
@@ -110,14 +114,20 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings, min_empty_m: fl
         while j < nbin and seam[j]:
             j += 1
         width = (j - k) * s.seam_bin_m
-        into = float(behind[k:j].sum())
-        beside = float(behind[k - side:k].sum() + behind[j:j + side].sum()) / (2 * side)
-        seen_into = into >= max(0.3 * dense, s.seam_min_points) and into / (j - k) >= 3.0 * beside
-        empty = width >= min_empty_m and on[k:j].max() <= 0.1 * dense
-        flanked = (j <= nbin - side and on[k - side:k].sum() >= side * 0.5 * dense
-                   and on[j:j + side].sum() >= side * 0.5 * dense)
-        if width <= s.seam_max_m and (seen_into or empty) and flanked:
-            cuts.append(lo + 0.5 * (k + j) * s.seam_bin_m)
+        a, e = k - 1, min(j + 1, nbin)
+        into = float(behind[a:e].sum())
+        beside = float(behind[a - side:a].sum() + behind[e:e + side].sum()) / (2 * side)
+        hit = a + np.nonzero(behind[a:e])[0]
+        joint = (int(hit[0]), int(hit[-1]) + 1) if len(hit) else (k, j)
+        seen_into = (into >= max(0.3 * dense, s.seam_min_points) and into / (e - a) >= 3.0 * beside
+                     and (joint[1] - joint[0]) * s.seam_bin_m <= s.seam_max_m)
+        empty = s.seam_max_m >= width >= min_empty_m and on[k:j].max() <= 0.1 * dense
+        flanked = (j <= nbin - side and on[k - side:k].sum() >= side * 0.5 * mean
+                   and on[j:j + side].sum() >= side * 0.5 * mean)
+        if (seen_into or empty) and flanked:
+            at = 0.5 * (joint[0] + joint[1]) if seen_into else 0.5 * (k + j)
+            span = (lo + joint[0] * s.seam_bin_m, lo + joint[1] * s.seam_bin_m) if seen_into else None
+            cuts.append((lo + at * s.seam_bin_m, span))
         k = j
     return cuts
 
@@ -134,54 +144,70 @@ def plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
 
 def _seen_beside(context: np.ndarray | None, c: np.ndarray, n: np.ndarray, flat: np.ndarray,
                  s: PlateSettings) -> np.ndarray:
-    """(K, 3) in-plane offsets from c of the context points inside the outline (bounding box) of a plate's in-plane
-    offsets flat (N, 3), beyond s.seam_depth_m and within s.seam_behind_m of its plane (centre c, unit normal n)."""
+    """(K, 3) in-plane offsets from c of the context points (M, 3) that `_near_plane_behind` finds."""
     if context is None or not len(context):
         return np.zeros((0, 3))
-    rel = context - c
+    rel = context[_near_plane_behind(context, c, n, flat, s)] - c
+    return rel - (rel @ n)[:, None] * n
+
+
+def _near_plane_behind(points: np.ndarray, c: np.ndarray, n: np.ndarray, flat: np.ndarray,
+                       s: PlateSettings) -> np.ndarray:
+    """(N,) bool: which (N, 3) points lie inside the outline (bounding box) of a plate's in-plane offsets flat
+    (K, 3) and beyond s.seam_depth_m but within s.seam_behind_m of its plane (centre c, unit normal n)."""
+    rel = points - c
     d = rel @ n
     fc = rel - d[:, None] * n
-    inside = (fc >= flat.min(0)).all(1) & (fc <= flat.max(0)).all(1)
-    return fc[inside & (np.abs(d) > s.seam_depth_m) & (np.abs(d) <= s.seam_behind_m)]
+    inside = (fc >= flat.min(0) - 1e-9).all(1) & (fc <= flat.max(0) + 1e-9).all(1)
+    return inside & (np.abs(d) > s.seam_depth_m) & (np.abs(d) <= s.seam_behind_m)
 
 
 def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
                  context: np.ndarray | None = None) -> list[np.ndarray]:
     """Plates cut at seams: two coplanar plates butted with a narrow joint (cubicle fronts in a row, the end of the
     side plate behind showing in the joint) scan as one plane with a strip that is empty or set back. Each piece's
-    points are binned across both in-plane axes (`plate_axes`, `_seam_cuts`); the seam's own off-plane points are
-    left out. context (M, 3), other scan points near the plates: those inside a piece's outline within
-    s.seam_behind_m of its plane count as seen into a seam too (the side plate's end that a mask gave to the side).
-    pieces index (N, 3) metre points."""
+    points are binned across both in-plane axes (`plate_axes`, `_seam_cuts`). The points set back in a joint, of
+    the piece or of a piece parallel to it, are a plate of their own (the end of the plate behind) when there are
+    s.min_points of them, else they are left out. context (M, 3), other scan points near the plates: those inside
+    a piece's outline within s.seam_behind_m of its plane count as seen into a seam too (the side plate's end that
+    a mask gave to the side). pieces index (N, 3) metre points."""
     from scipy.spatial import cKDTree
 
-    out = []
-    for piece in pieces:
+    normals = [fit_plane(points[q])[1] if len(q) >= 3 else np.zeros(3) for q in pieces]
+    out, ends = [], []
+    taken = np.zeros(len(points), bool)
+    for piece, n in zip(pieces, normals):
         p = points[piece]
         if len(p) < 2 * s.min_points:
-            out.append(piece)
+            out.append((piece, True))
             continue
-        c, n = fit_plane(p)
+        c = p.mean(0)
         rel = p - c
         d = rel @ n
         flat = rel - d[:, None] * n
         off = np.abs(d) > s.seam_depth_m
         seen = _seen_beside(context, c, n, flat, s)
         spacing = float(np.median(cKDTree(flat[~off]).query(flat[~off], k=2)[0][:, 1])) if (~off).sum() > 2 else 0.0
+        parallel = np.concatenate([q for q, m in zip(pieces, normals) if abs(float(m @ n)) >= 0.9])
+        behind = parallel[_near_plane_behind(points[parallel], c, n, flat, s)]
         label = np.zeros(len(p), int)
         for axis in plate_axes(n, flat):
             u = flat @ axis
             cuts = _seam_cuts(np.r_[u, seen @ axis], np.r_[off, np.ones(len(seen), bool)], s,
                               max(3 * s.seam_bin_m, 3.0 * spacing))
-            label = label * (len(cuts) + 1) + np.searchsorted(np.sort(cuts), u)
+            label = label * (len(cuts) + 1) + np.searchsorted(np.sort([at for at, _ in cuts]), u)
+            ub = (points[behind] - c) @ axis
+            for _, span in cuts:
+                joint = behind[(ub >= span[0]) & (ub <= span[1]) & ~taken[behind]] if span else behind[:0]
+                if len(joint) >= s.min_points:
+                    taken[joint] = True
+                    ends.append(joint)
         if label.max() == 0:
-            out.append(piece)
+            out.append((piece, True))
             continue
-        for k in np.unique(label):
-            members = (label == k) & ~off
-            if members.sum() >= s.min_points:
-                out.append(piece[members])
-    return out
+        out.extend((piece[(label == k) & ~off], False) for k in np.unique(label))
+    kept = ((piece[~taken[piece]], whole) for piece, whole in out)
+    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))] + ends
 
 
 def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings(), *,
