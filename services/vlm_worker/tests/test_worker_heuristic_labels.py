@@ -338,3 +338,14 @@ def test_a_tee_of_thin_pipes_seen_together_lies_flat_and_is_no_valve(backend):
     f = _features(tee, (200, 120, 90), pipes=run)
     assert f["extent"][2] < 0.15 * f["extent"][0]
     assert _label(backend, f)[0] != "valve"
+
+
+def test_a_leaf_set_into_the_wall_whose_bottom_went_unseen_is_a_door_not_a_partition(backend):
+    rng = np.random.default_rng(23)
+    leaf = _features(plane(rng, [1.0, 2.05, 0.18 + 0.92], [1, 0, 0], [0, 0, 1], 0.8, 1.84), GREY)
+    assert leaf["wall_setback_m"] == pytest.approx(0.05, abs=0.01)
+    assert _label(backend, leaf)[0] == "door"
+    on_line = _features(plane(rng, [1.0, 2.0, 0.18 + 0.92], [1, 0, 0], [0, 0, 1], 0.8, 1.84), GREY)
+    assert _label(backend, on_line)[0] == "partition", "a front on the line of a wall plane stays a partition"
+    front = _features(plane(rng, [1.0, 1.2, 0.18 + 0.92], [1, 0, 0], [0, 0, 1], 0.8, 1.84), GREY)
+    assert "wall_setback_m" not in front and _confident(backend, front, "partition")

@@ -34,7 +34,9 @@ World frame: metres, z up. Keys (units in brackets):
   `touches_wall` [bool] within `contact_tol_m`; `on_wall_plane` [bool] planar, parallel to a wall (normals within 15°)
   and all its points within `contact_tol_m` of that wall; `wall_angle_deg` [deg] angle between the segment's plane
   normal and the normal of the wall its points lie nearest to in the median (0: parallel to it, as glazing; 90:
-  standing across it, as a urinal screen).
+  standing across it, as a urinal screen); `wall_setback_m` [m] for a plate parallel to a wall (normals within 15°)
+  with all its points within 0.25 m of it, their median distance to that wall (a door leaf or a pane set into the
+  wall's thickness); absent otherwise.
 - `pipe_distance_m` [m] (only with `pipes`) smallest gap from the points to any pipe surface; `touches_pipe` [bool];
   `pipe_end_distance_m` [m] distance from the centroid to the nearest pipe end point (a sprinkler sits at an end);
   `pipe_radius_m` [m] radius of the nearest pipe (a valve body is much thicker than its pipe, a clamp is not).
@@ -286,6 +288,9 @@ def segment_features(
             out["wall_angle_deg"] = float(np.rad2deg(np.arccos(cos_k)))
             parallel = np.abs(w[:, :3] @ normal) >= np.cos(np.deg2rad(15.0))
             out["on_wall_plane"] = bool(out["planarity"] > 0.3 and np.any(parallel & (far <= contact_tol_m)))
+            inside = parallel & (far <= 0.25)
+            if out["planarity"] > 0.3 and inside.any():
+                out["wall_setback_m"] = float(np.median(dist, axis=0)[inside].min())
     if pipes:
         gap, end, radius = _pipe_gap(pts, pipes)
         out["pipe_distance_m"] = gap

@@ -152,7 +152,10 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A cubicle partition is a 1.5-2.05 m plate raised 0.1-0.35 m off the floor and well below the ceiling; a
     # wall reaches both. A plate with both gaps is free-standing even where it lines up with a wall plane; seen
     # whole (taller than any partial view of a leaf) it is no door, whose leaf reaches down to the floor.
-    free_standing = trap(hf, 0.05, 0.1, 0.35, 0.5) * ramp(bc, 0.25, 0.45)
+    # A plate set 2-15 cm into a wall's thickness, parallel to it, is a door leaf (or a pane) whose bottom the scan
+    # did not reach, never a partition standing in the room.
+    set_in = trap(_get(f, "wall_setback_m"), 0.015, 0.025, 0.12, 0.18)
+    free_standing = trap(hf, 0.05, 0.1, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (1.0 - set_in)
     raised_plate = free_standing * ramp(vs, 1.4, 1.6)
     at_head = trap(top, 1.85, 1.95, 2.25, 2.4)
     leaf_part = (
@@ -179,6 +182,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     cubicle = (
         is_v * plate * trap(vs, 1.2, 1.5, 1.95, 2.1) * trap(hs, 0.3, 0.6, 3.0, 5.0)
         * trap(hf, 0.03, 0.08, 0.35, 0.5) * ramp(bc, 0.25, 0.45) * (max(0.2, free_standing) if on_wall else 1.0)
+        * (1.0 - 0.8 * set_in)
     )
     # A urinal screen: a 0.8-1.1 m tall, 0.4-0.7 m deep plate mounted 0.3-0.7 m up, standing out from a wall
     # (it touches the wall without lying on its plane, or stands across it a hand's width off, its wall-side
