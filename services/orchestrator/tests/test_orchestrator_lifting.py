@@ -323,6 +323,26 @@ def test_touching_parts_of_one_basin_join_but_neighbouring_basins_stay_apart():
     assert c in m.instances and len(m.instances) == 2
 
 
+
+def test_a_basin_rim_and_bowl_seen_apart_join_but_two_lights_that_far_apart_stay_two():
+    from asbuilt.orchestrator.lifting import merge_compact_fragments
+
+    rng = np.random.default_rng(3)
+    rim = rng.uniform([0.0, 0.3, 0.85], [0.5, 0.45, 0.88], (120, 3))
+    bowl = rng.uniform([0.1, 0.05, 0.72], [0.4, 0.25, 0.78], (80, 3))
+    neighbour = rng.uniform([0.85, 0.0, 0.7], [1.35, 0.45, 0.88], (150, 3))
+    lamp_a = rng.uniform([0.0, 3.0, 2.99], [0.3, 3.3, 3.0], (60, 3))
+    lamp_b = rng.uniform([0.4, 3.0, 2.99], [0.7, 3.3, 3.0], (60, 3))
+    xyz = np.vstack([rim, bowl, neighbour, lamp_a, lamp_b])
+    m = InstanceMap(len(xyz))
+    r, _ = m.add_observation(np.arange(0, 120), _ev(0, 0, "basin"))
+    b, _ = m.add_observation(np.arange(120, 200), _ev(1, 0, "basin"))
+    n, _ = m.add_observation(np.arange(200, 350), _ev(1, 1, "basin"))
+    la, _ = m.add_observation(np.arange(350, 410), _ev(0, 1, "light"))
+    lb, _ = m.add_observation(np.arange(410, 470), _ev(0, 2, "light"))
+    assert merge_compact_fragments(m, xyz) == [(r, b)], "10 cm apart: one basin; lights join only when touching"
+    assert {n, la, lb} <= set(m.instances)
+
 def test_a_urinal_rim_named_a_basin_joins_the_urinal_but_a_basin_beside_it_stays():
     from asbuilt.orchestrator.lifting import join_sanitary_pieces
 

@@ -537,12 +537,19 @@ def fits_one(points: np.ndarray, size_m: float) -> bool:
     return float(np.linalg.norm(hi - lo)) <= size_m
 
 
+COMPACT_GAPS_M = {"basin": 0.12}
+"""Widest gap (metres) between two pieces of one fixture where 6 cm is too tight: a basin's rim and the bottom of
+its bowl seen apart, the bowl's inside hidden from the views that saw them."""
+
+
 def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[str, float] = COMPACT_SIZES_M,
-                            gap_m: float = 0.06, sample: int = 1500) -> list[tuple[int, int]]:
+                            gap_m: float = 0.06, gaps: dict[str, float] = COMPACT_GAPS_M,
+                            sample: int = 1500) -> list[tuple[int, int]]:
     """Join touching same-label instances of compact fixtures (basin, urinal, light, ...) when together they still
     fit one fixture's size (the diagonal of their 2nd-98th percentile box, so that a few stray points of the wall
-    behind do not count): the parts of one basin seen from different views. xyz (N, 3) metres. Returns
-    (kept id, absorbed id) pairs; the larger instance survives."""
+    behind do not count): the parts of one basin seen from different views. Touching is within gap_m, or the
+    label's entry in `gaps`. xyz (N, 3) metres. Returns (kept id, absorbed id) pairs; the larger instance
+    survives."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
@@ -566,7 +573,7 @@ def merge_compact_fragments(imap: InstanceMap, xyz: np.ndarray, *, sizes: dict[s
                     if not fits_one(np.concatenate([pa, pb]), sizes[label]):
                         continue
                     tree = tree or cKDTree(sa)
-                    if float(tree.query(pb, k=1)[0].min()) > gap_m:
+                    if float(tree.query(pb, k=1)[0].min()) > gaps.get(label, gap_m):
                         continue
                     _absorb(imap, a, b, idx[b])
                     merged.append((a, b))
