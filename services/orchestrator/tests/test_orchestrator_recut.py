@@ -403,3 +403,31 @@ def test_a_joint_seen_between_sparse_scan_columns_cuts_the_fronts_and_the_end_be
     owner = imap.owner
     assert len(set(owner[:n_a])) == 1 and len(set(owner[n_a:n_ab])) == 1 and owner[0] != owner[n_a]
     assert len(set(owner[n_ab:])) == 1 and owner[n_ab] not in (owner[0], owner[n_a]), "the end behind the joint"
+
+
+def test_the_end_of_a_side_plate_set_back_beside_the_last_front_is_a_plate_of_its_own_but_a_front_edge_is_not():
+    z = np.arange(0.1, 1.9, 0.012)
+
+    def columns(xs, y):
+        return np.array([[x, y + RNG.normal(0, 0.002), zz] for x in xs for zz in z])
+
+    front = columns(np.arange(0.0, 0.885, 0.02), 1.52)
+    end = columns([0.895, 0.905, 0.915], 1.545)
+    pts = np.vstack([front, end])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.8, "partition", 0.9, len(pts)))
+    assert resegment_plates(imap, pts)
+    owner, n = imap.owner, len(front)
+    end_owner = np.bincount(owner[n:]).argmax()
+    assert len(set(owner[:n])) == 1 and end_owner != owner[0] and (owner[n:] == end_owner).mean() > 0.95
+    imap = InstanceMap(len(front))
+    imap.add_observation(np.arange(len(front)), Evidence(0, 0, 0.8, "partition", 0.9, len(front)))
+    assert not resegment_plates(imap, front), "a plate alone keeps its edge"
+    side = _plate([0.905, 1.56, 0.1], [0, 1.4, 0], [0, 0, 1.8], step=0.03)
+    pts = np.vstack([front, end, side])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(front) + len(end)), Evidence(0, 0, 0.8, "partition", 0.9, len(front) + len(end)))
+    s, _ = imap.add_observation(np.arange(len(front) + len(end), len(pts)), Evidence(0, 1, 0.8, "partition", 0.9, len(side)))
+    resegment_plates(imap, pts)
+    assert (imap.owner[n:n + len(end)] == s).mean() > 0.95, "the end seen beside the front goes to its side plate"
+    assert (imap.owner[:n] != s).all()

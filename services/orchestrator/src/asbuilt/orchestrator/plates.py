@@ -92,7 +92,7 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings,
     (the scan sees into the joint), or that is empty over at least min_empty_m (wider than the scan's point
     spacing), between dense parts reaching s.seam_side_m on both sides. u (N,) metres along the axis, off (N,)
     bool: beyond s.seam_depth_m of the plane. Returns (position, span of the points seen in the joint or None for
-    an empty strip) per seam, in metres along the axis."""
+    an empty strip) per seam, in metres along the axis, and the `_edge_strips` (position None)."""
     lo = float(u.min())
     nbin = int((float(u.max()) - lo) / s.seam_bin_m) + 1
     b = np.minimum(((u - lo) / s.seam_bin_m).astype(int), nbin - 1)
@@ -129,7 +129,35 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings,
             span = (lo + joint[0] * s.seam_bin_m, lo + joint[1] * s.seam_bin_m) if seen_into else None
             cuts.append((lo + at * s.seam_bin_m, span))
         k = j
-    return cuts
+    return cuts + _edge_strips(on, behind, seam, dense, mean, lo, s)
+
+
+def _edge_strips(on: np.ndarray, behind: np.ndarray, seam: np.ndarray, dense: float, mean: float, lo: float,
+                 s: PlateSettings) -> list[tuple[None, tuple[float, float]]]:
+    """Strips set back beside either edge of a plate (the end of a cubicle side behind the last front of a row):
+    a run of bins at the edge with few points on the plane and, with the first bin of the plate, many off it, at
+    least two bins and at most s.seam_max_m wide, beside a dense part reaching s.seam_side_m. Bin counts on and
+    behind, seam (on is sparse), dense and mean as in `_seam_cuts`. Returns (None, span in metres) per strip: no
+    cut, only the points seen there."""
+    side = int(np.ceil(s.seam_side_m / s.seam_bin_m))
+    nbin = len(on)
+    j = 0
+    while j < nbin and seam[j]:
+        j += 1
+    k = nbin
+    while k > 0 and seam[k - 1]:
+        k -= 1
+    out = []
+    for run, (a, e), inner in (((0, j), (0, min(j + 1, nbin)), on[j:j + side]),
+                               ((k, nbin), (max(k - 1, 0), nbin), on[max(k - side, 0):k])):
+        hit = a + np.nonzero(behind[a:e])[0]
+        if (run[0] == run[1] or not len(hit) or len(inner) < side or inner.sum() < side * 0.5 * mean
+                or float(behind[a:e].sum()) < max(0.3 * dense, s.seam_min_points)):
+            continue
+        width = int(hit[-1]) + 1 - int(hit[0])
+        if 2 <= width and width * s.seam_bin_m <= s.seam_max_m:
+            out.append((None, (lo + int(hit[0]) * s.seam_bin_m, lo + (int(hit[-1]) + 1) * s.seam_bin_m)))
+    return out
 
 
 def plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
@@ -164,13 +192,20 @@ def _near_plane_behind(points: np.ndarray, c: np.ndarray, n: np.ndarray, flat: n
 
 def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
                  context: np.ndarray | None = None) -> list[np.ndarray]:
+    """`seam_pieces`, the plates and the ends behind joints in one list."""
+    cut, ends = seam_pieces(points, pieces, s, context)
+    return cut + ends
+
+
+def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
+                context: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Plates cut at seams: two coplanar plates butted with a narrow joint (cubicle fronts in a row, the end of the
     side plate behind showing in the joint) scan as one plane with a strip that is empty or set back. Each piece's
     points are binned across both in-plane axes (`plate_axes`, `_seam_cuts`). The points set back in a joint, of
     the piece or of a piece parallel to it, are a plate of their own (the end of the plate behind) when there are
     s.min_points of them, else they are left out. context (M, 3), other scan points near the plates: those inside
     a piece's outline within s.seam_behind_m of its plane count as seen into a seam too (the side plate's end that
-    a mask gave to the side). pieces index (N, 3) metre points."""
+    a mask gave to the side). pieces index (N, 3) metre points; returns (plates, ends behind joints)."""
     from scipy.spatial import cKDTree
 
     normals = [fit_plane(points[q])[1] if len(q) >= 3 else np.zeros(3) for q in pieces]
@@ -195,7 +230,8 @@ def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
             u = flat @ axis
             cuts = _seam_cuts(np.r_[u, seen @ axis], np.r_[off, np.ones(len(seen), bool)], s,
                               max(3 * s.seam_bin_m, 3.0 * spacing))
-            label = label * (len(cuts) + 1) + np.searchsorted(np.sort([at for at, _ in cuts]), u)
+            at = np.sort([at for at, _ in cuts if at is not None])
+            label = label * (len(at) + 1) + np.searchsorted(at, u)
             ub = (points[behind] - c) @ axis
             for _, span in cuts:
                 joint = behind[(ub >= span[0]) & (ub <= span[1]) & ~taken[behind]] if span else behind[:0]
@@ -207,7 +243,7 @@ def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
             continue
         out.extend((piece[(label == k) & ~off], False) for k in np.unique(label))
     kept = ((piece[~taken[piece]], whole) for piece, whole in out)
-    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))] + ends
+    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))], ends
 
 
 def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings(), *,
@@ -233,11 +269,27 @@ def near_box(xyz: np.ndarray, p: np.ndarray, margin_m: float) -> np.ndarray:
     return ((xyz >= p.min(0) - margin_m) & (xyz <= p.max(0) + margin_m)).all(1)
 
 
+def _plate_behind(end: np.ndarray, plates_: list[np.ndarray], s: PlateSettings) -> int | None:
+    """Which of the plates_ ((M, 3) point arrays) an end strip (K, 3) belongs to: the first whose points come
+    within s.attach_m of it and whose plane holds it (median distance within 2 s.tol_m; the 2-3 cm end of a
+    cubicle side lies in the side's plane). Returns its position in plates_, or None."""
+    from scipy.spatial import cKDTree
+
+    for k, q in enumerate(plates_):
+        if float(cKDTree(q).query(end, k=1)[0].min()) > s.attach_m:
+            continue
+        c, n = fit_plane(q)
+        if float(np.median(np.abs((end - c) @ n))) <= 2 * s.tol_m:
+            return k
+    return None
+
+
 def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSettings = PlateSettings()) -> list[dict]:
     """Re-cut every `label` instance of an `InstanceMap` into single plates (`plates`, then `cut_at_abutments`
-    against every other plate): a cubicle side and the front it meets, or two fronts side by side, are separate
-    elements. Instances that are already one plate are left alone. xyz (N, 3) metres; returns the records of
-    `recut_instances` for the cut ones."""
+    against every other plate, then `seam_pieces`): a cubicle side and the front it meets, or two fronts side by
+    side, are separate elements. The end of a plate seen in a joint goes to that plate when another instance holds
+    it (`_plate_behind`), else it is a plate of its own. Instances that are already one plate are left alone. xyz
+    (N, 3) metres; returns the records of `recut_instances` for the cut ones."""
     ids = [i for i, inst in imap.instances.items() if inst.label == label]
     found = {}
     for inst_id in ids:
@@ -245,11 +297,22 @@ def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSe
         if len(idx) >= s.min_points:
             found[inst_id] = (idx, plates(xyz[idx], s) if len(idx) >= 2 * s.min_points else [np.arange(len(idx))])
     cutters = [xyz[idx[p]] for idx, pieces in found.values() for p in pieces if len(p) >= s.min_points]
+    owned = [(i, idx[p]) for i, (idx, pieces) in found.items() for p in pieces if len(p) >= s.min_points]
     out: list[dict] = []
+    handed: list[tuple[np.ndarray, int]] = []
     for inst_id, (idx, pieces) in found.items():
         context = xyz[near_box(xyz, xyz[idx], s.seam_behind_m) & (imap.owner != inst_id)]
-        pieces = cut_at_seams(xyz[idx], cut_at_abutments(xyz[idx], pieces, cutters, s), s, context)
+        pieces, ends = seam_pieces(xyz[idx], cut_at_abutments(xyz[idx], pieces, cutters, s), s, context)
+        others = [(i, q) for i, q in owned if i != inst_id]
+        for end in ends:
+            k = _plate_behind(xyz[idx[end]], [xyz[q] for _, q in others], s)
+            if k is None:
+                pieces.append(end)
+            else:
+                handed.append((idx[end], int(others[k][1][0])))
         pieces = [p for p in pieces if len(p) >= s.min_points]
         if len(pieces) >= 2:
             out.extend(recut_instances(imap, [inst_id], idx, pieces, xyz, attach_m=s.attach_m))
+    for points, anchor in handed:
+        imap.owner[points] = imap.owner[anchor]
     return out
