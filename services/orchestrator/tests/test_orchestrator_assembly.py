@@ -118,6 +118,21 @@ def test_a_window_gives_the_wall_face_around_its_opening_back_to_the_wall():
     assert (imap.owner[: len(pane) + len(face_in)] == win).all()
 
 
+
+def test_a_door_keeps_its_leaf_and_frame_and_gives_the_wall_face_beyond_them_back():
+    from asbuilt.orchestrator.assembly import trim_to_opening
+
+    g = np.arange(0.0, 1.0, 0.05)
+    leaf = np.array([[1.0 + x, -0.05, 2.0 * z] for x in g for z in g])             # leaf 5 cm into the wall
+    frame = np.array([[0.96, 0.0, 2.0 * z] for z in g])                            # architrave on the face
+    beyond = np.array([[x, 0.0, 2.0 * z] for x in np.arange(0.3, 0.7, 0.05) for z in g])
+    pts = np.vstack([leaf, frame, beyond])
+    imap = InstanceMap(len(pts))
+    door, _ = imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.9, "door", 0.95, len(pts)))
+    got = trim_to_opening(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]), label="door", grow_m=0.1)
+    assert got == {door: len(beyond)}
+    assert (imap.owner[: len(leaf) + len(frame)] == door).all() and (imap.owner[len(leaf) + len(frame):] == -1).all()
+
 def test_a_luminaire_takes_its_edge_strip_but_not_a_pipe_run_along_the_ceiling_or_one_hanging_below():
     def panel(x0, x1, y0, y1, z=2.7):
         return np.vstack([_bar([x0, y, z], [x1, y, z], n=30, noise=0.002) for y in np.linspace(y0, y1, 10)])

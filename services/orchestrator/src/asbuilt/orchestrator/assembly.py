@@ -176,19 +176,21 @@ def _named(inst, weak_below: float) -> str:
     return inst.label if inst.probability >= weak_below else "unknown"
 
 
-def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, face_m: float = 0.02, recess_m: float = 0.04,
-                    grow_m: float = 0.03, reach_m: float = 0.1, min_recessed: int = 10) -> dict[int, int]:
-    """A window is its opening (glazing, frame, reveals and sill, set back from the wall's face): the points of a
-    window instance that lie on the face of the wall plane (P, 4) it sits in (within face_m) outside the outline of
-    its recessed points (beyond recess_m from that face, grown by grow_m) go back to the nearest wall instance
-    within reach_m, or to nobody. xyz (N, 3) metres; returns {window id: points given back}."""
+def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, label: str = "window", face_m: float = 0.02,
+                    recess_m: float = 0.04, grow_m: float = 0.03, reach_m: float = 0.1,
+                    min_recessed: int = 10) -> dict[int, int]:
+    """A window or a door is its opening (glazing or leaf, frame, reveals and sill, set back from the wall's face):
+    the points of a `label` instance that lie on the face of the wall plane (P, 4) it sits in (within face_m)
+    outside the outline of its recessed points (beyond recess_m from that face, grown by grow_m) go back to the
+    nearest wall instance within reach_m, or to nobody. xyz (N, 3) metres; returns {instance id: points given
+    back}."""
     from scipy.spatial import cKDTree
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     walls = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "wall"]))[0]
     tree = cKDTree(xyz[walls]) if len(walls) else None
     out: dict[int, int] = {}
-    for i in [i for i, inst in imap.instances.items() if inst.label == "window"]:
+    for i in [i for i, inst in imap.instances.items() if inst.label == label]:
         idx = imap.points_of(i)
         if len(idx) < 2 * min_recessed or not len(planes):
             continue

@@ -863,10 +863,11 @@ class SegmentJob(OperationPlanning):
             if joined:
                 self.trace("assemble", f"joined {len(joined)} bars running along a window's edges (its head, sill "
                            "or jambs) to the window", pairs=[list(p) for p in joined])
-            trimmed = trim_to_opening(self.imap, self.scene.xyz, self._site_walls())
-            if trimmed:
-                self.trace("assemble", f"gave the wall face around {len(trimmed)} windows' openings back to the wall",
-                           windows={str(k): v for k, v in trimmed.items()})
+            for host, grow_m in (("window", 0.03), ("door", 0.1)):
+                trimmed = trim_to_opening(self.imap, self.scene.xyz, self._site_walls(), label=host, grow_m=grow_m)
+                if trimmed:
+                    self.trace("assemble", f"gave the wall face around {len(trimmed)} {host}s' openings back to the "
+                               "wall", **{f"{host}s": {str(k): v for k, v in trimmed.items()}})
             joined = absorb_pipe_pieces(self.imap, self.scene.xyz)
             if joined:
                 self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
