@@ -296,8 +296,8 @@ def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSe
         idx = imap.points_of(inst_id)
         if len(idx) >= s.min_points:
             found[inst_id] = (idx, plates(xyz[idx], s) if len(idx) >= 2 * s.min_points else [np.arange(len(idx))])
-    cutters = [xyz[idx[p]] for idx, pieces in found.values() for p in pieces if len(p) >= s.min_points]
     owned = [(i, idx[p]) for i, (idx, pieces) in found.items() for p in pieces if len(p) >= s.min_points]
+    cutters = [xyz[q] for _, q in owned]
     out: list[dict] = []
     handed: list[tuple[np.ndarray, int]] = []
     for inst_id, (idx, pieces) in found.items():
