@@ -115,11 +115,9 @@ def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings,
             j += 1
         width = (j - k) * s.seam_bin_m
         a, e = k - 1, min(j + 1, nbin)
-        into = float(behind[a:e].sum())
         beside = float(behind[a - side:a].sum() + behind[e:e + side].sum()) / (2 * side)
-        hit = a + np.nonzero(behind[a:e])[0]
-        joint = (int(hit[0]), int(hit[-1]) + 1) if len(hit) else (k, j)
-        seen_into = (into >= max(0.3 * dense, s.seam_min_points) and into / (e - a) >= 3.0 * beside
+        joint = _seen_in(behind, a, e, dense, s)
+        seen_into = (joint is not None and float(behind[a:e].sum()) / (e - a) >= 3.0 * beside
                      and (joint[1] - joint[0]) * s.seam_bin_m <= s.seam_max_m)
         empty = s.seam_max_m >= width >= min_empty_m and on[k:j].max() <= 0.1 * dense
         flanked = (j <= nbin - side and on[k - side:k].sum() >= side * 0.5 * mean
@@ -150,14 +148,21 @@ def _edge_strips(on: np.ndarray, behind: np.ndarray, seam: np.ndarray, dense: fl
     out = []
     for run, (a, e), inner in (((0, j), (0, min(j + 1, nbin)), on[j:j + side]),
                                ((k, nbin), (max(k - 1, 0), nbin), on[max(k - side, 0):k])):
-        hit = a + np.nonzero(behind[a:e])[0]
-        if (run[0] == run[1] or not len(hit) or len(inner) < side or inner.sum() < side * 0.5 * mean
-                or float(behind[a:e].sum()) < max(0.3 * dense, s.seam_min_points)):
+        joint = _seen_in(behind, a, e, dense, s)
+        if run[0] == run[1] or joint is None or len(inner) < side or inner.sum() < side * 0.5 * mean:
             continue
-        width = int(hit[-1]) + 1 - int(hit[0])
-        if 2 <= width and width * s.seam_bin_m <= s.seam_max_m:
-            out.append((None, (lo + int(hit[0]) * s.seam_bin_m, lo + (int(hit[-1]) + 1) * s.seam_bin_m)))
+        if 2 <= joint[1] - joint[0] and (joint[1] - joint[0]) * s.seam_bin_m <= s.seam_max_m:
+            out.append((None, (lo + joint[0] * s.seam_bin_m, lo + joint[1] * s.seam_bin_m)))
     return out
+
+
+def _seen_in(behind: np.ndarray, a: int, e: int, dense: float, s: PlateSettings) -> tuple[int, int] | None:
+    """Bins [first, last + 1) within [a, e) that hold the off-plane points (counts behind) when there are at least
+    max(0.3 dense, s.seam_min_points) of them there, else None."""
+    hit = a + np.nonzero(behind[a:e])[0]
+    if not len(hit) or float(behind[a:e].sum()) < max(0.3 * dense, s.seam_min_points):
+        return None
+    return int(hit[0]), int(hit[-1]) + 1
 
 
 def plate_axes(n: np.ndarray, flat: np.ndarray) -> np.ndarray:
