@@ -6,7 +6,7 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
-                                       free_pieces_on_pipes, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
+                                       free_pieces_on_pipes, hanging_bars, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
                                        stub_heads, touching_pipes)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
 from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
@@ -14,7 +14,7 @@ from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
 RNG = np.random.default_rng(3)
 
 
-def _pipe(a, b, r=0.025, step=0.02, noise=0.004, lines=5):
+def _pipe(a, b, r=0.025, step=0.02, noise=0.004, lines=5, rng=None):
     """Scan points on the camera-facing half of a cylinder from a to b (metres), on `lines` scan lines."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     d = (b - a) / np.linalg.norm(b - a)
@@ -25,7 +25,7 @@ def _pipe(a, b, r=0.025, step=0.02, noise=0.004, lines=5):
     ang = np.linspace(-np.pi / 2, np.pi / 2, lines)
     tt, aa = np.meshgrid(t, ang)
     pts = a + tt.reshape(-1, 1) * d + r * (np.cos(aa).reshape(-1, 1) * u + np.sin(aa).reshape(-1, 1) * v)
-    return pts + RNG.normal(0, noise, pts.shape)
+    return pts + (RNG if rng is None else rng).normal(0, noise, pts.shape)
 
 
 def _imap(parts, labels, cut):
@@ -63,6 +63,28 @@ def test_a_bend_and_a_tee_are_recut_into_joint_to_joint_runs():
     assert _matched(imap, _truth(parts)) == 4
     assert all(len(imap.instances[r["instance"]].evidence) >= 1 for r in runs), "runs keep the evidence they came from"
     assert (imap.owner >= 0).all(), "no point is lost"
+
+
+def test_a_drop_too_short_to_be_a_run_is_cut_off_its_branch_and_a_stub_above_is_not():
+    rng = np.random.default_rng(5)
+    branch = _pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.02, rng=rng)
+    drop = _pipe([1.0, 0, 2.47], [1.0, 0, 2.35], r=0.016, step=0.025, lines=3, rng=rng)
+    hanger = _pipe([0.5, 0, 2.53], [0.5, 0, 2.6], r=0.005, step=0.025, lines=2, rng=rng)
+    pts = np.vstack([branch, drop, hanger])
+    truth = np.repeat([0, 1, 2], [len(branch), len(drop), len(hanger)])
+    assert not any(set(r) >= set(np.nonzero(truth == 1)[0][3:]) for r in straight_runs(pts)), \
+        "the drop's lower part alone is shorter than a run"
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pts)), Evidence(view=0, mask=0, score=0.8, label="pipe", probability=0.9,
+                                                       n_points=len(pts)))
+    resegment_pipes(imap, pts)
+    drop_owner = np.bincount(imap.owner[truth == 1]).argmax()
+    T = truth == 1
+    assert ((imap.owner == drop_owner) & T).sum() / ((imap.owner == drop_owner) | T).sum() >= 0.6
+    assert len({int(o) for o in imap.owner[truth == 0]}) == 2, "the branch is cut where the drop leaves it"
+    assert set(imap.owner[truth == 2].tolist()) <= set(imap.owner[truth == 0].tolist()), "the stub above stays with its pipe"
+    level = [np.nonzero(truth == 0)[0]]
+    assert hanging_bars(pts, level, RunSettings()) and not hanging_bars(pts[truth != 1], level, RunSettings())
 
 
 def test_only_pipe_instances_are_recut():

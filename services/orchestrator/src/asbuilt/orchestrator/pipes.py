@@ -197,6 +197,48 @@ def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> l
     return out
 
 
+def hanging_bars(points: np.ndarray, runs: list[np.ndarray], s: RunSettings, *, link_m: float = 0.05,
+                 min_drop_m: float = 0.05, max_width_m: float = 0.06, reach_m: float = 0.06) -> list[np.ndarray]:
+    """Drops too short to be runs of their own once their top went to the run they hang from: clusters of the
+    points in no run (linked closer than link_m, at least s.min_points) that fall at least min_drop_m plumb, no
+    wider than max_width_m across, all below a level run's axis with their top within its radius + reach_m of
+    it (a hanger rises from its pipe, a drop hangs down to its head). (N, 3) metre points, z up; runs are index
+    arrays into them; returns the bars as index arrays."""
+    taken = np.zeros(len(points), bool)
+    for r in runs:
+        taken[r] = True
+    rest = np.nonzero(~taken)[0]
+    level = []
+    for r in runs:
+        c, d = fit_axis(points[r])
+        if abs(float(d[2])) <= 0.3:
+            rel = points[r] - c
+            t = rel @ d
+            level.append((c, d, float(t.min()), float(t.max()),
+                          float(np.median(np.linalg.norm(rel - np.outer(t, d), axis=1)))))
+    if len(rest) < s.min_points or not level:
+        return []
+    parts = connected_parts(points[rest], link_m)
+    out = []
+    for k, n in zip(*np.unique(parts, return_counts=True)):
+        if n < s.min_points:
+            continue
+        q = rest[parts == k]
+        p = points[q]
+        lo, hi = np.percentile(p, [5.0, 95.0], axis=0)
+        if float(p[:, 2].max() - p[:, 2].min()) < min_drop_m or float(np.max(hi[:2] - lo[:2])) > max_width_m:
+            continue
+        top = p[np.argmax(p[:, 2])]
+        for c, d, t0, t1, radius in level:
+            u = float((top - c) @ d)
+            on = c + u * d
+            if (t0 - reach_m <= u <= t1 + reach_m and float(np.linalg.norm(top[:2] - on[:2])) <= radius + reach_m
+                    and float(on[2]) - radius - reach_m <= float(top[2]) < float(on[2])):
+                out.append(q)
+                break
+    return out
+
+
 def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: float = 0.03, extend_m: float = 0.2,
                        share: float = 0.8) -> list[tuple[int, int]]:
     """Join small pipe pieces (under max_points, smallest first) to the larger pipe run whose axis holds them: at
@@ -238,7 +280,8 @@ def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: 
         return []
     idx = np.nonzero(np.isin(imap.owner, ids))[0]
     pts = xyz[idx]
-    runs = [r for r in cut_at_tees(pts, join_strips(pts, straight_runs(pts, s), s), s)
+    runs = join_strips(pts, straight_runs(pts, s), s)
+    runs = [r for r in cut_at_tees(pts, runs + hanging_bars(pts, runs, s), s)
             if len(r) >= s.min_points and float(np.median(plane_distance(pts[r], planes))) > s.surface_m]
     if not runs:
         return []
