@@ -6,7 +6,7 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
-                                       free_pieces_on_pipes, hanging_bars, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
+                                       free_drops, free_pieces_on_pipes, hanging_bars, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
                                        stub_heads, touching_pipes)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
 from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
@@ -85,6 +85,24 @@ def test_a_drop_too_short_to_be_a_run_is_cut_off_its_branch_and_a_stub_above_is_
     assert set(imap.owner[truth == 2].tolist()) <= set(imap.owner[truth == 0].tolist()), "the stub above stays with its pipe"
     level = [np.nonzero(truth == 0)[0]]
     assert hanging_bars(pts, level, RunSettings()) and not hanging_bars(pts[truth != 1], level, RunSettings())
+
+
+def test_free_points_hanging_below_a_level_run_are_its_drop_but_its_head_and_a_bracket_beside_it_are_not():
+    rng = np.random.default_rng(6)
+    branch = _pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.02, rng=rng)
+    drop = _pipe([1.0, 0, 2.47], [1.0, 0, 2.37], r=0.016, step=0.025, lines=3, rng=rng)
+    bracket = _pipe([0.5, 0.04, 2.5], [0.5, 0.2, 2.5], r=0.008, step=0.02, lines=3, rng=rng)
+    head = _pipe([1.0, 0, 2.35], [1.0, 0, 2.3], r=0.02, step=0.015, lines=3, noise=0.002, rng=rng)
+    pts = np.vstack([branch, drop, bracket, head])
+    truth = np.repeat([0, 1, 2, 3], [len(branch), len(drop), len(bracket), len(head)])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.nonzero(truth == 0)[0], Evidence(view=0, mask=0, score=0.8, label="pipe", probability=0.9,
+                                                             n_points=len(branch)))
+    made = free_drops(imap, pts, np.zeros((0, 4)))
+    assert len(made) == 1 and made[0]["from"] == 0
+    assert (imap.owner[truth == 1] == made[0]["instance"]).all() and imap.instances[made[0]["instance"]].label == "pipe"
+    assert (imap.owner[truth == 2] < 0).all(), "a level bar beside the run is no drop"
+    assert (imap.owner[truth == 3] < 0).all(), "the head at the drop's foot is left for a view to name"
 
 
 def test_only_pipe_instances_are_recut():

@@ -349,3 +349,14 @@ def test_a_leaf_set_into_the_wall_whose_bottom_went_unseen_is_a_door_not_a_parti
     assert _label(backend, on_line)[0] == "partition", "a front on the line of a wall plane stays a partition"
     front = _features(plane(rng, [1.0, 1.2, 0.18 + 0.92], [1, 0, 0], [0, 0, 1], 0.8, 1.84), GREY)
     assert "wall_setback_m" not in front and _confident(backend, front, "partition")
+
+
+def test_a_short_thin_riser_on_clips_off_the_wall_is_a_pipe_and_a_bar_lying_on_the_wall_is_not(backend):
+    rng = np.random.default_rng(21)
+    riser = cylinder(rng, [1.0, 2.0 - 0.07, 1.1], [1.0, 2.0 - 0.07, 1.4], 0.015, n=24, arc=np.pi / 3, noise=0.005)
+    f = _features(riser, (184, 115, 51))
+    label, p = _label(backend, f)
+    assert f["length_m"] < 0.4 and label == "pipe" and p >= 0.7
+    edge = cylinder(rng, [1.0, 2.0 - 0.012, 1.1], [1.0, 2.0 - 0.012, 1.4], 0.01, n=24, arc=np.pi / 3, noise=0.005)
+    label, p = _label(backend, _features(edge, (184, 115, 51)))
+    assert label != "pipe" or p < 0.5

@@ -595,8 +595,8 @@ class SegmentJob(OperationPlanning):
         """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
         (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, then small ones
         touching a pipe (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a
-        terminal device."""
-        from .pipes import free_pieces_on_pipes
+        terminal device; those still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
+        from .pipes import free_drops, free_pieces_on_pipes
         from .surfaces import SURFACES, free_clusters
 
         assert self.imap is not None
@@ -612,6 +612,10 @@ class SegmentJob(OperationPlanning):
         if tried:
             self.trace("free_pieces", f"{len(tried)} clusters of free scan points touch the pipes; the VLM named "
                        f"{len(kept)} a pipe or a device", candidates=tried, kept=kept)
+        drops = free_drops(self.imap, self.scene.xyz, planes)
+        if drops:
+            self.trace("free_pieces", f"{len(drops)} clusters of free scan points left hang plumb below a level pipe "
+                       "run: drops of it, pipes with its evidence", drops=drops)
 
     def _stub_heads(self, stubs: list[dict]) -> None:
         """The lower end of every thinly scanned drop (`pipes.stub_heads`) is tried as the terminal device it should

@@ -197,45 +197,87 @@ def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> l
     return out
 
 
-def hanging_bars(points: np.ndarray, runs: list[np.ndarray], s: RunSettings, *, link_m: float = 0.05,
-                 min_drop_m: float = 0.05, max_width_m: float = 0.06, reach_m: float = 0.06) -> list[np.ndarray]:
+def _level_axis(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
+    """(centre, unit direction, t0, t1, median radius) of a level run's (N, 3) metre points; None when the run
+    is not level (its axis over 0.3 off horizontal)."""
+    c, d = fit_axis(p)
+    if abs(float(d[2])) > 0.3:
+        return None
+    rel = p - c
+    t = rel @ d
+    return c, d, float(t.min()), float(t.max()), float(np.median(np.linalg.norm(rel - np.outer(t, d), axis=1)))
+
+
+def _hangs_below(p: np.ndarray, level: list, *, min_drop_m: float = 0.05, max_width_m: float = 0.06,
+                 reach_m: float = 0.06) -> int | None:
+    """Index into `level` (`_level_axis` tuples) of the run that (N, 3) metre points hang from as a drop: they
+    fall at least min_drop_m plumb, no wider than max_width_m across, all below the run's axis with their top
+    within its radius + reach_m of it (a hanger rises from its pipe, a drop hangs down to its head); else None."""
+    lo, hi = np.percentile(p, [5.0, 95.0], axis=0)
+    if float(p[:, 2].max() - p[:, 2].min()) < min_drop_m or float(np.max(hi[:2] - lo[:2])) > max_width_m:
+        return None
+    top = p[np.argmax(p[:, 2])]
+    for k, (c, d, t0, t1, radius) in enumerate(level):
+        u = float((top - c) @ d)
+        on = c + u * d
+        if (t0 - reach_m <= u <= t1 + reach_m and float(np.linalg.norm(top[:2] - on[:2])) <= radius + reach_m
+                and float(on[2]) - radius - reach_m <= float(top[2]) < float(on[2])):
+            return k
+    return None
+
+
+def hanging_bars(points: np.ndarray, runs: list[np.ndarray], s: RunSettings, *, link_m: float = 0.05) -> list[np.ndarray]:
     """Drops too short to be runs of their own once their top went to the run they hang from: clusters of the
-    points in no run (linked closer than link_m, at least s.min_points) that fall at least min_drop_m plumb, no
-    wider than max_width_m across, all below a level run's axis with their top within its radius + reach_m of
-    it (a hanger rises from its pipe, a drop hangs down to its head). (N, 3) metre points, z up; runs are index
-    arrays into them; returns the bars as index arrays."""
+    points in no run (linked closer than link_m, at least s.min_points) that hang below a level run
+    (`_hangs_below`). (N, 3) metre points, z up; runs are index arrays into them; returns the bars likewise."""
     taken = np.zeros(len(points), bool)
     for r in runs:
         taken[r] = True
     rest = np.nonzero(~taken)[0]
-    level = []
-    for r in runs:
-        c, d = fit_axis(points[r])
-        if abs(float(d[2])) <= 0.3:
-            rel = points[r] - c
-            t = rel @ d
-            level.append((c, d, float(t.min()), float(t.max()),
-                          float(np.median(np.linalg.norm(rel - np.outer(t, d), axis=1)))))
+    level = [a for a in (_level_axis(points[r]) for r in runs) if a is not None]
     if len(rest) < s.min_points or not level:
         return []
     parts = connected_parts(points[rest], link_m)
+    return [rest[parts == k] for k, n in zip(*np.unique(parts, return_counts=True))
+            if n >= s.min_points and _hangs_below(points[rest[parts == k]], level) is not None]
+
+
+def free_drops(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, link_m: float = 0.05,
+               min_points: int = 5, min_run_points: int = 20, head_m: float = 0.06) -> list[dict]:
+    """Drops no mask covered: clusters of the scan points no instance owns (off the site's planes (P, 4) by more
+    than off_m, linked closer than link_m, at least min_points) that hang below a level pipe run of at least
+    min_run_points (`_hangs_below`) become pipe instances with that run's evidence, as a branch cut off a run
+    does. Their lowest head_m stays free for the head a later view may name, unless the drop above it would
+    keep fewer than min_points. xyz (N, 3) metres, z up; returns {"instance", "from", "points"} per drop."""
+    free = free_off_plane(imap, xyz, planes, off_m)
+    runs, level = [], []
+    for inst in imap.instances.values():
+        idx = imap.points_of(inst.id)
+        if inst.label == "pipe" and len(idx) >= min_run_points:
+            axis = _level_axis(xyz[idx])
+            if axis is not None:
+                runs.append(inst.id)
+                level.append(axis)
+    if len(free) < min_points or not level:
+        return []
+    parts = connected_parts(xyz[free], link_m)
     out = []
     for k, n in zip(*np.unique(parts, return_counts=True)):
-        if n < s.min_points:
+        if n < min_points:
             continue
-        q = rest[parts == k]
-        p = points[q]
-        lo, hi = np.percentile(p, [5.0, 95.0], axis=0)
-        if float(p[:, 2].max() - p[:, 2].min()) < min_drop_m or float(np.max(hi[:2] - lo[:2])) > max_width_m:
+        q = free[parts == k]
+        host = _hangs_below(xyz[q], level)
+        if host is None:
             continue
-        top = p[np.argmax(p[:, 2])]
-        for c, d, t0, t1, radius in level:
-            u = float((top - c) @ d)
-            on = c + u * d
-            if (t0 - reach_m <= u <= t1 + reach_m and float(np.linalg.norm(top[:2] - on[:2])) <= radius + reach_m
-                    and float(on[2]) - radius - reach_m <= float(top[2]) < float(on[2])):
-                out.append(q)
-                break
+        z = xyz[q, 2]
+        above = z >= z.min() + head_m
+        if above.sum() >= min_points and (~above).sum() >= 3:
+            q = q[above]
+        new = imap.next_id
+        imap.next_id += 1
+        imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in imap.instances[runs[host]].evidence])
+        imap.owner[q] = new
+        out.append({"instance": new, "from": runs[host], "points": len(q)})
     return out
 
 

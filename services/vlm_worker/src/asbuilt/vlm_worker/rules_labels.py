@@ -239,9 +239,13 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A thin pipe seen from one side under 5 mm range noise: its section is a shallow noisy arc whose fitted
     # radius collapses towards the noise, but the run is still a long, very straight, narrow bar standing
     # out of the ceiling plane.
+    # A pipe on its clips stands a few centimetres off the wall it runs along, where a frame or an edge lies on it:
+    # there a shorter straight bar is enough.
     e_ratio = (e2 / e1) if e1 > 0 else 1.0
+    stand_off = trap(_get(f, "wall_distance_m"), 0.03, 0.045, 0.15, 0.25) if "wall_distance_m" in f else 0.0
     thin_run = (
-        ramp(_get(f, "linearity"), 0.9, 0.96) * ramp(length, 0.4, 0.8) * low(e2, 0.08, 0.12) * low(e_ratio, 0.06, 0.1)
+        ramp(_get(f, "linearity"), 0.9, 0.96) * ramp(length, 0.4 - 0.25 * stand_off, 0.8 - 0.5 * stand_off)
+        * low(e2, 0.08, 0.12) * low(e_ratio, 0.06, 0.1)
         * ramp(bc, 0.025, 0.04)
     )
     # A porcelain fixture's rim is a curved white bar too: where a basin or a urinal explains the segment, the
