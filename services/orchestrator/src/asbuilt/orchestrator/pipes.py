@@ -198,14 +198,10 @@ def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> l
 
 
 def _level_axis(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
-    """(centre, unit direction, t0, t1, median radius) of a level run's (N, 3) metre points; None when the run
-    is not level (its axis over 0.3 off horizontal)."""
-    c, d = fit_axis(p)
-    if abs(float(d[2])) > 0.3:
-        return None
-    rel = p - c
-    t = rel @ d
-    return c, d, float(t.min()), float(t.max()), float(np.median(np.linalg.norm(rel - np.outer(t, d), axis=1)))
+    """`pipe_axis` of a level run's (N, 3) metre points; None when the run is not level (its axis over 0.3 off
+    horizontal)."""
+    axis = pipe_axis(p)
+    return axis if abs(float(axis[1][2])) <= 0.3 else None
 
 
 def _hangs_below(p: np.ndarray, level: list, *, min_drop_m: float = 0.05, max_width_m: float = 0.06,
