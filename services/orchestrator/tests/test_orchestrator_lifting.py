@@ -323,7 +323,6 @@ def test_touching_parts_of_one_basin_join_but_neighbouring_basins_stay_apart():
     assert c in m.instances and len(m.instances) == 2
 
 
-
 def test_a_basin_rim_and_bowl_seen_apart_join_but_two_lights_that_far_apart_stay_two():
     from asbuilt.orchestrator.lifting import merge_compact_fragments
 
@@ -342,6 +341,7 @@ def test_a_basin_rim_and_bowl_seen_apart_join_but_two_lights_that_far_apart_stay
     lb, _ = m.add_observation(np.arange(410, 470), _ev(0, 2, "light"))
     assert merge_compact_fragments(m, xyz) == [(r, b)], "10 cm apart: one basin; lights join only when touching"
     assert {n, la, lb} <= set(m.instances)
+
 
 def test_a_urinal_rim_named_a_basin_joins_the_urinal_but_a_basin_beside_it_stays():
     from asbuilt.orchestrator.lifting import join_sanitary_pieces
