@@ -171,6 +171,28 @@ def test_coplanar_touching_fragments_of_one_label_join_but_perpendicular_ones_do
     assert m.instances[kept].views == [0, 1]
 
 
+def test_a_fragment_strewn_over_two_plates_gives_each_its_own_part_and_does_not_join_them():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    rng = np.random.default_rng(11)
+    g = np.linspace(0, 0.8, 20)
+    left = np.array([[x, 0.0, z] for x in g for z in g])               # one cubicle front
+    right = left + [1.8, 0, 0]                                          # another, a front's width further on
+    strewn = np.vstack([rng.uniform([0.1, -0.005, 0.1], [0.7, 0.005, 0.7], (25, 3)),
+                        rng.uniform([1.9, -0.005, 0.1], [2.5, 0.005, 0.7], (25, 3))])
+    xyz = np.vstack([left, right, strewn])
+    n = len(left)
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, n), _ev(0, 0, "partition"))
+    b, _ = m.add_observation(np.arange(n, 2 * n), _ev(1, 0, "partition"))
+    c, _ = m.add_observation(np.arange(2 * n, len(xyz)), _ev(2, 0, "partition"))
+    merge_coplanar_fragments(m, xyz)
+    assert a in m.instances and b in m.instances and a != b
+    assert set(m.points_of(a).tolist()) == set(range(n)) | set(range(2 * n, 2 * n + 25))
+    assert set(m.points_of(b).tolist()) == set(range(n, 2 * n)) | set(range(2 * n + 25, len(xyz)))
+    assert c not in m.instances or not len(m.points_of(c))
+
+
 def test_overlapping_finds_the_instance_a_mask_continues_and_truncated_views_weigh_less():
     m = InstanceMap(100)
     a, _ = m.add_observation(np.arange(0, 40), _ev(0, 0, "door", prob=0.7))
@@ -269,7 +291,6 @@ def test_a_main_pipe_is_cut_at_a_tee_and_its_segments_do_not_rejoin():
     assert len(m.points_of(c)) == 800 and len(m.points_of(b)) == 300
     assert merge_coplanar_fragments(m, xyz) == []
     assert {a, new, b, c} <= set(m.instances)
-
 
 
 def test_a_branch_is_cut_at_a_drop_kept_from_a_few_points_but_not_at_a_sliver():

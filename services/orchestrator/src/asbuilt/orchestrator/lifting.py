@@ -370,13 +370,29 @@ def _absorb(imap, a: int, b: int, points) -> None:
     imap.instances[a].evidence.extend(imap.instances[b].evidence)
     del imap.instances[b]
 
+
+def _touching_part(imap: InstanceMap, xyz: np.ndarray, b: int, tree, gap_m: float,
+                   link_m: float = 0.15) -> np.ndarray | None:
+    """Scan point indices of the connected parts of instance b (points linked closer than link_m) that come within
+    gap_m of the points in tree (a cKDTree over another instance's metre points); None when that is all of b."""
+    from .recut import connected_parts
+
+    idx = imap.points_of(b)
+    if len(idx) < 2:
+        return None
+    comp = connected_parts(xyz[idx], link_m)
+    near = np.isin(comp, comp[tree.query(xyz[idx], k=1, distance_upper_bound=gap_m)[0] <= gap_m])
+    return None if near.all() else idx[near]
+
+
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
-                             sample: int = 2000, apart=None) -> list[tuple[int, int]]:
+                             sample: int = 2000, apart=None, whole: tuple[str, ...] = ("partition",)) -> list[tuple[int, int]]:
     """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
     parts of one door, wall or pipe run seen from different views. xyz (N, 3) metres; apart(a, b) -> bool, when
     given, vetoes joining instances a and b (two plates with a seam between them). Returns (kept id, absorbed id)
-    pairs; the larger instance survives."""
+    pairs; the larger instance survives. An instance of a label in whole (a single plate) takes only the
+    connected parts of the other that touch it: a fragment strewn over a row of plates joins none of them whole."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
@@ -416,7 +432,11 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                         continue
                     if apart is not None and apart(a, b):
                         continue
-                    _absorb(imap, a, b, imap.owner == b)
+                    part = _touching_part(imap, xyz, b, tree, gap_m) if imap.instances[a].label in whole else None
+                    if part is None:
+                        _absorb(imap, a, b, imap.owner == b)
+                    else:
+                        imap.owner[part] = a
                     merged.append((a, b))
                     changed = True
                     break

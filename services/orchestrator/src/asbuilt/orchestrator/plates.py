@@ -68,6 +68,8 @@ def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list
 
     out = list(pieces)
     for q in cutters:
+        if len(q) < 3:
+            continue
         cq, nq = fit_plane(q)
         nxt = []
         for piece in out:
