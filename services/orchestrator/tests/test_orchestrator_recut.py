@@ -65,6 +65,29 @@ def test_a_bend_and_a_tee_are_recut_into_joint_to_joint_runs():
     assert (imap.owner >= 0).all(), "no point is lost"
 
 
+def test_a_riser_passing_beside_a_main_is_no_tee_on_it_but_a_drop_from_it_and_a_branch_above_it_are():
+    from asbuilt.orchestrator.lifting import split_pipes_at_junctions
+
+    rng = np.random.default_rng(21)
+    main = _pipe([0, 0.2, 2.5], [4.0, 0.2, 2.5], r=0.024, rng=rng)
+    riser = _pipe([2.0, 0.06, 0.4], [2.0, 0.06, 2.48], r=0.018, rng=rng)    # its top hidden behind the main
+    parts = [main, riser]
+    pts, imap = _imap(parts, "pipe", cut=2)
+    resegment_pipes(imap, pts)
+    assert _matched(imap, _truth(parts)) == 2, "the riser's top 14 cm beside the main does not cut it"
+    assert split_pipes_at_junctions(imap, pts) == []
+    drop = _pipe([1.0, 0.2, 2.47], [1.0, 0.2, 2.1], r=0.015, rng=rng)
+    branch = _pipe([3.0, 0.35, 2.66], [3.0, 1.8, 2.66], r=0.015, rng=rng)    # 16 cm above, its riser unseen
+    parts = [main, riser, drop, branch]
+    pts, imap = _imap(parts, "pipe", cut=3)
+    resegment_pipes(imap, pts)
+    merge_coplanar_fragments(imap, pts, labels=("pipe",))
+    on_main = [pts[imap.points_of(i)] for i in imap.instances]
+    on_main = [p for p in on_main if np.ptp(p[:, 0]) > 0.3 and np.ptp(p[:, 1]) < 0.1 and np.ptp(p[:, 2]) < 0.1]
+    ends = sorted(round(float(e), 1) for p in on_main for e in (p[:, 0].min(), p[:, 0].max()))
+    assert ends == [0.0, 1.0, 1.0, 3.0, 3.0, 4.0], "the main is cut at the drop and below the branch, not at the riser"
+
+
 def test_a_drop_too_short_to_be_a_run_is_cut_off_its_branch_and_a_stub_above_is_not():
     rng = np.random.default_rng(5)
     branch = _pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.02, rng=rng)

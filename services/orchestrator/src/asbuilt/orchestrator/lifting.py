@@ -459,6 +459,25 @@ def pipe_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float,
     return c, d, float(t.min()), float(t.max()), float(np.median(radial))
 
 
+AIM_M = 0.06
+"""A pipe ending beside another makes a joint on it only when its axis passes within the other's radius + this
+of the other's axis, or the two are offset plumb (`aims_at`): a riser passing a hand's width beside a main (its
+top hidden behind the main) makes none."""
+
+
+def aims_at(q: np.ndarray, qd: np.ndarray, c: np.ndarray, d: np.ndarray, within_m: float,
+            plumb_cos: float = 0.85) -> bool:
+    """Whether a pipe on the line through q (3,) along unit qd (3,) can join the one on the line through c along
+    unit d (metres, z up): its line passes within within_m of the other's (a branch or a drop points at the run
+    it leaves), or the two lines are offset plumb (their common normal within acos(plumb_cos) of vertical: a
+    riser or a drop too short to be seen joins two level runs). Parallel lines never do."""
+    n = np.cross(qd, d)
+    norm = float(np.linalg.norm(n))
+    if norm <= 1e-9:
+        return False
+    return abs(float((q - c) @ n)) / norm <= within_m or abs(float(n[2])) / norm >= plumb_cos
+
+
 def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
     """Where pipe runs have joints: (instance id, point (3,), axis (3,) or None) for both axis ends of every pipe
     instance and the centre of every sprinkler / valve instance. xyz (N, 3) metres."""
@@ -480,16 +499,17 @@ def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10)
 
 
 def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints, skip: set[int], *,
-               reach_m: float, collinear_cos: float = 0.5) -> list[float]:
+               reach_m: float, collinear_cos: float = 0.5, aim_m: float = AIM_M) -> list[float]:
     """Axis parameters t of the joints (from `junction_points`) that sit beside a pipe axis: within
-    radius + reach_m of it, from an instance not in `skip` whose own axis (if any) crosses this one."""
+    radius + reach_m of it, from an instance not in `skip` whose own axis (if any) crosses this one, passing
+    within radius + aim_m of it (`aims_at`)."""
     c, d, _, _, r = axis
     out = []
     for inst_id, q, qd in joints:
         if inst_id in skip or (qd is not None and abs(float(qd @ d)) >= collinear_cos):
             continue
         s = float((q - c) @ d)
-        if np.linalg.norm((q - c) - s * d) <= r + reach_m:
+        if np.linalg.norm((q - c) - s * d) <= r + reach_m and (qd is None or aims_at(q, qd, c, d, r + aim_m)):
             out.append(s)
     return out
 

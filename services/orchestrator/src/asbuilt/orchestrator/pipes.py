@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .lifting import Evidence, Instance, fit_axis, pipe_axis
+from .lifting import AIM_M, Evidence, Instance, aims_at, fit_axis, pipe_axis
 from .recut import connected_parts, plane_distance, recut_instances
 from .surfaces import free_off_plane
 
@@ -173,8 +173,9 @@ def _beside_run(p: np.ndarray, axis: tuple[np.ndarray, np.ndarray, float, float]
 
 
 def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> list[np.ndarray]:
-    """Runs cut where another, non-parallel run ends beside them mid-way (a tee): a pipe segment goes from joint
-    to joint. (N, 3) metre points; runs are index arrays into them."""
+    """Runs cut where another, non-parallel run ends beside them mid-way and points at them (its axis within
+    s.tol_m + `AIM_M` of theirs: a tee): a pipe segment goes from joint to joint. (N, 3) metre points; runs are
+    index arrays into them."""
     axes = []
     for r in runs:
         c, d = fit_axis(points[r])
@@ -187,6 +188,8 @@ def cut_at_tees(points: np.ndarray, runs: list[np.ndarray], s: RunSettings) -> l
         cuts = []
         for j, (cj, dj, tj) in enumerate(axes):
             if j == k or abs(float(d @ dj)) >= cos_bend:
+                continue
+            if not aims_at(cj, dj, c, d, s.tol_m + AIM_M):
                 continue
             for end in (cj + tj.min() * dj, cj + tj.max() * dj):
                 u = float((end - c) @ d)
