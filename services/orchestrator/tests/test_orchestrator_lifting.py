@@ -293,6 +293,26 @@ def test_a_main_pipe_is_cut_at_a_tee_and_its_segments_do_not_rejoin():
     assert {a, new, b, c} <= set(m.instances)
 
 
+def test_a_valve_on_a_main_cuts_it_but_a_patch_named_a_valve_above_a_branch_does_not():
+    from asbuilt.orchestrator.lifting import split_pipes_at_junctions
+
+    rng = np.random.default_rng(8)
+    main = _tube(rng, [0, 0, 2.5], [3, 0, 2.5], 0.025, 600)
+    valve = rng.normal([1.2, 0, 2.53], [0.04, 0.03, 0.035], (60, 3))      # body, stem and lever on the main
+    branch = _tube(rng, [0, 1, 2.6], [3, 1, 2.6], 0.012, 600)
+    patch = rng.normal([2.0, 1.02, 2.72], [0.04, 0.04, 0.01], (50, 3))    # ceiling and a bit of branch, 12 cm up
+    xyz = np.vstack([main, valve, branch, patch])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, 600), _ev(0, 0, "pipe"))
+    m.add_observation(np.arange(600, 660), _ev(0, 1, "valve"))
+    b, _ = m.add_observation(np.arange(660, 1260), _ev(0, 2, "pipe"))
+    m.add_observation(np.arange(1260, 1310), _ev(0, 3, "valve"))
+    cut = split_pipes_at_junctions(m, xyz)
+    assert [p[0] for p in cut] == [a]
+    assert len(m.points_of(b)) == 600
+
+
+
 def test_a_branch_is_cut_at_a_drop_kept_from_a_few_points_but_not_at_a_sliver():
     from asbuilt.orchestrator.lifting import split_pipes_at_junctions
 

@@ -355,7 +355,8 @@ def test_a_run_is_cut_where_a_thin_drop_leaves_it_its_head_is_found_and_a_hanger
     left, right = imap.owner[: len(run)][run[:, 0] < 1.45], imap.owner[: len(run)][run[:, 0] > 1.55]
     assert len(set(left)) == 1 and len(set(right)) == 1 and left[0] != right[0]
     assert (imap.owner[len(run):] == -1).all(), "the drop's points stay free for their own instance"
-    bare = np.vstack([run, hanger, ceiling])
+    sparse = np.c_[np.full(5, 2.2), np.zeros(5), [2.56, 2.585, 2.61, 2.63, 2.69]]   # last scan line 7 cm below
+    bare = np.vstack([run, hanger, sparse, ceiling])
     lone = InstanceMap(len(bare))
     lone.add_observation(np.arange(len(run)), Evidence(0, 0, 0.8, "pipe", 0.9, len(run)))
     assert branch_stubs(lone, bare, planes) == [], "a hanger up to the ceiling is no branch"

@@ -465,6 +465,12 @@ of the other's axis, or the two are offset plumb (`aims_at`): a riser passing a 
 top hidden behind the main) makes none."""
 
 
+DEVICE_REACH_M = 0.08
+"""An inline device (a valve) sits on the run it cuts: its centre within the run's radius + this of the axis (the
+body bulges to twice the pipe's radius, the stem and lever rise above it); a patch of ceiling named a valve 10-15
+cm above a branch cuts nothing."""
+
+
 def aims_at(q: np.ndarray, qd: np.ndarray, c: np.ndarray, d: np.ndarray, within_m: float,
             plumb_cos: float = 0.85) -> bool:
     """Whether a pipe on the line through q (3,) along unit qd (3,) can join the one on the line through c along
@@ -499,17 +505,21 @@ def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10)
 
 
 def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints, skip: set[int], *,
-               reach_m: float, collinear_cos: float = 0.5, aim_m: float = AIM_M) -> list[float]:
-    """Axis parameters t of the joints (from `junction_points`) that sit beside a pipe axis: within
-    radius + reach_m of it, from an instance not in `skip` whose own axis (if any) crosses this one, passing
-    within radius + aim_m of it (`aims_at`)."""
+               reach_m: float, collinear_cos: float = 0.5, aim_m: float = AIM_M,
+               device_reach_m: float = DEVICE_REACH_M) -> list[float]:
+    """Axis parameters t of the joints (from `junction_points`) that sit beside a pipe axis: a pipe end within
+    radius + reach_m of it, from an instance not in `skip` whose own axis crosses this one, passing within
+    radius + aim_m of it (`aims_at`); a device's centre within radius + min(reach_m, device_reach_m)."""
     c, d, _, _, r = axis
     out = []
     for inst_id, q, qd in joints:
         if inst_id in skip or (qd is not None and abs(float(qd @ d)) >= collinear_cos):
             continue
         s = float((q - c) @ d)
-        if np.linalg.norm((q - c) - s * d) <= r + reach_m and (qd is None or aims_at(q, qd, c, d, r + aim_m)):
+        off = float(np.linalg.norm((q - c) - s * d))
+        if qd is None and off <= r + min(reach_m, device_reach_m):
+            out.append(s)
+        elif qd is not None and off <= r + reach_m and aims_at(q, qd, c, d, r + aim_m):
             out.append(s)
     return out
 

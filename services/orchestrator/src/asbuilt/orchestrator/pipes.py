@@ -345,14 +345,15 @@ def pipe_section_axis(points: np.ndarray, max_radius_m: float = 0.13) -> tuple[n
 
 
 def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 20, reach_m: float = 0.35,
-                 touch_m: float = 0.08, stub_m: float = 0.05, free_m: float = 0.05, end_margin_m: float = 0.15,
+                 touch_m: float = 0.08, stub_m: float = 0.05, free_m: float = 0.08, end_margin_m: float = 0.15,
                  min_stub_points: int = 3, link_m: float = 0.06, own_m: float = 0.03) -> list[dict]:
     """Branches leaving horizontal pipe runs mid-way though too little of them was scanned to be runs of their
     own (a drop to a sprinkler head, a riser to a branch above): clusters of at least `min_stub_points` scan
     points that belong to no other instance or to an unknown, valve or sprinkler one (a valve is a joint too),
     lie off the site's planes (P, 4), touch the pipe's surface (within touch_m), stand out at least stub_m
     beyond it within reach_m of its axis, and whose far end stays free_m off every plane (a hanger or a wall
-    bracket reaches its surface); the run's own points more than own_m outside its radius count too (the root
+    bracket reaches its surface: its last point more than 2 cm off it lies within the link distance and those
+    2 cm of it); the run's own points more than own_m outside its radius count too (the root
     of a branch that a re-cut gave to the run). xyz (N, 3) metres; one {"instance", "t", "points", "axis":
     (centre, unit direction, radius)} per stub, t its position along the run's axis."""
     from scipy.spatial import cKDTree
