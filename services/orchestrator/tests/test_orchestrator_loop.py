@@ -196,3 +196,39 @@ def test_a_focus_that_would_look_at_a_wall_moves_to_where_it_sees_its_target(tmp
     assert occ.clear(new.position, target, 0.4) and new.position[0] > 2.5
     uv, z = project_points(new.K_array, new.world_to_camera_array, target[None])
     assert z[0] > 0 and uv[0] == pytest.approx([new.width / 2, new.height / 2], abs=1e-6)
+
+
+class _FixedAnswers:
+    """A label port answering every numbered mask with the next (label, probability) of a script, in mask order."""
+
+    def __init__(self, script):
+        self.script = list(script)
+
+    def label(self, task, deadline_s):
+        from asbuilt.core.messages.vlm import LabelMasksAnswer, MaskLabel
+
+        got = [MaskLabel(mask_id=m, label=lab, probability=p) for m, (lab, p) in zip(task.mask_ids, self.script)]
+        self.script = self.script[len(got):]
+        return LabelMasksAnswer(labels=got, model="fixed answers")
+
+
+def test_a_cluster_off_the_ceiling_named_a_light_with_some_doubt_stays_a_light_but_a_guess_goes_back(tmp_path):
+    from asbuilt.orchestrator import overlay
+
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    (job.ckpt.dir / "views").mkdir(parents=True, exist_ok=True)
+    (job.ckpt.dir / "views" / "000_rgb.png").write_bytes(overlay.png_bytes(np.full((72, 96, 3), 128, np.uint8)))
+    g = np.arange(0.0, 0.6, 0.03)
+    panel = np.array([[x, y, 2.46] for x in g for y in g])                  # 4 cm below the ceiling
+    xyz = np.vstack([box[box[:, 2] < 2.4], panel + [1.6, 1.6, 0], panel + [2.4, 1.6, 0]])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 230, np.uint8)))
+    job.imap = InstanceMap(len(xyz))
+    n = len(xyz) - 2 * len(panel)
+    ceiling, _ = job.imap.add_observation(np.arange(n, len(xyz)), Evidence(0, 0, 0.9, "ceiling", 0.95, 2 * len(panel)))
+    job.ports = _FixedAnswers([("light", 0.83), ("light", 0.6)])
+    job._surface_handover()
+    owners = [set(job.imap.owner[n + k * len(panel): n + (k + 1) * len(panel)].tolist()) for k in range(2)]
+    assert owners[1] == {ceiling}, "a light named at 0.6 goes back to the ceiling"
+    (light,) = owners[0]
+    assert light != ceiling and job.imap.instances[light].label == "light"
+    assert not job.imap.instances[light].confident(0.7, 0.9), "kept, but flagged as doubtful"

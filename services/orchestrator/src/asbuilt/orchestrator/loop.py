@@ -526,11 +526,11 @@ class SegmentJob(OperationPlanning):
         return got
 
     def _candidates(self, groups: list[np.ndarray], why: str, refused: set[str],
-                    extra_pipes: list[dict] | None = None) -> tuple[list[int], list[int]]:
+                    extra_pipes: list[dict] | None = None, min_prob: float | None = None) -> tuple[list[int], list[int]]:
         """Try point groups (index arrays) as objects of their own: each becomes an instance, labelled on the view
         that frames it best (with `extra_pipes` among the known pipes), and is kept only when the VLM names it
-        with a label outside `refused` and a probability of at least label_prob_min; the others give their
-        points back. Returns (tried, kept) ids."""
+        with a label outside `refused` and a probability of at least min_prob (default label_prob_min); the
+        others give their points back. Returns (tried, kept) ids."""
         from .lifting import Instance
 
         assert self.imap is not None
@@ -551,7 +551,8 @@ class SegmentJob(OperationPlanning):
         kept = []
         for new, (idx, owner, strength) in before.items():
             g = got.get(new)
-            if g and g["label"] not in refused | {"unknown"} and g["probability"] >= self.loop.label_prob_min:
+            floor = self.loop.label_prob_min if min_prob is None else min_prob
+            if g and g["label"] not in refused | {"unknown"} and g["probability"] >= floor:
                 kept.append(new)
                 continue
             self.imap.owner[idx], self.imap.strength[idx] = owner, strength
@@ -560,7 +561,8 @@ class SegmentJob(OperationPlanning):
 
     def _surface_handover(self) -> None:
         """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
-        over are tried as objects of their own (`_candidates`), else they go back to the surface."""
+        over are tried as objects of their own (`_candidates`, kept from off_surface_prob_min: off the plane,
+        the surface is no likelier than a doubtful object), else they go back to the surface."""
         from .surfaces import SURFACES, off_surface_candidates, reclaim_off_surface
 
         assert self.imap is not None
@@ -570,7 +572,8 @@ class SegmentJob(OperationPlanning):
             self.trace("surfaces", f"handed {sum(gained.values())} points standing off the walls, floor and ceiling to "
                        f"the {len(gained)} objects beside them", gained={str(k): v for k, v in gained.items()})
         tried, kept = self._candidates(off_surface_candidates(self.imap, self.scene.xyz, planes),
-                                       "points standing off a wall, floor or ceiling", set(SURFACES))
+                                       "points standing off a wall, floor or ceiling", set(SURFACES),
+                                       min_prob=self.loop.off_surface_prob_min)
         if tried:
             self.trace("surfaces", f"{len(tried)} clusters stood off the walls, floor and ceiling; kept {len(kept)} "
                        "the VLM named with confidence, the rest went back to the surface", candidates=tried, kept=kept)

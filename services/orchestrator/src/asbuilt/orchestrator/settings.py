@@ -52,6 +52,11 @@ class LoopSettings(BaseModel):
     op_merge_m: float = Field(0.3, ge=0.0, description="operations of one round aimed closer than this (m) share one view")
     gap_voxel_m: float = Field(0.5, gt=0.0, description="voxel size for clustering uncovered scan points")
     min_gap_points: int = Field(30, ge=1)
+    off_surface_prob_min: float = Field(0.75, ge=0.0, le=1.0,
+                                        description="a cluster standing off a wall, floor or ceiling that the VLM "
+                                                    "names with at least this probability is kept as that object "
+                                                    "(flagged while below label_prob_min), else it goes back to "
+                                                    "the surface")
     report_min_probability: float = Field(0.6, ge=0.0, le=1.0,
                                           description="flagged instances below this label probability are reported as 'unknown'")
     report_min_confidence: float = Field(0.45, ge=0.0, le=1.0,
