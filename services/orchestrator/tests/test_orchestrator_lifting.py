@@ -312,7 +312,6 @@ def test_a_valve_on_a_main_cuts_it_but_a_patch_named_a_valve_above_a_branch_does
     assert len(m.points_of(b)) == 600
 
 
-
 def test_a_branch_is_cut_at_a_drop_kept_from_a_few_points_but_not_at_a_sliver():
     from asbuilt.orchestrator.lifting import split_pipes_at_junctions
 

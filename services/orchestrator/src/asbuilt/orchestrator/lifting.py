@@ -387,7 +387,8 @@ def _touching_part(imap: InstanceMap, xyz: np.ndarray, b: int, tree, gap_m: floa
 
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
-                             sample: int = 2000, apart=None, whole: tuple[str, ...] = ("partition",)) -> list[tuple[int, int]]:
+                             sample: int = 2000, apart=None,
+                             whole: tuple[str, ...] = ("partition",)) -> list[tuple[int, int]]:
     """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
     parts of one door, wall or pipe run seen from different views. xyz (N, 3) metres; apart(a, b) -> bool, when
     given, vetoes joining instances a and b (two plates with a seam between them). Returns (kept id, absorbed id)

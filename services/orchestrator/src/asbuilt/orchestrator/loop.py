@@ -526,7 +526,8 @@ class SegmentJob(OperationPlanning):
         return got
 
     def _candidates(self, groups: list[np.ndarray], why: str, refused: set[str],
-                    extra_pipes: list[dict] | None = None, min_prob: float | None = None) -> tuple[list[int], list[int]]:
+                    extra_pipes: list[dict] | None = None,
+                    min_prob: float | None = None) -> tuple[list[int], list[int]]:
         """Try point groups (index arrays) as objects of their own: each becomes an instance, labelled on the view
         that frames it best (with `extra_pipes` among the known pipes), and is kept only when the VLM names it
         with a label outside `refused` and a probability of at least min_prob (default label_prob_min); the
@@ -576,7 +577,8 @@ class SegmentJob(OperationPlanning):
                                        min_prob=self.loop.off_surface_prob_min)
         if tried:
             self.trace("surfaces", f"{len(tried)} clusters stood off the walls, floor and ceiling; kept {len(kept)} "
-                       "the VLM named with confidence, the rest went back to the surface", candidates=tried, kept=kept)
+                       f"the VLM named an object with probability {self.loop.off_surface_prob_min} or more, the rest "
+                       "went back to the surface", candidates=tried, kept=kept)
 
     def _drop_ends(self) -> None:
         """The free lower end of every drop (a vertical pipe hanging from the service zone, or an unnamed one seen
