@@ -550,9 +550,9 @@ class SegmentJob(OperationPlanning):
             return [], []
         got = {g["instance"]: g for g in self._relabel(list(before), why, scores, extra_pipes)}
         kept = []
+        floor = self.loop.label_prob_min if min_prob is None else min_prob
         for new, (idx, owner, strength) in before.items():
             g = got.get(new)
-            floor = self.loop.label_prob_min if min_prob is None else min_prob
             if g and g["label"] not in refused | {"unknown"} and g["probability"] >= floor:
                 kept.append(new)
                 continue
