@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 from asbuilt.orchestrator.results import off_pipe_valves
@@ -54,6 +55,15 @@ def test_a_sliver_smaller_than_any_device_is_not_named():
 
     L = LoopSettings()
     assert too_small_to_report(L.min_device_points - 1, L) and not too_small_to_report(L.min_device_points, L)
+
+
+def test_a_device_floor_below_three_points_is_refused_at_the_edge():
+    from asbuilt.core.errors import InputError
+    from asbuilt.orchestrator.settings import parse_inputs
+
+    assert parse_inputs({"scan": "c.ply", "min_device_points": 3}).loop.min_device_points == 3
+    with pytest.raises(InputError, match="min_device_points"):
+        parse_inputs({"scan": "c.ply", "min_device_points": 2})
 
 
 def _seen_tube(x0, x1, radius, n, rng, *, y=1.0, z=2.3):

@@ -41,8 +41,9 @@ class LoopSettings(BaseModel):
     render_normals: bool = Field(True, description="render per-Gaussian normals and send them to the segmenter")
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
     min_instance_points: int = Field(15, ge=1)
-    min_device_points: int = Field(5, ge=1, description="fewest scan points of a terminal device (sprinkler, valve) "
-                                                        "the VLM names with confidence; other instances need "
+    min_device_points: int = Field(5, ge=3, description="fewest scan points of a terminal device (sprinkler, valve) "
+                                                        "the VLM names with confidence (3 at least: its shape "
+                                                        "descriptors need them); other instances need "
                                                         "min_instance_points")
     recut_by_geometry: bool = Field(True, description="before each reasoning round, re-cut pipe instances into straight "
                                                       "joint-to-joint runs, partitions into single plates and unknown "
