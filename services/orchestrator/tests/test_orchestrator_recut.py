@@ -6,7 +6,7 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
-                                       free_drops, free_pieces_on_pipes, hanging_bars, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
+                                       free_drops, free_pieces_on_pipes, grow_along_axes, hanging_bars, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
                                        stub_heads, touching_pipes)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
 from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
@@ -391,6 +391,51 @@ def test_a_riser_masked_with_the_wall_strip_behind_it_keeps_its_bar_and_gives_th
     assert (imap.owner[3000:3900] == imap.owner[0]).all(), "the strip goes back to the wall"
     kept = imap.owner[3900:]
     assert len(set(kept)) == 1 and imap.instances[int(kept[0])].label == "pipe", "the riser stays a pipe"
+
+
+def test_a_riser_seen_in_pieces_takes_its_axis_back_from_the_wall_an_unknown_and_nobody_but_not_across_a_gap():
+    wall = np.c_[RNG.uniform(0, 3, 3000), RNG.normal(0, 0.003, 3000), RNG.uniform(0, 2.6, 3000)]
+    riser = _pipe([1.1, 0.06, 0.3], [1.1, 0.06, 2.0], r=0.02)
+    riser = riser[riser[:, 1] > 0.055]
+    beyond = _pipe([1.1, 0.06, 2.4], [1.1, 0.06, 2.6], r=0.02)
+    beyond = beyond[beyond[:, 1] > 0.055]
+    pts = np.vstack([wall, riser, beyond])
+    z = pts[:, 2]
+    on_riser = np.zeros(len(pts), bool)
+    on_riser[3000:3000 + len(riser)] = True
+    imap = InstanceMap(len(pts))
+    run = on_riser & (z >= 0.9) & (z < 1.5)
+    mixed = (on_riser & (z >= 1.5) & (z < 1.8)) | ((np.arange(len(pts)) < 3000) & (np.abs(pts[:, 0] - 1.1) < 0.1)
+                                                     & (z >= 1.5) & (z < 1.8))
+    walled = (np.arange(len(pts)) < 3000) | (on_riser & (z < 0.6))
+    imap.add_observation(np.nonzero(walled & ~mixed)[0], Evidence(0, 0, 0.9, "wall", 0.95, 3000))
+    imap.add_observation(np.nonzero(run)[0], Evidence(1, 0, 0.9, "pipe", 0.95, int(run.sum())))
+    imap.add_observation(np.nonzero(mixed)[0], Evidence(2, 0, 0.8, "unknown", 0.6, int(mixed.sum())))
+    wall_id, run_id = int(imap.owner[0]), int(imap.owner[np.nonzero(run)[0][0]])
+    planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    grown = grow_along_axes(imap, pts, planes)
+    assert set(grown) == {run_id}
+    assert (imap.owner[on_riser] == run_id).all(), "the whole riser: its wall-owned foot, the unknown's share, the free rest"
+    assert (imap.owner[:3000][np.abs(pts[:3000, 1]) < 0.02] != run_id).all(), "the wall behind stays off the riser"
+    assert (imap.owner[3000 + len(riser):] < 0).all(), "a stretch 40 cm beyond the riser's end is not reached"
+    assert (imap.owner[mixed & ~on_riser] >= 0).all() and wall_id in imap.instances
+
+
+def test_a_drop_keeps_off_the_free_head_below_it_and_a_supply_off_the_basin_it_rises_into():
+    drop = _pipe([1.5, 1.5, 2.5], [1.5, 1.5, 2.1], r=0.015, rng=np.random.default_rng(5))
+    head = np.c_[RNG.normal(1.5, 0.012, 30), RNG.normal(1.5, 0.012, 30), RNG.uniform(2.02, 2.08, 30)]
+    supply = _pipe([1.0, 0.06, 0.2], [1.0, 0.06, 0.62], r=0.018, rng=np.random.default_rng(6))
+    bowl = np.c_[RNG.uniform(0.75, 1.25, 300), RNG.uniform(0.02, 0.45, 300), RNG.uniform(0.68, 0.85, 300)]
+    pts = np.vstack([drop, head, supply, bowl])
+    n1, n2, n3 = len(drop), len(drop) + len(head), len(drop) + len(head) + len(supply)
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(n1), Evidence(0, 0, 0.9, "pipe", 0.95, n1))
+    imap.add_observation(np.arange(n2, n3), Evidence(0, 1, 0.9, "pipe", 0.95, n3 - n2))
+    basin, _ = imap.add_observation(np.arange(n3, len(pts)), Evidence(0, 2, 0.8, "unknown", 0.6, len(bowl)))
+    planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 1.0, -2.8]])
+    grow_along_axes(imap, pts, planes)
+    assert (imap.owner[n1:n2] < 0).all(), "the head under the drop is left to be tried as its device"
+    assert (imap.owner[n3:] == basin).all(), "the bowl stays whole"
 
 
 def test_free_points_of_a_drop_under_a_pipe_are_a_piece_but_far_or_wall_points_are_not():

@@ -596,6 +596,17 @@ class SegmentJob(OperationPlanning):
             self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
                        f"{len(kept)}", candidates=tried, kept=kept)
 
+    def _grow_runs(self) -> None:
+        """Pipe runs take the points on their own axis that no pipe holds (`pipes.grow_along_axes`): the stretches
+        between a riser's pieces that masks gave to the wall behind it, to unknowns or to nobody."""
+        from .pipes import grow_along_axes
+
+        assert self.imap is not None
+        grown = grow_along_axes(self.imap, self.scene.xyz, self._site_planes())
+        if grown:
+            self.trace("pipe_runs", f"{len(grown)} pipe runs took {sum(grown.values())} points on their axes that no "
+                       "pipe held", grown={str(k): v for k, v in grown.items()})
+
     def _free_pieces(self) -> None:
         """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
         (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, then small ones
@@ -846,6 +857,7 @@ class SegmentJob(OperationPlanning):
             self._surface_handover()
             self._free_pieces()
             self._drop_ends()
+            self._grow_runs()
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",

@@ -311,6 +311,71 @@ def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: fl
     return joined
 
 
+def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 10, min_length_m: float = 0.2,
+                    max_radius_m: float = 0.08, tol_m: float = 0.02, gap_m: float = 0.3, surface_m: float = 0.02,
+                    share: float = 0.6, plumb_cos: float = 0.9, wall_m: float = 0.15) -> dict[int, int]:
+    """Pipe runs take the scan points on their own axis that masks gave to a wall, floor or ceiling they stand off,
+    to an unknown that is a piece of them, or to nobody (a riser along a washroom wall seen as pieces between its
+    clips): points within the run's radius + tol_m of its axis line, between its ends or reached from them in
+    steps of at most gap_m. Runs of at least min_points and min_length_m, radius up to max_radius_m; surface points
+    only beyond surface_m of every site plane (P, 4); an unknown only when `share` of its points off those planes
+    lie on the axis (a basin a supply rises into is another object). Below a plumb run (|axis z| >= plumb_cos) farther
+    than wall_m from every wall, only surface points are taken: what hangs free under a drop is its device, where a
+    riser runs on down its wall. A run grows no farther than the first point of another object (a fixture, a
+    device, an unknown that is no piece of it) on its axis. Emptied unknowns are dropped. xyz (N, 3) metres; returns {run: points taken}."""
+    from .surfaces import SURFACES
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
+    runs = sorted((i for i, inst in imap.instances.items() if inst.label == "pipe" and counts[i] >= min_points),
+                  key=lambda i: -int(counts[i]))
+    off_plane = plane_distance(xyz, planes) > surface_m if len(planes) else np.ones(len(xyz), bool)
+    walls = planes[np.abs(planes[:, 2]) < 0.5]
+    out: dict[int, int] = {}
+    for run in runs:
+        idx = imap.points_of(run)
+        c, d, t0, t1, radius = pipe_section_axis(xyz[idx])
+        if t1 - t0 < min_length_m or radius > max_radius_m:
+            continue
+        unknown = [i for i, inst in imap.instances.items() if inst.label == "unknown"]
+        surfaces = [i for i, inst in imap.instances.items() if inst.label in SURFACES]
+        objects = [i for i, inst in imap.instances.items() if inst.label not in ("pipe", "unknown", *SURFACES)]
+        pool = np.nonzero(((imap.owner < 0) | np.isin(imap.owner, unknown + surfaces + objects)) & off_plane)[0]
+        rel = xyz[pool] - c
+        t = rel @ d
+        near = np.linalg.norm(rel - t[:, None] * d, axis=1) <= radius + tol_m
+        pool, t = pool[near], t[near]
+        owner = imap.owner[pool]
+        pieces = [o for o, n in zip(*np.unique(owner[np.isin(owner, unknown)], return_counts=True))
+                  if n >= share * int(((imap.owner == o) & off_plane).sum())]
+        blocked = np.isin(owner, objects) | (np.isin(owner, unknown) & ~np.isin(owner, pieces))
+        t_block, pool, t, owner = t[blocked], pool[~blocked], t[~blocked], owner[~blocked]
+        ok = np.ones(len(pool), bool)
+        if abs(float(d[2])) >= plumb_cos and not (len(walls) and float(plane_distance(c[None], walls)[0]) <= wall_m):
+            below = t < t0 if d[2] > 0 else t > t1
+            ok &= ~below | np.isin(owner, surfaces)
+        pool, t = pool[ok], t[ok]
+        take = (t >= t0) & (t <= t1)
+        up = t_block[t_block > t1].min(initial=np.inf)
+        down = t_block[t_block < t0].max(initial=-np.inf)
+        for ahead, end in (((t > t1) & (t < up), t1), ((t < t0) & (t > down), t0)):
+            steps = np.nonzero(ahead)[0]
+            steps = steps[np.argsort(np.abs(t[steps] - end))]
+            stop = np.nonzero(np.diff(np.concatenate([[0.0], np.abs(t[steps] - end)])) > gap_m)[0]
+            take[steps[:stop[0] if len(stop) else len(steps)]] = True
+        got = pool[take]
+        if not len(got):
+            continue
+        donors = {int(o) for o in imap.owner[got] if o >= 0}
+        imap.owner[got] = run
+        imap.strength[got] = float(np.median(imap.strength[idx]))
+        for o in donors:
+            if imap.instances[o].label == "unknown" and not (imap.owner == o).any():
+                del imap.instances[o]
+        out[run] = int(len(got))
+    return out
+
+
 def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: RunSettings = RunSettings()) -> list[dict]:
     """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees
     (`recut_instances`); xyz (N, 3) metres, planes (P, 4) the site's walls, floor and ceiling. Runs lying on one
