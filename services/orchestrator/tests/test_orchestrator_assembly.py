@@ -119,6 +119,25 @@ def test_a_window_gives_the_wall_face_around_its_opening_back_to_the_wall():
 
 
 
+def test_a_window_takes_the_sparse_pane_a_wall_held_in_its_opening_but_not_the_face_or_a_pipe_in_front():
+    from asbuilt.orchestrator.assembly import fill_opening
+
+    g = np.arange(0.0, 1.0, 0.05)
+    seen = np.array([[1.0 + x, -0.13, 1.0 + z] for x in g[:6] for z in g])       # the pane part a mask named
+    held = np.array([[1.0 + x, -0.13, 1.0 + z] for x in g[6:] for z in g[::2]])  # sparse glazing the wall took
+    held = held[RNG.permutation(len(held))[: len(held) * 2 // 3]]
+    face = np.array([[x, 0.0, z] for x in np.arange(0.0, 3.0, 0.05) for z in np.arange(0.0, 2.5, 0.1)])
+    pipe = np.array([[1.5, 0.08, z] for z in np.arange(0.2, 2.4, 0.02)])          # a riser in front of it
+    pts = np.vstack([seen, held, face, pipe])
+    imap = InstanceMap(len(pts))
+    win, _ = imap.add_observation(np.arange(len(seen)), Evidence(0, 0, 0.9, "window", 0.95, len(seen)))
+    rest = np.arange(len(seen), len(pts))
+    w, _ = imap.add_observation(rest, Evidence(0, 1, 0.9, "wall", 0.95, len(rest)))
+    assert fill_opening(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]])) == {win: len(held)}
+    assert (imap.owner[: len(seen) + len(held)] == win).all()
+    assert (imap.owner[len(seen) + len(held):] == w).all(), "the wall face and the riser in front stay the wall's"
+
+
 def test_a_door_keeps_its_leaf_and_frame_and_gives_the_wall_face_beyond_them_back():
     from asbuilt.orchestrator.assembly import trim_to_opening
 

@@ -1,7 +1,7 @@
 """Parts of one window, door or luminaire joined: frame members, mullions, handles, vision panels and diffuser edges
 that separate masks saw as pieces of their own (labelled unknown, pipe, valve, vent, window) belong to the window,
 door or luminaire whose plane and outline hold them, a window's head, sill and jambs to the window whose edges they
-run along; a window gives the wall face around its opening back."""
+run along; a window gives the wall face around its opening back and takes what its opening holds."""
 
 from __future__ import annotations
 
@@ -217,4 +217,46 @@ def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, label: str = "
             owner[d <= reach_m] = imap.owner[walls[j[d <= reach_m]]]
         imap.owner[back] = owner
         out[i] = int(len(back))
+    return out
+
+
+def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "window", recess_m: float = 0.04,
+                 deep_m: float = 0.3, link_m: float = 0.15, min_points: int = 10) -> dict[int, int]:
+    """A window is what its wall opening holds: the points a wall instance took that lie recessed in the wall plane
+    (W, 4) it sits in (recess_m..deep_m off the face), at the window's own depth across its plane (its points'
+    2nd-98th percentile grown by DEPTH_TOL_M), reached from its points in steps of at most link_m (glazing lets
+    most pulses through, so the pane scans sparse), go to the window. xyz (N, 3) metres; returns {window: taken}."""
+    from scipy.spatial import cKDTree
+
+    walls = np.asarray(walls, float).reshape(-1, 4)
+    surface = [i for i, inst in imap.instances.items() if inst.label == "wall"]
+    out: dict[int, int] = {}
+    if not len(walls) or not surface:
+        return out
+    for h in [i for i, inst in imap.instances.items() if inst.label == label]:
+        idx = imap.points_of(h)
+        if len(idx) < min_points:
+            continue
+        own = xyz[idx]
+        k = int(np.argmin(np.median(np.abs(own @ walls[:, :3].T + walls[:, 3]), axis=0)))
+        c, n, _, _ = _host_frame(own)
+        d_lo, d_hi = np.percentile((own - c) @ n, [2.0, 98.0]) + [-DEPTH_TOL_M[label], DEPTH_TOL_M[label]]
+        pool = np.nonzero(np.isin(imap.owner, surface))[0]
+        depth = (xyz[pool] - c) @ n
+        set_in = np.abs(xyz[pool] @ walls[k, :3] + walls[k, 3])
+        pool = pool[(depth >= d_lo) & (depth <= d_hi) & (set_in > recess_m) & (set_in < deep_m)]
+        if not len(pool):
+            continue
+        tree = cKDTree(xyz[pool])
+        taken = np.zeros(len(pool), bool)
+        frontier = own
+        while len(frontier):
+            hits = np.unique(np.concatenate([np.asarray(x, int) for x in tree.query_ball_point(frontier, link_m)]
+                                            + [np.zeros(0, int)]))
+            hits = hits[~taken[hits]]
+            taken[hits] = True
+            frontier = xyz[pool[hits]]
+        if taken.any():
+            imap.owner[pool[taken]] = h
+            out[h] = int(taken.sum())
     return out

@@ -872,7 +872,7 @@ class SegmentJob(OperationPlanning):
                        "the other kind that they touch and fit (a urinal's rim seen alone and named a basin)",
                        pairs=[list(p) for p in joined])
         if L.recut_by_geometry:
-            from .assembly import assemble, join_trims, trim_to_opening
+            from .assembly import assemble, fill_opening, join_trims, trim_to_opening
             from .pipes import absorb_pipe_pieces, fittings_not_devices
 
             for host in ("window", "door", "light"):
@@ -889,6 +889,10 @@ class SegmentJob(OperationPlanning):
                 if trimmed:
                     self.trace("assemble", f"gave the wall face around {len(trimmed)} {host}s' openings back to the "
                                "wall", **{f"{host}s": {str(k): v for k, v in trimmed.items()}})
+            filled = fill_opening(self.imap, self.scene.xyz, self._site_walls())
+            if filled:
+                self.trace("assemble", f"{len(filled)} windows took {sum(filled.values())} points recessed in their "
+                           "openings that a wall held", windows={str(k): v for k, v in filled.items()})
             joined = absorb_pipe_pieces(self.imap, self.scene.xyz)
             if joined:
                 self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
