@@ -226,7 +226,7 @@ def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "wind
     (W, 4) it sits in (recess_m..deep_m off the face), at the window's own depth across its plane (its points'
     2nd-98th percentile grown by DEPTH_TOL_M), reached from its points in steps of at most link_m (glazing lets
     most pulses through, so the pane scans sparse), go to the window. xyz (N, 3) metres; returns {window: taken}."""
-    from scipy.spatial import cKDTree
+    from .recut import reached
 
     walls = np.asarray(walls, float).reshape(-1, 4)
     surface = [i for i, inst in imap.instances.items() if inst.label == "wall"]
@@ -247,15 +247,7 @@ def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "wind
         pool = pool[(depth >= d_lo) & (depth <= d_hi) & (set_in > recess_m) & (set_in < deep_m)]
         if not len(pool):
             continue
-        tree = cKDTree(xyz[pool])
-        taken = np.zeros(len(pool), bool)
-        frontier = own
-        while len(frontier):
-            hits = np.unique(np.concatenate([np.asarray(x, int) for x in tree.query_ball_point(frontier, link_m)]
-                                            + [np.zeros(0, int)]))
-            hits = hits[~taken[hits]]
-            taken[hits] = True
-            frontier = xyz[pool[hits]]
+        taken = reached(xyz[pool], own, link_m)
         if taken.any():
             imap.owner[pool[taken]] = h
             out[h] = int(taken.sum())

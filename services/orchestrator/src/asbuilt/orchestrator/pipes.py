@@ -319,10 +319,11 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
     clips): points within the run's radius + tol_m of its axis line, between its ends or reached from them in
     steps of at most gap_m. Runs of at least min_points and min_length_m, radius up to max_radius_m; surface points
     only beyond surface_m of every site plane (P, 4); an unknown only when `share` of its points off those planes
-    lie on the axis (a basin a supply rises into is another object). Below a plumb run (|axis z| >= plumb_cos) farther
-    than wall_m from every wall, only surface points are taken: what hangs free under a drop is its device, where a
-    riser runs on down its wall. A run grows no farther than the first point of another object (a fixture, a
-    device, an unknown that is no piece of it) on its axis. Emptied unknowns are dropped. xyz (N, 3) metres; returns {run: points taken}."""
+    lie on the axis (a basin a supply rises into is another object). A run grows no farther than the first point
+    of another object (a fixture, a device, an unknown that is no piece of it) on its axis; below a plumb run
+    (|axis z| >= plumb_cos) farther than wall_m from every wall it takes only surface points: what hangs free under
+    a drop is its device, where a riser runs on down its wall. Emptied unknowns are dropped. xyz (N, 3) metres;
+    returns {run: points taken}."""
     from .surfaces import SURFACES
 
     planes = np.asarray(planes, float).reshape(-1, 4)
@@ -350,11 +351,9 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
                   if n >= share * int(((imap.owner == o) & off_plane).sum())]
         blocked = np.isin(owner, objects) | (np.isin(owner, unknown) & ~np.isin(owner, pieces))
         t_block, pool, t, owner = t[blocked], pool[~blocked], t[~blocked], owner[~blocked]
-        ok = np.ones(len(pool), bool)
         if abs(float(d[2])) >= plumb_cos and not (len(walls) and float(plane_distance(c[None], walls)[0]) <= wall_m):
-            below = t < t0 if d[2] > 0 else t > t1
-            ok &= ~below | np.isin(owner, surfaces)
-        pool, t = pool[ok], t[ok]
+            keep = ~(t < t0 if d[2] > 0 else t > t1) | np.isin(owner, surfaces)
+            pool, t = pool[keep], t[keep]
         take = (t >= t0) & (t <= t1)
         up = t_block[t_block > t1].min(initial=np.inf)
         down = t_block[t_block < t0].max(initial=-np.inf)

@@ -76,8 +76,6 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
     fixture within link_m and inside
     the sphere of the fixture's largest size (`COMPACT_SIZES_M`) about its centre. Emptied pieces are dropped.
     xyz (N, 3) metres; returns {"instance", "points"} per grown fixture."""
-    from scipy.spatial import cKDTree
-
     from .lifting import COMPACT_SIZES_M
 
     sizes = sizes or COMPACT_SIZES_M
@@ -104,14 +102,7 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
             pool = pool[plane_distance(xyz[pool], planes) > surface_m]
         if not len(pool):
             continue
-        tree = cKDTree(xyz[pool])
-        taken = np.zeros(len(pool), bool)
-        frontier = xyz[idx]
-        while len(frontier):
-            hits = np.unique(np.concatenate([np.asarray(h, int) for h in tree.query_ball_point(frontier, link_m)] + [np.zeros(0, int)]))
-            hits = hits[~taken[hits]]
-            taken[hits] = True
-            frontier = xyz[pool[hits]]
+        taken = reached(xyz[pool], xyz[idx], link_m)
         if not taken.any():
             continue
         got = pool[taken]
@@ -142,6 +133,23 @@ def split_off_fixtures(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, 
     if len(parts) < 2:
         return []
     return recut_instances(imap, [inst_id], idx, parts, xyz, attach_m=surface_m)
+
+
+def reached(pool: np.ndarray, seeds: np.ndarray, link_m: float) -> np.ndarray:
+    """(M,) bool: which of the (M, 3) pool points the (K, 3) seed points reach hop by hop, each hop at most
+    link_m (metres)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(pool)
+    taken = np.zeros(len(pool), bool)
+    frontier = seeds
+    while len(frontier):
+        hits = np.unique(np.concatenate([np.asarray(h, int) for h in tree.query_ball_point(frontier, link_m)]
+                                        + [np.zeros(0, int)]))
+        hits = hits[~taken[hits]]
+        taken[hits] = True
+        frontier = pool[hits]
+    return taken
 
 
 def connected_parts(p: np.ndarray, link_m: float) -> np.ndarray:
