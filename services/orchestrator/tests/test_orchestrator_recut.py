@@ -421,6 +421,18 @@ def test_a_riser_seen_in_pieces_takes_its_axis_back_from_the_wall_an_unknown_and
     assert (imap.owner[mixed & ~on_riser] >= 0).all() and wall_id in imap.instances
 
 
+def test_a_stripe_named_pipe_on_a_wall_the_site_planes_missed_takes_none_of_that_wall():
+    wall = np.c_[RNG.uniform(0, 3, 3000), np.full(3000, 1.5) + RNG.normal(0, 0.003, 3000), RNG.uniform(0, 2.6, 3000)]
+    stripe = np.c_[np.linspace(1.0, 1.4, 20), np.full(20, 1.505), np.full(20, 1.2)]
+    pts = np.vstack([wall, stripe])
+    imap = InstanceMap(len(pts))
+    w, _ = imap.add_observation(np.arange(3000), Evidence(0, 0, 0.9, "wall", 0.95, 3000))
+    imap.add_observation(np.arange(3000, len(pts)), Evidence(1, 0, 0.9, "pipe", 0.95, 20))
+    planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    grow_along_axes(imap, pts, planes)
+    assert (imap.owner[:3000] == w).all()
+
+
 def test_a_drop_keeps_off_the_free_head_below_it_and_a_supply_off_the_basin_it_rises_into():
     drop = _pipe([1.5, 1.5, 2.5], [1.5, 1.5, 2.1], r=0.015, rng=np.random.default_rng(5))
     head = np.c_[RNG.normal(1.5, 0.012, 30), RNG.normal(1.5, 0.012, 30), RNG.uniform(2.02, 2.08, 30)]

@@ -318,12 +318,15 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
     to an unknown that is a piece of them, or to nobody (a riser along a washroom wall seen as pieces between its
     clips): points within the run's radius + tol_m of its axis line, between its ends or reached from them in
     steps of at most gap_m. Runs of at least min_points and min_length_m, radius up to max_radius_m; surface points
-    only beyond surface_m of every site plane (P, 4); an unknown only when `share` of its points off those planes
+    only beyond surface_m of every site plane (P, 4) and of their own instance's plane (a wall the site planes
+    missed stays whole); an unknown only when `share` of its points off those planes
     lie on the axis (a basin a supply rises into is another object). A run grows no farther than the first point
     of another object (a fixture, a device, an unknown that is no piece of it) on its axis; below a plumb run
     (|axis z| >= plumb_cos) farther than wall_m from every wall it takes only surface points: what hangs free under
     a drop is its device, where a riser runs on down its wall. Emptied unknowns are dropped. xyz (N, 3) metres;
     returns {run: points taken}."""
+    from asbuilt.core.planes import ransac_plane
+
     from .surfaces import SURFACES
 
     planes = np.asarray(planes, float).reshape(-1, 4)
@@ -331,6 +334,12 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
     runs = sorted((i for i, inst in imap.instances.items() if inst.label == "pipe" and counts[i] >= min_points),
                   key=lambda i: -int(counts[i]))
     off_plane = plane_distance(xyz, planes) > surface_m if len(planes) else np.ones(len(xyz), bool)
+    off_own = np.ones(len(xyz), bool)
+    for i in [i for i, inst in imap.instances.items() if inst.label in SURFACES]:
+        own = imap.points_of(i)
+        plane, _ = ransac_plane(xyz[own], surface_m)
+        off_own[own] = np.abs(xyz[own] @ plane[:3] + plane[3]) > surface_m
+    off_plane &= off_own
     walls = planes[np.abs(planes[:, 2]) < 0.5]
     out: dict[int, int] = {}
     for run in runs:
