@@ -6,7 +6,8 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
-                                       free_drops, free_pieces_on_pipes, grow_along_axes, hanging_bars, join_strips, resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
+                                       free_drops, free_pieces_on_pipes, grow_along_axes, hanging_bars, join_strips,
+                                       resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
                                        stub_heads, touching_pipes)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
 from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
@@ -415,7 +416,7 @@ def test_a_riser_seen_in_pieces_takes_its_axis_back_from_the_wall_an_unknown_and
     planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
     grown = grow_along_axes(imap, pts, planes)
     assert set(grown) == {run_id}
-    assert (imap.owner[on_riser] == run_id).all(), "the whole riser: its wall-owned foot, the unknown's share, the free rest"
+    assert (imap.owner[on_riser] == run_id).all(), "the whole riser: wall-owned foot, the unknown's share, the rest"
     assert (imap.owner[:3000][np.abs(pts[:3000, 1]) < 0.02] != run_id).all(), "the wall behind stays off the riser"
     assert (imap.owner[3000 + len(riser):] < 0).all(), "a stretch 40 cm beyond the riser's end is not reached"
     assert (imap.owner[mixed & ~on_riser] >= 0).all() and wall_id in imap.instances
