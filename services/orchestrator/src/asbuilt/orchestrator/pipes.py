@@ -335,21 +335,21 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
                   key=lambda i: -int(counts[i]))
     off_plane = plane_distance(xyz, planes) > surface_m if len(planes) else np.ones(len(xyz), bool)
     off_own = np.ones(len(xyz), bool)
-    for i in [i for i, inst in imap.instances.items() if inst.label in SURFACES]:
+    surfaces = [i for i, inst in imap.instances.items() if inst.label in SURFACES]
+    for i in surfaces:
         own = imap.points_of(i)
         plane, _ = ransac_plane(xyz[own], surface_m)
         off_own[own] = np.abs(xyz[own] @ plane[:3] + plane[3]) > surface_m
     off_plane &= off_own
     walls = planes[np.abs(planes[:, 2]) < 0.5]
+    unknown = [i for i, inst in imap.instances.items() if inst.label == "unknown"]
+    objects = [i for i, inst in imap.instances.items() if inst.label not in ("pipe", "unknown", *SURFACES)]
     out: dict[int, int] = {}
     for run in runs:
         idx = imap.points_of(run)
         c, d, t0, t1, radius = pipe_section_axis(xyz[idx])
         if t1 - t0 < min_length_m or radius > max_radius_m:
             continue
-        unknown = [i for i, inst in imap.instances.items() if inst.label == "unknown"]
-        surfaces = [i for i, inst in imap.instances.items() if inst.label in SURFACES]
-        objects = [i for i, inst in imap.instances.items() if inst.label not in ("pipe", "unknown", *SURFACES)]
         pool = np.nonzero(((imap.owner < 0) | np.isin(imap.owner, unknown + surfaces + objects)) & off_plane)[0]
         rel = xyz[pool] - c
         t = rel @ d
