@@ -194,9 +194,12 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         * across_wall
     )
     # Seen edge-on, a cubicle panel or a urinal screen is a 2-3 cm upright bar ending at its plate's height,
-    # above the floor and well below the ceiling: partial partition evidence, and no pipe.
+    # above the floor and well below the ceiling: partial partition evidence, and no pipe. A bar standing a few
+    # centimetres off a wall, parallel to it, is a riser on its clips: a panel's edge is either far out in the
+    # room or against the wall it abuts.
     upright = 1.0 if f.get("axis_orientation") == "vertical" else 0.0
-    edge = upright * low(hs, 0.04, 0.07) * ramp(bc, 0.4, 0.6) * max(
+    stand_off = trap(_get(f, "wall_distance_m"), 0.03, 0.045, 0.15, 0.25) if "wall_distance_m" in f else 0.0
+    edge = upright * low(hs, 0.04, 0.07) * ramp(bc, 0.4, 0.6) * (1.0 - stand_off) * max(
         trap(hf, 0.05, 0.1, 0.35, 0.5) * trap(vs, 1.2, 1.5, 1.95, 2.1),
         trap(hf, 0.25, 0.35, 0.65, 0.8) * trap(vs, 0.6, 0.75, 1.1, 1.3),
     )
@@ -242,7 +245,6 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A pipe on its clips stands a few centimetres off the wall it runs along, where a frame or an edge lies on it:
     # there a shorter straight bar is enough.
     e_ratio = (e2 / e1) if e1 > 0 else 1.0
-    stand_off = trap(_get(f, "wall_distance_m"), 0.03, 0.045, 0.15, 0.25) if "wall_distance_m" in f else 0.0
     thin_run = (
         ramp(_get(f, "linearity"), 0.9, 0.96) * ramp(length, 0.4 - 0.25 * stand_off, 0.8 - 0.5 * stand_off)
         * low(e2, 0.08, 0.12) * low(e_ratio, 0.06, 0.1)
