@@ -137,8 +137,11 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.3, 1.7) * trap(e2, 0.08, 0.15, 0.7, 0.95)
         * glowing
     )
-    vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey
-    vent_wall = is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8) * dark_or_grey
+    # A grille is a panel, square or oblong, never a bar: a dark run 3 cm across under the ceiling is a pipe.
+    grille = ramp(e2, 0.04, 0.07)
+    vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey * grille
+    vent_wall = (is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8)
+                 * dark_or_grey * grille)
     s["vent"] = max(vent_ceiling, vent_wall)
     full_door = (
         is_v * flat * trap(vs, 1.8, 1.95, 2.25, 2.45) * trap(hs, 0.6, 0.75, 1.1, 1.3)
