@@ -171,6 +171,23 @@ def test_coplanar_touching_fragments_of_one_label_join_but_perpendicular_ones_do
     assert m.instances[kept].views == [0, 1]
 
 
+def test_a_strip_along_a_plates_edge_joins_it_though_its_own_plane_is_unsure_and_a_perpendicular_strip_does_not():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    g = np.linspace(0, 1, 20)
+    plate = np.array([[x, 0.0, z] for x in g for z in g])                # a door leaf in the plane y = 0
+    z = np.linspace(0, 1, 30)
+    edge = np.c_[np.full(30, 1.02), 0.004 * np.sin(7 * z), z]          # a strip along its edge, in its plane
+    across = np.c_[np.full(30, -0.02), np.linspace(0.02, 0.3, 30), np.full(30, 0.5)]   # a strip leaving it
+    xyz = np.vstack([plate, edge, across])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(len(plate)), _ev(0, 0, "door"))
+    b, _ = m.add_observation(np.arange(len(plate), len(plate) + 30), _ev(1, 0, "door"))
+    c, _ = m.add_observation(np.arange(len(plate) + 30, len(xyz)), _ev(2, 0, "door"))
+    assert merge_coplanar_fragments(m, xyz) == [(a, b)]
+    assert c in m.instances and len(m.points_of(a)) == len(plate) + 30
+
+
 def test_a_fragment_strewn_over_two_plates_gives_each_its_own_part_and_does_not_join_them():
     from asbuilt.orchestrator.lifting import merge_coplanar_fragments
 

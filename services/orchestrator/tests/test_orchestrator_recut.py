@@ -6,11 +6,11 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
-                                       free_drops, free_pieces_on_pipes, grow_along_axes, hanging_bars, join_strips,
-                                       resegment_pipes, split_off_runs, straight_runs, stripes_to_surfaces,
-                                       stub_heads, touching_pipes)
+                                       free_drops, free_pieces_on_pipes, grow_along_axes, hanging_bars, hidden_runs,
+                                       join_strips, resegment_pipes, split_off_runs, straight_runs,
+                                       stripes_to_surfaces, stub_heads, surface_points_back, touching_pipes)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between
-from asbuilt.orchestrator.recut import grow_fixtures, split_off_fixtures
+from asbuilt.orchestrator.recut import grow_fixtures, off_plane_core, split_fixture_rows, split_off_fixtures
 
 RNG = np.random.default_rng(3)
 
@@ -553,3 +553,83 @@ def test_the_end_of_a_side_plate_set_back_beside_the_last_front_is_a_plate_of_it
     resegment_plates(imap, pts)
     assert (imap.owner[n:n + len(end)] == s).mean() > 0.95, "the end seen beside the front goes to its side plate"
     assert (imap.owner[:n] != s).all()
+
+
+def test_a_riser_the_wall_holds_is_a_hidden_run_and_lines_across_a_plate_standing_off_it_are_not():
+    wall = np.c_[RNG.uniform(0, 3, 3000), RNG.normal(0, 0.003, 3000), RNG.uniform(0, 2.6, 3000)]
+    riser = _pipe([1.1, 0.06, 0.3], [1.1, 0.06, 2.0], r=0.02)
+    riser = riser[riser[:, 1] > 0.055]
+    leaf = np.c_[RNG.uniform(2.0, 2.8, 1500), np.full(1500, 0.4) + RNG.normal(0, 0.003, 1500),
+                 RNG.uniform(0.0, 2.0, 1500)]
+    pts = np.vstack([wall, riser, leaf])
+    n_r = 3000 + len(riser)
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(n_r), Evidence(0, 0, 0.9, "wall", 0.95, n_r))
+    imap.add_observation(np.arange(n_r, len(pts)), Evidence(1, 0, 0.8, "unknown", 0.6, len(leaf)))
+    planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    runs = hidden_runs(imap, pts, planes)
+    assert len(runs) == 1
+    on_riser = np.isin(runs[0], np.arange(3000, n_r))
+    assert on_riser.all() and on_riser.sum() >= 0.75 * len(riser), "its bar (the axis growth takes the rest)"
+    imap.owner[3000:n_r] = -1
+    assert len(hidden_runs(imap, pts, planes)) == 1, "free points on the riser's axis are a hidden run too"
+    imap.add_observation(np.arange(3000, n_r), Evidence(2, 0, 0.9, "pipe", 0.95, len(riser)))
+    assert hidden_runs(imap, pts, planes) == [], "a run a pipe already holds is no hidden one"
+
+
+def test_a_basin_instance_over_two_basins_is_cut_into_them_and_a_basin_seen_in_two_pieces_is_not():
+    wall = _plate([0.0, 0.0, 0.6], [1.6, 0, 0], [0, 0, 0.5], step=0.02)
+    basins = [RNG.normal(0, 0.05, (150, 3)) * [2.0, 1.0, 0.6] + [x, 0.2, 0.8] for x in (0.35, 1.25)]
+    parts = [wall] + basins
+    pts, imap = _imap(parts, "basin", cut=1)
+    planes = np.array([[0.0, 1.0, 0.0, 0.0]])
+    made = split_fixture_rows(imap, pts, planes)
+    assert len(made) == 2 and all(imap.instances[i].label == "basin" for i in made)
+    truth = _truth(parts)
+    assert {int(np.bincount(imap.owner[truth == b][imap.owner[truth == b] >= 0]).argmax()) for b in (1, 2)} == set(made)
+    one, one_map = _imap([basins[0][:75], basins[0][75:]], "basin", cut=2)
+    assert split_fixture_rows(one_map, one, planes) == [], "pieces that fit one basin are left to be joined"
+
+
+def test_a_run_gives_the_ceiling_strip_its_masks_took_back_to_the_ceiling_and_keeps_its_own_points():
+    ceiling = np.c_[RNG.uniform(0, 3, 4000), RNG.uniform(0, 3, 4000), np.full(4000, 2.8) + RNG.normal(0, 0.003, 4000)]
+    run = _pipe([0.2, 1.5, 2.7], [2.8, 1.5, 2.7], r=0.025)
+    pts = np.vstack([ceiling, run])
+    strip = np.nonzero((np.abs(ceiling[:, 1] - 1.5) < 0.08))[0]
+    imap = InstanceMap(len(pts))
+    rest = np.setdiff1d(np.arange(4000), strip)
+    c, _ = imap.add_observation(rest, Evidence(0, 0, 0.9, "ceiling", 0.95, len(rest)))
+    held = np.concatenate([strip, np.arange(4000, len(pts))])
+    p, _ = imap.add_observation(held, Evidence(1, 0, 0.9, "pipe", 0.95, len(held)))
+    planes = np.array([[0.0, 0.0, 1.0, -2.8], [0.0, 0.0, 1.0, 0.0]])
+    assert surface_points_back(imap, pts, planes) == {p: len(strip)}
+    assert (imap.owner[strip] == c).all() and (imap.owner[4000:] == p).all()
+    lone = InstanceMap(len(ceiling))
+    s, _ = lone.add_observation(strip, Evidence(1, 0, 0.9, "pipe", 0.95, len(strip)))
+    surface_points_back(lone, ceiling, planes)
+    assert s not in lone.instances and (lone.owner[strip] < 0).all(), "a stripe of the ceiling alone: no pipe left"
+
+
+def test_a_drop_named_pipe_with_its_head_making_most_of_it_still_gives_the_head_as_its_end():
+    stub = _pipe([1.0, 1.0, 2.27], [1.0, 1.0, 2.12], r=0.015, step=0.03)
+    head = RNG.normal(0, 0.012, (3 * len(stub), 3)) + [1.0, 1.0, 2.09]
+    pts = np.vstack([stub, head])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.9, "pipe", 0.95, len(pts)))
+    ends = drop_ends(imap, pts, ceiling_z=2.6)
+    assert len(ends) == 1 and np.isin(np.arange(len(stub), len(pts)), ends[0]).mean() > 0.9
+
+
+def test_the_core_of_an_unknown_is_its_largest_part_off_the_walls_and_a_flat_patch_has_none():
+    wall = _plate([0.0, 0.0, 0.6], [1.6, 0, 0], [0, 0, 0.5], step=0.02)
+    basin = RNG.normal(0, 0.05, (150, 3)) * [2.0, 1.0, 0.6] + [0.8, 0.2, 0.8]
+    crumbs = RNG.normal(0, 0.01, (8, 3)) + [1.5, 0.1, 1.0]
+    pts, imap = _imap([wall, basin, crumbs], "unknown", cut=1)
+    planes = np.array([[0.0, 1.0, 0.0, 0.0]])
+    core = off_plane_core(imap, 0, pts, planes)
+    assert core is not None and set(core.tolist()) <= set(range(len(wall), len(wall) + 150))
+    assert len(core) >= 0.9 * len(basin)
+    flat, flat_map = _imap([wall], "unknown", cut=1)
+    assert off_plane_core(flat_map, 0, flat, planes) is None
+    alone, alone_map = _imap([basin], "unknown", cut=1)
+    assert off_plane_core(alone_map, 0, alone, planes) is None, "all of it off the wall: nothing to cut off"

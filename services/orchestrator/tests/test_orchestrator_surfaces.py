@@ -1,13 +1,13 @@
 """Off-surface hand-over on constructed scan points: a luminaire's rim goes from the ceiling to the luminaire, a
 luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
-scanned as lines far apart, is one free cluster."""
+scanned as lines far apart, is one free cluster; a luminaire darker than its ceiling is a patch of it."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.surfaces import free_clusters, off_surface_candidates, reclaim_off_surface
+from asbuilt.orchestrator.surfaces import dim_lights, free_clusters, off_surface_candidates, reclaim_off_surface
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -76,3 +76,22 @@ def test_a_plate_no_mask_covered_is_one_free_cluster_and_free_ceiling_points_and
     start = len(pts) - n_plate - len(crumbs)
     assert len(got) == 1 and set(got[0]) == set(range(start, start + n_plate))
 
+
+
+def test_a_light_darker_than_the_ceiling_around_it_goes_back_to_it_and_a_brighter_one_stays():
+    pts, ceiling, light_a, light_b = _scene()
+    rgb = np.full((len(pts), 3), 235, np.uint8)
+    rgb[light_a] = 228
+    rgb[light_b] = 252
+    imap = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light"), (light_b, "light")])
+    ceiling_id, a_id, b_id = (int(imap.owner[i[0]]) for i in (ceiling, light_a, light_b))
+    assert dim_lights(imap, pts, rgb) == {a_id: ceiling_id}
+    assert (imap.owner[light_a] == ceiling_id).all() and a_id not in imap.instances
+    assert (imap.owner[light_b] == b_id).all()
+    rgb[light_a] = 235
+    again = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
+    assert dim_lights(again, pts, rgb) == {}, "as bright as its ceiling: no evidence either way, it stays"
+    rgb[light_a] = 228
+    rgb[light_a[::4]] = 250
+    framed = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
+    assert dim_lights(framed, pts, rgb) == {}, "a dark frame round a bright diffuser is a luminaire"

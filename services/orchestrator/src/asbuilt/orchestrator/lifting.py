@@ -387,10 +387,12 @@ def _touching_part(imap: InstanceMap, xyz: np.ndarray, b: int, tree, gap_m: floa
 
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
-                             sample: int = 2000, apart=None,
-                             whole: tuple[str, ...] = ("partition",)) -> list[tuple[int, int]]:
+                             sample: int = 2000, apart=None, whole: tuple[str, ...] = ("partition",),
+                             small_share: float = 0.25, in_plane_m: float = 0.02) -> list[tuple[int, int]]:
     """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
-    parts of one door, wall or pipe run seen from different views. xyz (N, 3) metres; apart(a, b) -> bool, when
+    parts of one door, wall or pipe run seen from different views. A planar piece under small_share of the other's
+    points whose own plane is unsure (a strip along the plate's edge, seen at a grazing angle) is in its plane when
+    90% of its points lie within in_plane_m of it. xyz (N, 3) metres; apart(a, b) -> bool, when
     given, vetoes joining instances a and b (two plates with a seam between them). Returns (kept id, absorbed id)
     pairs; the larger instance survives. An instance of a label in whole (a single plate) takes only the
     connected parts of the other that touch it: a fragment strewn over a row of plates joins none of them whole."""
@@ -420,7 +422,9 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                 tree = None
                 for b in order[a_pos + 1:]:
                     cb, nb = fit_axis(pts[b]) if linear else fit_plane(pts[b])
-                    if abs(float(na @ nb)) < np.cos(np.deg2rad(angle_deg)):
+                    if abs(float(na @ nb)) < np.cos(np.deg2rad(angle_deg)) and (
+                            linear or len(pts[b]) > small_share * len(pts[a])
+                            or float(np.percentile(np.abs((pts[b] - ca) @ na), 90)) > in_plane_m):
                         continue
                     d = cb - ca
                     off = np.linalg.norm(d - (d @ na) * na) if linear else abs(float(d @ na))

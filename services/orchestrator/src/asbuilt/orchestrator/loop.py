@@ -580,6 +580,20 @@ class SegmentJob(OperationPlanning):
                        f"the VLM named an object with probability {self.loop.off_surface_prob_min} or more, the rest "
                        "went back to the surface", candidates=tried, kept=kept)
 
+    def _hidden_runs(self) -> None:
+        """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody
+        holds (`pipes.hidden_runs`) are tried as pipes (`_candidates`): a riser on its clips that masks gave to
+        the wall behind it or cut into unnamed pieces."""
+        from .pipes import hidden_runs
+
+        assert self.imap is not None
+        refused = set(self.inputs.vocabulary) - {"pipe"}
+        tried, kept = self._candidates(hidden_runs(self.imap, self.scene.xyz, self._site_planes()),
+                                       "a straight run standing alone off the surfaces", refused)
+        if tried:
+            self.trace("pipe_runs", f"{len(tried)} straight runs stood alone off the walls, floor and ceiling among "
+                       f"points no object held; the VLM named {len(kept)} a pipe", candidates=tried, kept=kept)
+
     def _drop_ends(self) -> None:
         """The free lower end of every drop (a vertical pipe hanging from the service zone, or an unnamed one seen
         with its head, which then makes most of it) is tried as the terminal device it should end with
@@ -698,6 +712,27 @@ class SegmentJob(OperationPlanning):
                        "to joint", runs=runs)
             self._relabel_doubtful_runs(runs)
 
+    def _split_fixture_rows(self) -> None:
+        """Basin and urinal instances too large for one fixture are cut into the fixtures they hold
+        (`recut.split_fixture_rows`)."""
+        from .recut import split_fixture_rows
+
+        assert self.imap is not None
+        made = split_fixture_rows(self.imap, self.scene.xyz, self._site_planes())
+        if made:
+            self.trace("fixtures", f"cut basin and urinal instances too large for one fixture (a mask over a row of "
+                       f"them and the wall between) into {len(made)} fixtures", instances=made)
+
+    def _pipes_off_surfaces(self) -> None:
+        """Pipe instances give the wall, floor and ceiling points they hold back (`pipes.surface_points_back`)."""
+        from .pipes import surface_points_back
+
+        assert self.imap is not None
+        back = surface_points_back(self.imap, self.scene.xyz, self._site_planes())
+        if back:
+            self.trace("surfaces", f"{len(back)} pipe instances gave {sum(back.values())} points lying on a wall, "
+                       "floor or ceiling plane back to that surface", given={str(k): v for k, v in back.items()})
+
     def _relabel_doubtful_runs(self, runs: list[dict]) -> None:
         """Runs re-cut out of pipe instances whose label is in doubt are labelled again on their own points (the
         VLM saw them inside a larger, mixed mask); a run is asked again only when its points changed by more
@@ -752,6 +787,33 @@ class SegmentJob(OperationPlanning):
                 inst.evidence = inst.evidence[:n_before[inst.id]]
                 view = next(v for v in self.doc["views"] if v["id"] == g["view"])
                 view["masks"][g["mask"]]["decision"] = "answer not taken: only a device named with confidence is"
+
+    def _unknown_cores(self) -> None:
+        """The part of an unknown instance standing off the walls, floor and ceiling (`recut.off_plane_core`: a
+        basin or a pipe that a mask joined to the wall behind it) is tried as an object of its own (`_candidates`;
+        not as a surface, nor as a window or door, whose off-plane parts are pieces of them), once per change of
+        more than a fifth of the instance's points."""
+        from .recut import off_plane_core
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        planes = self._site_planes()
+        asked = self.doc.setdefault("unknown_cores", {})
+        groups = []
+        for inst in [i for i in self.imap.instances.values() if i.label == "unknown"]:
+            n = len(self.imap.points_of(inst.id))
+            before = asked.get(str(inst.id))
+            if before is not None and abs(n - before) <= 0.2 * before:
+                continue
+            asked[str(inst.id)] = n
+            core = off_plane_core(self.imap, inst.id, self.scene.xyz, planes)
+            if core is not None:
+                groups.append(core)
+        tried, kept = self._candidates(groups, "the part of an unnamed instance standing off the surfaces",
+                                       set(SURFACES) | {"window", "door"})
+        if tried:
+            self.trace("fixtures", f"{len(tried)} unnamed instances stood partly off the walls, floor and ceiling; "
+                       f"the VLM named {len(kept)} of those parts with confidence", candidates=tried, kept=kept)
 
     def _known_pipes(self) -> list[dict]:
         """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""
@@ -851,10 +913,13 @@ class SegmentJob(OperationPlanning):
             from .plates import resegment_plates
 
             self._recut_runs()
+            self._pipes_off_surfaces()
+            self._split_fixture_rows()
             cut = resegment_plates(self.imap, self.scene.xyz)
             if cut:
                 self.trace("plates", f"re-cut partition instances into {len(cut)} single plates", plates=cut)
             self._surface_handover()
+            self._hidden_runs()
             self._free_pieces()
             self._drop_ends()
             self._grow_runs()
@@ -909,6 +974,7 @@ class SegmentJob(OperationPlanning):
         if L.recut_by_geometry:
             from .pipes import branch_stubs, cut_at_branches, stripes_to_surfaces
             from .recut import grow_fixtures
+            from .surfaces import dim_lights
 
             planes = self._site_planes()
             stubs = branch_stubs(self.imap, self.scene.xyz, planes)
@@ -923,10 +989,15 @@ class SegmentJob(OperationPlanning):
                            "that surface (a bar among them standing off it stays a pipe)",
                            pairs=[list(p) for p in back])
             self._relabel_unknowns()
+            self._unknown_cores()
             grown = grow_fixtures(self.imap, self.scene.xyz, planes)
             if grown:
                 self.trace("merge_fragments", f"grew {len(grown)} fixtures over the free scan points and small "
                            "pieces beside them", grown=grown)
+            back = dim_lights(self.imap, self.scene.xyz, self.scene.rgb)
+            if back:
+                self.trace("surfaces", f"gave {len(back)} 'lights' darker than the ceiling around them back to the "
+                           "ceiling", pairs=[[k, v] for k, v in back.items()])
         res = self._reason()
         for _ in range(3):
             new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None

@@ -311,6 +311,87 @@ def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: fl
     return joined
 
 
+def off_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, surface_m: float) -> np.ndarray:
+    """(N,) bool: scan points beyond surface_m of every site plane (P, 4) and, for a surface instance's points, of
+    that instance's own RANSAC plane too (a wall the site planes missed, in a room behind). xyz (N, 3) metres."""
+    from asbuilt.core.planes import ransac_plane
+
+    from .surfaces import SURFACES
+
+    off = plane_distance(xyz, planes) > surface_m if len(planes) else np.ones(len(xyz), bool)
+    for i in [i for i, inst in imap.instances.items() if inst.label in SURFACES]:
+        own = imap.points_of(i)
+        if len(own) >= 3:
+            plane, _ = ransac_plane(xyz[own], surface_m)
+            off[own] &= np.abs(xyz[own] @ plane[:3] + plane[3]) > surface_m
+    return off
+
+
+def surface_points_back(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
+                        reach_m: float = 0.2) -> dict[int, int]:
+    """Pipe instances give the points they hold within surface_m of a site plane (P, 4) to the wall, floor or
+    ceiling instance whose point lies nearest within reach_m, else to nobody: the strip of ceiling or wall behind a
+    run that its masks took (it skews the run's radius and hides the branches leaving it; a pipe on its clips
+    keeps its own points a few centimetres off the plane). Emptied pipe instances are dropped. xyz (N, 3) metres;
+    returns {pipe: points given}."""
+    from scipy.spatial import cKDTree
+
+    from .surfaces import SURFACES
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    held = pipe_points(imap)
+    if not len(planes) or not len(held):
+        return {}
+    back = held[plane_distance(xyz[held], planes) <= surface_m]
+    if not len(back):
+        return {}
+    donors = imap.owner[back].copy()
+    surface = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label in SURFACES]))[0]
+    new_owner = np.full(len(back), -1)
+    if len(surface):
+        dist, near = cKDTree(xyz[surface]).query(xyz[back], k=1, distance_upper_bound=reach_m)
+        ok = np.isfinite(dist)
+        new_owner[ok] = imap.owner[surface[near[ok]]]
+    imap.owner[back] = new_owner
+    imap.strength[back[new_owner < 0]] = 0.0
+    out = {int(i): int(n) for i, n in zip(*np.unique(donors, return_counts=True))}
+    for i in out:
+        if not (imap.owner == i).any():
+            del imap.instances[i]
+    return out
+
+
+def hidden_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02, tol_m: float = 0.025,
+                min_points: int = 10, min_length_m: float = 0.4, ring_m: tuple[float, float] = (0.03, 0.1),
+                max_ring: float = 0.3) -> list[np.ndarray]:
+    """Straight runs (index arrays) among the scan points off the surfaces (`off_surfaces`) that a wall, floor or
+    ceiling, an unknown or nobody holds: a copper riser or supply on its clips a few centimetres off a wall that
+    every mask gave to the wall or cut into unnamed pieces. A run has min_points within tol_m of its axis over
+    at least min_length_m (gaps up to 30 cm) and stands alone: fewer than max_ring times its own points lie off
+    the surfaces in the ring ring_m beyond its radius along it (a stripe of a plate or of a missed wall has its
+    plate around it). xyz (N, 3) metres, planes (P, 4)."""
+    from .surfaces import SURFACES
+
+    off = off_surfaces(imap, xyz, np.asarray(planes, float).reshape(-1, 4), surface_m)
+    hosts = [i for i, inst in imap.instances.items() if inst.label in (*SURFACES, "unknown")]
+    pool = np.nonzero(off & ((imap.owner < 0) | np.isin(imap.owner, hosts)))[0]
+    if len(pool) < min_points:
+        return []
+    s = RunSettings(tol_m=tol_m, min_points=min_points, min_length_m=min_length_m)
+    others = np.nonzero(off)[0]
+    out = []
+    for r in straight_runs(xyz[pool], s):
+        idx = pool[r]
+        c, d, t0, t1, radius = pipe_axis(xyz[idx])
+        rel = xyz[others] - c
+        t = rel @ d
+        dist = np.linalg.norm(rel - t[:, None] * d, axis=1)
+        ring = (t >= t0) & (t <= t1) & (dist > radius + ring_m[0]) & (dist < radius + ring_m[1])
+        if int(ring.sum()) < max_ring * len(idx):
+            out.append(idx)
+    return out
+
+
 def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 10, min_length_m: float = 0.2,
                     max_radius_m: float = 0.08, tol_m: float = 0.02, gap_m: float = 0.3, surface_m: float = 0.02,
                     share: float = 0.6, plumb_cos: float = 0.9, wall_m: float = 0.15) -> dict[int, int]:
@@ -325,22 +406,14 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
     (|axis z| >= plumb_cos) farther than wall_m from every wall it takes only surface points: what hangs free under
     a drop is its device, where a riser runs on down its wall. Emptied unknowns are dropped. xyz (N, 3) metres;
     returns {run: points taken}."""
-    from asbuilt.core.planes import ransac_plane
-
     from .surfaces import SURFACES
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
     runs = sorted((i for i, inst in imap.instances.items() if inst.label == "pipe" and counts[i] >= min_points),
                   key=lambda i: -int(counts[i]))
-    off_plane = plane_distance(xyz, planes) > surface_m if len(planes) else np.ones(len(xyz), bool)
-    off_own = np.ones(len(xyz), bool)
+    off_plane = off_surfaces(imap, xyz, planes, surface_m)
     surfaces = [i for i, inst in imap.instances.items() if inst.label in SURFACES]
-    for i in surfaces:
-        own = imap.points_of(i)
-        plane, _ = ransac_plane(xyz[own], surface_m)
-        off_own[own] = np.abs(xyz[own] @ plane[:3] + plane[3]) > surface_m
-    off_plane &= off_own
     walls = planes[np.abs(planes[:, 2]) < 0.5]
     unknown = [i for i, inst in imap.instances.items() if inst.label == "unknown"]
     objects = [i for i, inst in imap.instances.items() if inst.label not in ("pipe", "unknown", *SURFACES)]
@@ -657,7 +730,7 @@ def free_pieces_on_pipes(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: fl
 
 
 def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07, hang_m: float = 0.6,
-              free_m: float = 0.06, min_points: int = 6, max_share: float = 0.7,
+              free_m: float = 0.06, min_points: int = 6, max_share: float = 0.85,
               labels: tuple[str, ...] = ("pipe",)) -> list[np.ndarray]:
     """The lower ends of drops, where a terminal device (a sprinkler head) should be: for every instance labelled
     one of `labels` (a pipe; an unnamed drop seen with its head) of at least min_points that runs plumb (within

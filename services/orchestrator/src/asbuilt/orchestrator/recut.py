@@ -135,6 +135,40 @@ def split_off_fixtures(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, 
     return recut_instances(imap, [inst_id], idx, parts, xyz, attach_m=surface_m)
 
 
+def off_plane_core(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
+                   link_m: float = 0.08, min_points: int = 30, max_share: float = 0.95) -> np.ndarray | None:
+    """The largest connected part (points linked closer than link_m) of an instance's points beyond surface_m of
+    every site plane (P, 4), when it has at least min_points and at most max_share of the instance (a basin or a
+    pipe a mask joined to the wall behind it); None otherwise. xyz (N, 3) metres; an index array."""
+    idx = imap.points_of(inst_id)
+    if len(idx) < min_points:
+        return None
+    off = idx[plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > surface_m]
+    if len(off) < min_points:
+        return None
+    comp = connected_parts(xyz[off], link_m)
+    ids, counts = np.unique(comp, return_counts=True)
+    core = off[comp == ids[np.argmax(counts)]]
+    return core if min_points <= len(core) <= max_share * len(idx) else None
+
+
+def split_fixture_rows(imap, xyz: np.ndarray, planes: np.ndarray, *, labels: tuple[str, ...] = ("basin", "urinal"),
+                       sizes: dict[str, float] | None = None) -> list[int]:
+    """Cut every instance of `labels` too large for one fixture (`lifting.fits_one` with its `COMPACT_SIZES_M`
+    size: a mask over a row of basins and the wall between) into the fixtures it holds (`split_off_fixtures`);
+    each part keeps the instance's evidence and can then join the pieces of its own fixture that other views saw
+    (`merge_compact_fragments`). xyz (N, 3) metres, planes (P, 4); returns the ids of the parts."""
+    from .lifting import COMPACT_SIZES_M, fits_one
+
+    sizes = sizes or COMPACT_SIZES_M
+    made: list[int] = []
+    for inst_id in [i for i, inst in imap.instances.items() if inst.label in labels]:
+        idx = imap.points_of(inst_id)
+        if len(idx) and not fits_one(xyz[idx], sizes[imap.instances[inst_id].label]):
+            made.extend(r["instance"] for r in split_off_fixtures(imap, inst_id, xyz, planes))
+    return made
+
+
 def reached(pool: np.ndarray, seeds: np.ndarray, link_m: float) -> np.ndarray:
     """(M,) bool: which of the (M, 3) pool points the (K, 3) seed points reach hop by hop, each hop at most
     link_m (metres)."""
