@@ -255,12 +255,20 @@ def test_an_unknown_junction_touching_a_run_is_cut_into_its_runs_and_a_bar_frame
     assert a != b and (owners[:n_stub] == a).mean() > 0.8 and (owners[n_stub:] == b).mean() > 0.9
     assert touching_pipes(imap, pts, [ids[2]]) == set()
 
-def test_an_unknown_holding_two_basins_and_the_wall_between_is_cut_into_the_basins_and_one_basin_is_not():
+WALL_Y0 = np.array([[0.0, 1.0, 0.0, 0.0]])
+
+
+def _basin_row():
+    """A 1.6 x 0.5 m wall patch in the plane y = 0 and two basins 0.9 m apart standing off it: (wall, [basins])."""
     wall = _plate([0.0, 0.0, 0.6], [1.6, 0, 0], [0, 0, 0.5], step=0.02)
-    basins = [RNG.normal(0, 0.05, (150, 3)) * [2.0, 1.0, 0.6] + [x, 0.2, 0.8] for x in (0.35, 1.25)]
+    return wall, [RNG.normal(0, 0.05, (150, 3)) * [2.0, 1.0, 0.6] + [x, 0.2, 0.8] for x in (0.35, 1.25)]
+
+
+def test_an_unknown_holding_two_basins_and_the_wall_between_is_cut_into_the_basins_and_one_basin_is_not():
+    wall, basins = _basin_row()
     parts = [wall] + basins
     pts, imap = _imap(parts, "unknown", cut=1)
-    planes = np.array([[0.0, 1.0, 0.0, 0.0]])
+    planes = WALL_Y0
     made = split_off_fixtures(imap, 0, pts, planes)
     assert len(made) == 2
     truth = _truth(parts)
@@ -578,11 +586,10 @@ def test_a_riser_the_wall_holds_is_a_hidden_run_and_lines_across_a_plate_standin
 
 
 def test_a_basin_instance_over_two_basins_is_cut_into_them_and_a_basin_seen_in_two_pieces_is_not():
-    wall = _plate([0.0, 0.0, 0.6], [1.6, 0, 0], [0, 0, 0.5], step=0.02)
-    basins = [RNG.normal(0, 0.05, (150, 3)) * [2.0, 1.0, 0.6] + [x, 0.2, 0.8] for x in (0.35, 1.25)]
+    wall, basins = _basin_row()
     parts = [wall] + basins
     pts, imap = _imap(parts, "basin", cut=1)
-    planes = np.array([[0.0, 1.0, 0.0, 0.0]])
+    planes = WALL_Y0
     made = split_fixture_rows(imap, pts, planes)
     assert len(made) == 2 and all(imap.instances[i].label == "basin" for i in made)
     truth = _truth(parts)
@@ -621,11 +628,10 @@ def test_a_drop_named_pipe_with_its_head_making_most_of_it_still_gives_the_head_
 
 
 def test_the_core_of_an_unknown_is_its_largest_part_off_the_walls_and_a_flat_patch_has_none():
-    wall = _plate([0.0, 0.0, 0.6], [1.6, 0, 0], [0, 0, 0.5], step=0.02)
-    basin = RNG.normal(0, 0.05, (150, 3)) * [2.0, 1.0, 0.6] + [0.8, 0.2, 0.8]
+    wall, (basin, _) = _basin_row()
     crumbs = RNG.normal(0, 0.01, (8, 3)) + [1.5, 0.1, 1.0]
     pts, imap = _imap([wall, basin, crumbs], "unknown", cut=1)
-    planes = np.array([[0.0, 1.0, 0.0, 0.0]])
+    planes = WALL_Y0
     core = off_plane_core(imap, 0, pts, planes)
     assert core is not None and set(core.tolist()) <= set(range(len(wall), len(wall) + 150))
     assert len(core) >= 0.9 * len(basin)

@@ -597,7 +597,8 @@ class SegmentJob(OperationPlanning):
     def _drop_ends(self) -> None:
         """The free lower end of every drop (a vertical pipe hanging from the service zone, or an unnamed one seen
         with its head, which then makes most of it) is tried as the terminal device it should end with
-        (`_candidates`); a drop with no device stays whole."""
+        (`_candidates`), labelled with the drop down to it as the pipe it sits on (what is left of a drop seen mostly
+        as its head is too short to be a known pipe); a drop with no device stays whole."""
         from .pipes import drop_ends
         from .surfaces import SURFACES
 
@@ -605,7 +606,15 @@ class SegmentJob(OperationPlanning):
         ceiling_z = self.doc["site"]["ceiling_z"]
         ends = (drop_ends(self.imap, self.scene.xyz, ceiling_z)
                 + drop_ends(self.imap, self.scene.xyz, ceiling_z, labels=("unknown",), max_share=0.9))
-        tried, kept = self._candidates(ends, "the free lower end of a drop", set(SURFACES) | {"pipe"})
+        drops = []
+        for end in ends:
+            whole = self.imap.points_of(int(self.imap.owner[end[0]]))
+            top = self.scene.xyz[whole][np.argmax(self.scene.xyz[whole, 2])]
+            foot = self.scene.xyz[end].mean(axis=0)
+            foot[2] = float(self.scene.xyz[end, 2].max())
+            drops.append({"start": top.tolist(), "end": foot.tolist(), "radius": 0.0})
+        tried, kept = self._candidates(ends, "the free lower end of a drop", set(SURFACES) | {"pipe"},
+                                       extra_pipes=drops)
         if tried:
             self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
                        f"{len(kept)}", candidates=tried, kept=kept)
