@@ -124,15 +124,21 @@ def split_off_fixtures(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, 
     other instance close by, or to nobody. xyz (N, 3) metres; returns the records of `recut_instances`, [] when
     the instance is one piece."""
     idx = imap.points_of(inst_id)
-    off = np.nonzero(plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > surface_m)[0]
-    if len(off) < 2 * min_points:
-        return []
-    comp = connected_parts(xyz[idx[off]], link_m)
-    ids, counts = np.unique(comp, return_counts=True)
-    parts = [off[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+    parts = [p for p in off_plane_parts(xyz[idx], planes, surface_m, link_m) if len(p) >= min_points]
     if len(parts) < 2:
         return []
     return recut_instances(imap, [inst_id], idx, parts, xyz, attach_m=surface_m)
+
+
+def off_plane_parts(points: np.ndarray, planes: np.ndarray, surface_m: float, link_m: float) -> list[np.ndarray]:
+    """Positions in (M, 3) metre points of their connected parts (linked closer than link_m) beyond surface_m of
+    every plane (P, 4), largest first."""
+    off = np.nonzero(plane_distance(points, np.asarray(planes, float).reshape(-1, 4)) > surface_m)[0]
+    if not len(off):
+        return []
+    comp = connected_parts(points[off], link_m)
+    ids, counts = np.unique(comp, return_counts=True)
+    return [off[comp == k] for k in ids[np.argsort(-counts, kind="stable")]]
 
 
 def off_plane_core(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
@@ -141,14 +147,10 @@ def off_plane_core(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, *, s
     every site plane (P, 4), when it has at least min_points and at most max_share of the instance (a basin or a
     pipe a mask joined to the wall behind it); None otherwise. xyz (N, 3) metres; an index array."""
     idx = imap.points_of(inst_id)
-    if len(idx) < min_points:
+    parts = off_plane_parts(xyz[idx], planes, surface_m, link_m)
+    if not parts:
         return None
-    off = idx[plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > surface_m]
-    if len(off) < min_points:
-        return None
-    comp = connected_parts(xyz[off], link_m)
-    ids, counts = np.unique(comp, return_counts=True)
-    core = off[comp == ids[np.argmax(counts)]]
+    core = idx[parts[0]]
     return core if min_points <= len(core) <= max_share * len(idx) else None
 
 
