@@ -346,6 +346,23 @@ def test_a_branch_is_cut_at_a_drop_kept_from_a_few_points_but_not_at_a_sliver():
     xa, xn = xyz[m.points_of(a), 0], xyz[m.points_of(cut[0][1]), 0]
     assert min(xa.max(), xn.max()) <= 2.0 + 1e-9 <= max(xa.min(), xn.min()) + 2e-9
 
+def test_a_run_found_to_branch_once_is_cut_there_again_and_not_joined_across_it():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments, split_pipes_at_junctions
+
+    rng = np.random.default_rng(9)
+    run = _tube(rng, [0, 0, 2.45], [4, 0, 2.45], 0.025, 400)
+    m = InstanceMap(len(run))
+    a, _ = m.add_observation(np.arange(400), _ev(0, 0, "pipe"))
+    assert split_pipes_at_junctions(m, run) == []
+    cut = split_pipes_at_junctions(m, run, known_joints=[[2.0, 0.0, 2.45]])
+    assert [p[0] for p in cut] == [a]
+    x = run[m.points_of(cut[0][1]), 0]
+    assert x.min() >= 2.0 - 1e-9 or x.max() <= 2.0 + 1e-9
+    assert merge_coplanar_fragments(m, run, known_joints=[[2.0, 0.0, 2.45]]) == []
+    assert len(merge_coplanar_fragments(m, run)) == 1, "without the joint the two pieces are one pipe seen twice"
+    assert len(m.instances) == 1
+
+
 def test_unsure_close_ups_do_not_flip_a_label_a_clear_view_gave():
     m = InstanceMap(50)
     a, _ = m.add_observation(np.arange(0, 40), _ev(0, 0, "light", prob=0.95, score=0.9))

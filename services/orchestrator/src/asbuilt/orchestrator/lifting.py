@@ -388,19 +388,22 @@ def _touching_part(imap: InstanceMap, xyz: np.ndarray, b: int, tree, gap_m: floa
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
                              sample: int = 2000, apart=None, whole: tuple[str, ...] = ("partition",),
-                             small_share: float = 0.25, in_plane_m: float = 0.02) -> list[tuple[int, int]]:
+                             small_share: float = 0.25, in_plane_m: float = 0.02,
+                             known_joints: list | None = None) -> list[tuple[int, int]]:
     """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
     parts of one door, wall or pipe run seen from different views. A planar piece under small_share of the other's
     points whose own plane is unsure (a strip along the plate's edge, seen at a grazing angle) is in its plane when
     90% of its points lie within in_plane_m of it. xyz (N, 3) metres; apart(a, b) -> bool, when
     given, vetoes joining instances a and b (two plates with a seam between them). Returns (kept id, absorbed id)
     pairs; the larger instance survives. An instance of a label in whole (a single plate) takes only the
-    connected parts of the other that touch it: a fragment strewn over a row of plates joins none of them whole."""
+    connected parts of the other that touch it: a fragment strewn over a row of plates joins none of them whole.
+    known_joints are (3,) metre points where pipe runs branch (`junction_points`): no run is joined across one."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
     merged: list[tuple[int, int]] = []
-    joints = junction_points(imap, xyz) if any(i.label in LINEAR_LABELS for i in imap.instances.values()) else []
+    joints = (junction_points(imap, xyz, known=known_joints)
+              if any(i.label in LINEAR_LABELS for i in imap.instances.values()) else [])
     changed = True
     while changed:
         changed = False
@@ -489,10 +492,12 @@ def aims_at(q: np.ndarray, qd: np.ndarray, c: np.ndarray, d: np.ndarray, within_
     return abs(float((q - c) @ n)) / norm <= within_m or abs(float(n[2])) / norm >= plumb_cos
 
 
-def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
+def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10,
+                    known: list | None = None) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
     """Where pipe runs have joints: (instance id, point (3,), axis (3,) or None) for both axis ends of every pipe
-    instance and the centre of every sprinkler / valve instance. xyz (N, 3) metres."""
-    out: list[tuple[int, np.ndarray, np.ndarray | None]] = []
+    instance and the centre of every sprinkler / valve instance, plus the `known` (3,) points where a run was
+    found to branch before (a tee on its axis, instance id -1). xyz (N, 3) metres."""
+    out: list[tuple[int, np.ndarray, np.ndarray | None]] = [(-1, np.asarray(q, float), None) for q in known or []]
     for inst in imap.instances.values():
         if inst.label not in JUNCTION_LABELS:
             continue
@@ -530,14 +535,16 @@ def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints,
 
 
 def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: float = 0.15, end_margin_m: float = 0.15,
-                             min_points: int = 10, joint_points: int = 5) -> list[tuple[int, int]]:
+                             min_points: int = 10, joint_points: int = 5,
+                             known_joints: list | None = None) -> list[tuple[int, int]]:
     """Cut pipe instances where another pipe branches off mid-run or a device sits on them (a tee, a drop to a
     sprinkler): a pipe segment runs from joint to joint, as an as-built model counts it. A joint counts when it
     lies within the pipe's radius + reach_m of its axis (a riser passing a hand's width beside a main is no tee on
     it) and comes from an instance of at least joint_points (a short drop kept from that many points is a tee);
-    cut runs and their pieces have at least min_points. xyz (N, 3) metres.
-    Returns (cut id, new id) pairs; the piece with most points keeps the old id, the others share its evidence."""
-    joints = junction_points(imap, xyz, min_points=joint_points)
+    cut runs and their pieces have at least min_points; known_joints are (3,) points where a run was found to
+    branch before (`junction_points`). xyz (N, 3) metres. Returns (cut id, new id) pairs; the piece with most
+    points keeps the old id, the others share its evidence."""
+    joints = junction_points(imap, xyz, min_points=joint_points, known=known_joints)
     made: list[tuple[int, int]] = []
     for inst in list(imap.instances.values()):
         if inst.label != "pipe":

@@ -932,7 +932,8 @@ class SegmentJob(OperationPlanning):
             self._free_pieces()
             self._drop_ends()
             self._grow_runs()
-        joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart)
+        tees = self.doc.setdefault("tees", [])
+        joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart, known_joints=tees)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",
                        pairs=[list(p) for p in joined])
@@ -976,7 +977,7 @@ class SegmentJob(OperationPlanning):
                 self.trace("merge_fragments", f"gave {len(back)} 'valves' and 'sprinklers' hugging a pipe (a collar, "
                            "a clamp, an elbow, a stretch of the run; no valve body bulging out, no head below a drop) "
                            "back to that pipe", pairs=[list(p) for p in back])
-        cut = split_pipes_at_junctions(self.imap, self.scene.xyz)
+        cut = split_pipes_at_junctions(self.imap, self.scene.xyz, known_joints=tees)
         if cut:
             self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "
                        "joint-to-joint run)", pairs=[list(p) for p in cut])
@@ -988,6 +989,7 @@ class SegmentJob(OperationPlanning):
             planes = self._site_planes()
             stubs = branch_stubs(self.imap, self.scene.xyz, planes)
             cut = cut_at_branches(self.imap, self.scene.xyz, stubs)
+            tees.extend(c["cut_at"] for c in cut)
             if cut:
                 self.trace("split_pipes", f"cut {len(cut)} pipe runs where a branch too thinly scanned to be a run "
                            "of its own leaves them (a drop, a riser)", cuts=cut)
