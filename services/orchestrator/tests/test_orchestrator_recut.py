@@ -639,3 +639,21 @@ def test_the_core_of_an_unknown_is_its_largest_part_off_the_walls_and_a_flat_pat
     assert off_plane_core(flat_map, 0, flat, planes) is None
     alone, alone_map = _imap([basin], "unknown", cut=1)
     assert off_plane_core(alone_map, 0, alone, planes) is None, "all of it off the wall: nothing to cut off"
+
+
+def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it():
+    from asbuilt.orchestrator.plates import hidden_plates
+
+    fronts = [_plate([x, 1.52, 0.1], [0.88, 0, 0], [0, 0, 1.8], step=0.06) for x in (0.0, 0.92)]
+    side = _plate([0.9, 0.0, 0.1], [0, 1.5, 0], [0, 0, 1.8], step=0.03, noise=0.002)
+    wall = _plate([0.0, -0.01, 0.1], [1.8, 0, 0], [0, 0, 1.8], step=0.03, noise=0.002)
+    row, imap = _imap([np.vstack(fronts)], "partition", cut=1)
+    seen = np.vstack([row, wall])
+    means = np.vstack([row, wall, side])
+    normals = np.repeat([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], [len(row), len(wall), len(side)], axis=0)
+    hidden = hidden_plates(means, normals, seen, row)
+    assert len(hidden) == 1 and np.allclose(hidden[0][:, 0], 0.9, atol=0.01), "only the side is unseen by the scan"
+    assert resegment_plates(imap, row) == [], "a row of fronts with a joint under the scan's spacing reads as one"
+    resegment_plates(imap, row, hidden=hidden)
+    assert _matched(imap, _truth(fronts)) == 2
+    assert hidden_plates(means[: len(seen)], normals[: len(seen)], seen, row) == []

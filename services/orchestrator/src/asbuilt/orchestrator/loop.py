@@ -84,6 +84,7 @@ class SegmentJob(OperationPlanning):
         self.scene_ref = SceneRef(**doc["scene"])
         self._scene = scene_cache
         self._occupancy = None
+        self._hidden: list[np.ndarray] = []
         self.imap: InstanceMap | None = None
         if arrays is not None and "owner" in arrays:
             self.imap = InstanceMap.from_state(doc["instances"], arrays)
@@ -671,6 +672,20 @@ class SegmentJob(OperationPlanning):
         self.trace("drop_ends", f"{len(tried)} thinly scanned drops hang from the runs; the VLM named a device at the "
                    f"end of {len(kept)}", candidates=tried, kept=kept)
 
+    def _hidden_plates(self) -> list[np.ndarray]:
+        """Plates of the splat around the partition instances that the scan did not see (`plates.hidden_plates`),
+        (G, 3) cloud-frame Gaussian means each; none without the splat's Gaussians."""
+        from .plates import hidden_plates
+
+        assert self.imap is not None
+        part = np.isin(self.imap.owner, [i for i, inst in self.imap.instances.items() if inst.label == "partition"])
+        gauss = self._gaussians() if part.any() else None
+        if gauss is None:
+            return []
+        means = self.sim.to_cloud(gauss[0])
+        return hidden_plates(means, np.asarray(gauss[1], float) @ self.sim.rotation.T, self.scene.xyz,
+                             self.scene.xyz[part])
+
     def _seam_apart(self, a: int, b: int) -> bool:
         """Two partition instances with a seam between them, or a plate abutting both, stay two plates; the scan
         points of other instances near them count as seen into a seam, the other partitions near them as plates
@@ -685,6 +700,8 @@ class SegmentJob(OperationPlanning):
         rest = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m) & (owner != a) & (owner != b)
         others = np.unique(owner[rest & (owner >= 0)])
         cutters = [xyz[self.imap.points_of(int(i))] for i in others if self.imap.instances[int(i)].label == "partition"]
+        both = np.vstack([pa, pb])
+        cutters += [q for q in self._hidden if near_box(q, both, PlateSettings().link_m).any()]
         return seam_between(pa, pb, context=xyz[rest], cutters=cutters)
 
     def _recut_runs(self) -> None:
@@ -924,9 +941,11 @@ class SegmentJob(OperationPlanning):
             self._recut_runs()
             self._pipes_off_surfaces()
             self._split_fixture_rows()
-            cut = resegment_plates(self.imap, self.scene.xyz)
+            self._hidden = self._hidden_plates()
+            cut = resegment_plates(self.imap, self.scene.xyz, hidden=self._hidden)
             if cut:
-                self.trace("plates", f"re-cut partition instances into {len(cut)} single plates", plates=cut)
+                self.trace("plates", f"re-cut partition instances into {len(cut)} single plates ({len(self._hidden)} "
+                           "plates the splat holds and the scan did not see among the cutters)", plates=cut)
             self._surface_handover()
             self._hidden_runs()
             self._free_pieces()

@@ -58,6 +58,28 @@ def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.nd
     return out
 
 
+def hidden_plates(means: np.ndarray, normals: np.ndarray, xyz: np.ndarray, around: np.ndarray, *,
+                  margin_m: float = 0.5, hidden_m: float = 0.03, upright: float = 0.3,
+                  min_gaussians: int = 60) -> list[np.ndarray]:
+    """Plates the splat holds and the scan did not see (a cubicle side behind a row of fronts, every scan ray
+    stopped by the fronts): the splat's Gaussian means (M, 3) with unit normals (M, 3), both in the cloud frame,
+    inside the box of the (K, 3) `around` points grown by margin_m, upright (|normal_z| < upright) and farther
+    than hidden_m from every (N, 3) scan point xyz, cut into `plates` of at least min_gaussians. Metres; returns
+    (G, 3) arrays of Gaussian means, one per plate."""
+    from scipy.spatial import cKDTree
+
+    if not len(around) or not len(means):
+        return []
+    near = ((means >= around.min(0) - margin_m) & (means <= around.max(0) + margin_m)).all(1)
+    cand = np.nonzero(near & (np.abs(normals[:, 2]) < upright))[0]
+    if len(cand) < min_gaussians:
+        return []
+    hid = cand[cKDTree(xyz).query(means[cand], k=1)[0] > hidden_m]
+    if len(hid) < min_gaussians:
+        return []
+    return [means[hid[q]] for q in plates(means[hid], PlateSettings(min_points=min_gaussians))]
+
+
 def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list[np.ndarray],
                      s: PlateSettings) -> list[np.ndarray]:
     """Plates cut where a perpendicular plate abuts them mid-way (a cubicle side meeting a row of fronts): a plate
@@ -291,12 +313,14 @@ def _plate_behind(end: np.ndarray, plates_: list[np.ndarray], s: PlateSettings) 
     return None
 
 
-def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSettings = PlateSettings()) -> list[dict]:
+def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSettings = PlateSettings(),
+                     hidden: list[np.ndarray] = ()) -> list[dict]:
     """Re-cut every `label` instance of an `InstanceMap` into single plates (`plates`, then `cut_at_abutments`
     against every other plate, then `seam_pieces`): a cubicle side and the front it meets, or two fronts side by
     side, are separate elements. The end of a plate seen in a joint goes to that plate when another instance holds
     it (`_plate_behind`), else it is a plate of its own. Instances that are already one plate are left alone. xyz
-    (N, 3) metres; returns the records of `recut_instances` for the cut ones."""
+    (N, 3) metres; hidden are (K, 3) point arrays of plates the scan did not see (`hidden_plates`), cutters too.
+    Returns the records of `recut_instances` for the cut ones."""
     ids = [i for i, inst in imap.instances.items() if inst.label == label]
     found = {}
     for inst_id in ids:
@@ -304,7 +328,7 @@ def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSe
         if len(idx) >= s.min_points:
             found[inst_id] = (idx, plates(xyz[idx], s) if len(idx) >= 2 * s.min_points else [np.arange(len(idx))])
     owned = [(i, idx[p]) for i, (idx, pieces) in found.items() for p in pieces if len(p) >= s.min_points]
-    cutters = [xyz[q] for _, q in owned]
+    cutters = [xyz[q] for _, q in owned] + list(hidden)
     out: list[dict] = []
     handed: list[tuple[np.ndarray, int]] = []
     for inst_id, (idx, pieces) in found.items():
