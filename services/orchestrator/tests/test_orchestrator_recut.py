@@ -641,6 +641,30 @@ def test_the_core_of_an_unknown_is_its_largest_part_off_the_walls_and_a_flat_pat
     assert off_plane_core(alone_map, 0, alone, planes) is None, "all of it off the wall: nothing to cut off"
 
 
+def test_a_valve_a_mask_gave_to_its_pipe_bulges_from_the_run_and_a_drop_or_a_plain_run_does_not():
+    from asbuilt.orchestrator.pipes import inline_bulges
+
+    ceiling = np.array([[0.0, 0.0, 1.0, -3.0]])
+    run = _pipe([0, 0, 2.6], [3.0, 0, 2.6], r=0.03)
+    ang = RNG.uniform(-np.pi / 2, np.pi / 2, 20)
+    body = np.column_stack([RNG.uniform(1.42, 1.58, 20), 0.06 * np.cos(ang), 2.6 + 0.06 * np.sin(ang)])
+    lever = np.column_stack([np.linspace(1.5, 1.63, 8), np.zeros(8), np.full(8, 2.7)])
+    drop = np.column_stack([np.full(12, 2.3), np.zeros(12), np.linspace(2.55, 2.35, 12)])
+    slant = np.column_stack([np.linspace(0.5, 0.95, 24), np.linspace(0.03, 0.29, 24), np.full(24, 2.6)])
+    pts = np.vstack([run, body, lever, drop, slant])
+    imap = InstanceMap(len(pts))
+    pipe, _ = imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.9, "pipe", 0.95, len(pts)))
+    found = inline_bulges(imap, pts, ceiling)
+    assert len(found) == 1 and found[0]["instance"] == pipe
+    x = pts[found[0]["points"], 0]
+    assert 1.4 < x.min() and x.max() < 1.7, "the valve's stretch, not the drop's nor the slanting branch's"
+    assert set(range(len(run), len(run) + len(body) + len(lever))) <= set(found[0]["points"].tolist())
+    plain = _pipe([0, 0, 2.6], [3.0, 0, 2.6], r=0.03)
+    plain_map = InstanceMap(len(plain))
+    plain_map.add_observation(np.arange(len(plain)), Evidence(0, 0, 0.9, "pipe", 0.95, len(plain)))
+    assert inline_bulges(plain_map, plain, ceiling) == []
+
+
 def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it():
     from asbuilt.orchestrator.plates import hidden_plates
 

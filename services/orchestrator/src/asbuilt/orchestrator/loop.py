@@ -620,6 +620,21 @@ class SegmentJob(OperationPlanning):
             self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
                        f"{len(kept)}", candidates=tried, kept=kept)
 
+    def _inline_devices(self) -> None:
+        """Bulges on pipe runs that no branch leaves (`pipes.inline_bulges`: an inline valve that masks gave to its
+        pipe) are tried as devices (`_candidates`), labelled with the run as the pipe they sit on; what the VLM
+        names a pipe goes back to the run."""
+        from .pipes import inline_bulges
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        bulges = inline_bulges(self.imap, self.scene.xyz, self._site_planes())
+        tried, kept = self._candidates([b["points"] for b in bulges], "a bulge on a pipe run that no branch leaves",
+                                       set(SURFACES) | {"pipe"}, extra_pipes=[b["segment"] for b in bulges])
+        if tried:
+            self.trace("inline_devices", f"{len(tried)} pipe runs bulge where no branch leaves them; the VLM named a "
+                       f"device on {len(kept)}", candidates=tried, kept=kept)
+
     def _grow_runs(self) -> None:
         """Pipe runs take the points on their own axis that no pipe holds (`pipes.grow_along_axes`): the stretches
         between a riser's pieces that masks gave to the wall behind it, to unknowns or to nobody."""
@@ -950,6 +965,7 @@ class SegmentJob(OperationPlanning):
             self._hidden_runs()
             self._free_pieces()
             self._drop_ends()
+            self._inline_devices()
             self._grow_runs()
         tees = self.doc.setdefault("tees", [])
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart, known_joints=tees)

@@ -812,3 +812,77 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
         del imap.instances[inst.id]
         out.append((host, inst.id))
     return out
+
+
+def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 30, bin_m: float = 0.02,
+                  bulge_m: float = 0.015, reach_m: float = 0.15, beyond_m: float = 0.1, min_len_m: float = 0.08,
+                  max_len_m: float = 0.4, end_margin_m: float = 0.1, min_bulge_points: int = 5,
+                  link_m: float = 0.05, surface_m: float = 0.02) -> list[dict]:
+    """Inline devices that masks gave to the run they sit on (a valve's body, flanges and lever): a stretch of a
+    pipe run, min_len_m to max_len_m long and end_margin_m clear of its ends, where at least min_bulge_points scan
+    points (the run's own, free ones, an unknown's or a valve's, off the site's planes (P, 4)) stand between
+    bulge_m beyond the run's radius and reach_m off its axis, and none of them links (link_m) to points standing
+    further out (a branch, a drop, a hanger leaves the run; a device ends beside it). xyz (N, 3) metres; one
+    {"instance", "points", "segment"} per bulge: the scan points of the stretch within reach_m of the axis (the
+    run's own there too: the device's body wraps the pipe) and the run's axis as a pipe segment {start, end,
+    radius} for labelling them."""
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    loose = [i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve")]
+    out = []
+    for inst_id in [i for i, inst in imap.instances.items() if inst.label == "pipe"]:
+        idx = imap.points_of(inst_id)
+        if len(idx) < min_points:
+            continue
+        c, d, t0, t1, radius = pipe_axis(xyz[idx])
+        if t1 - t0 < 2 * end_margin_m + min_len_m:
+            continue
+        near = np.nonzero(near_axis_box(xyz, c, d, t0, t1, reach_m + beyond_m))[0]
+        near = near[(imap.owner[near] < 0) | np.isin(imap.owner[near], loose + [inst_id])]
+        near = near[plane_distance(xyz[near], planes) > surface_m] if len(planes) and len(near) else near
+        if not len(near):
+            continue
+        rel = xyz[near] - c
+        t = rel @ d
+        radial = np.linalg.norm(rel - t[:, None] * d, axis=1)
+        inner = (t > t0 + end_margin_m) & (t < t1 - end_margin_m)
+        bulge = inner & (radial > radius + bulge_m) & (radial <= reach_m)
+        if bulge.sum() < min_bulge_points:
+            continue
+        outer = near[(radial > reach_m) & (radial <= reach_m + beyond_m)]
+        for lo, hi in _stretches(t[bulge], bin_m):
+            if hi - lo < min_len_m or hi - lo > max_len_m:
+                continue
+            here = bulge & (t >= lo) & (t <= hi)
+            if here.sum() < min_bulge_points or (len(outer) and _links(xyz[near[here]], xyz[outer], link_m)):
+                continue
+            pts = near[(t >= lo - bin_m) & (t <= hi + bin_m) & (radial <= reach_m)]
+            out.append({"instance": inst_id, "points": pts,
+                        "segment": {"start": (c + t0 * d).tolist(), "end": (c + t1 * d).tolist(), "radius": radius}})
+    return out
+
+
+def near_axis_box(xyz: np.ndarray, c: np.ndarray, d: np.ndarray, t0: float, t1: float, margin_m: float) -> np.ndarray:
+    """(N,) bool: which (N, 3) points lie in the axis-aligned box around the axis segment c + t d, t in [t0, t1],
+    grown by margin_m (metres)."""
+    a, b = c + t0 * d, c + t1 * d
+    return ((xyz >= np.minimum(a, b) - margin_m) & (xyz <= np.maximum(a, b) + margin_m)).all(1)
+
+
+def _stretches(t: np.ndarray, bin_m: float) -> list[tuple[float, float]]:
+    """(first, last) positions of the runs of occupied bin_m bins along (K,) axis positions t, one empty bin
+    bridged (metres)."""
+    if not len(t):
+        return []
+    ts = np.sort(t)
+    breaks = np.nonzero(np.diff(ts) > 2 * bin_m)[0]
+    starts = np.r_[0, breaks + 1]
+    ends = np.r_[breaks, len(ts) - 1]
+    return [(float(ts[a]), float(ts[e])) for a, e in zip(starts, ends)]
+
+
+def _links(a: np.ndarray, b: np.ndarray, link_m: float) -> bool:
+    """Whether any of the (K, 3) points a lies within link_m of any of the (M, 3) points b."""
+    from scipy.spatial import cKDTree
+
+    return bool(np.isfinite(cKDTree(b).query(a, k=1, distance_upper_bound=link_m)[0]).any())
+
