@@ -1,6 +1,7 @@
 """Off-surface hand-over on constructed scan points: a luminaire's rim goes from the ceiling to the luminaire, a
 luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
-scanned as lines far apart, is one free cluster; a luminaire darker than its ceiling is a patch of it."""
+scanned as lines far apart, is one free cluster; a "luminaire" in the ceiling's plane and no brighter than it is
+a patch of it."""
 
 from __future__ import annotations
 
@@ -78,20 +79,25 @@ def test_a_plate_no_mask_covered_is_one_free_cluster_and_free_ceiling_points_and
 
 
 
-def test_a_light_darker_than_the_ceiling_around_it_goes_back_to_it_and_a_brighter_one_stays():
+def test_a_patch_of_the_ceiling_named_light_goes_back_to_it_and_a_luminaire_proud_of_it_or_brighter_stays():
     pts, ceiling, light_a, light_b = _scene()
+    flush = pts.copy()
+    flush[light_a, 2] = CEILING_Z + RNG.normal(0, 0.003, len(light_a))
     rgb = np.full((len(pts), 3), 235, np.uint8)
     rgb[light_a] = 228
-    rgb[light_b] = 252
+    rgb[light_b] = 228
     imap = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light"), (light_b, "light")])
     ceiling_id, a_id, b_id = (int(imap.owner[i[0]]) for i in (ceiling, light_a, light_b))
-    assert dim_lights(imap, pts, rgb) == {a_id: ceiling_id}
+    assert dim_lights(imap, flush, rgb) == {a_id: ceiling_id}, "in the ceiling's plane and darker: the ceiling"
     assert (imap.owner[light_a] == ceiling_id).all() and a_id not in imap.instances
-    assert (imap.owner[light_b] == b_id).all()
+    assert (imap.owner[light_b] == b_id).all(), "a dark luminaire hanging 44 mm below the ceiling stays one"
     rgb[light_a] = 235
     again = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
-    assert dim_lights(again, pts, rgb) == {}, "as bright as its ceiling: no evidence either way, it stays"
+    assert dim_lights(again, flush, rgb) == {a_id: ceiling_id}, "in its plane and as bright: a patch of it"
+    rgb[light_a] = 252
+    lit = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
+    assert dim_lights(lit, flush, rgb) == {}, "a lit diffuser flush with the ceiling is a luminaire"
     rgb[light_a] = 228
     rgb[light_a[::4]] = 250
     framed = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
-    assert dim_lights(framed, pts, rgb) == {}, "a dark frame round a bright diffuser is a luminaire"
+    assert dim_lights(framed, flush, rgb) == {}, "a dark frame round a bright diffuser is a luminaire"

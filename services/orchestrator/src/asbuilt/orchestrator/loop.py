@@ -1042,8 +1042,8 @@ class SegmentJob(OperationPlanning):
                            "pieces beside them", grown=grown)
             back = dim_lights(self.imap, self.scene.xyz, self.scene.rgb)
             if back:
-                self.trace("surfaces", f"gave {len(back)} 'lights' darker than the ceiling around them back to the "
-                           "ceiling", pairs=[[k, v] for k, v in back.items()])
+                self.trace("surfaces", f"gave {len(back)} 'lights' lying in the ceiling's plane, no brighter than the "
+                           "ceiling around them, back to the ceiling", pairs=[[k, v] for k, v in back.items()])
         res = self._reason()
         for _ in range(3):
             new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None

@@ -96,13 +96,15 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
 
 
 def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, float] = (0.05, 0.3),
-               level_m: float = 0.05, min_ring: int = 20, darker: float = 0.5 / 255) -> dict[int, int]:
-    """Luminaires darker than the ceiling around them are patches of it: a light instance whose median
-    brightness (max of R, G, B in 0..1) lies more than `darker` below that of the ceiling-owned points in the band
-    ring_m outside its plan outline and within level_m of its height (at least min_ring of them), and whose
-    brightest tenth is no brighter than the band's (a diffuser's bright part stays a luminaire however dark its
-    frame), gives its points to the ceiling instance holding most of that band. xyz (N, 3) metres, rgb (N, 3)
-    uint8; returns {light: ceiling}."""
+               level_m: float = 0.05, min_ring: int = 20, darker: float = 0.5 / 255,
+               in_plane_m: float = 0.01) -> dict[int, int]:
+    """Luminaires lying in the ceiling's plane and no brighter than the ceiling around them are patches of it: a
+    light instance whose median height lies within in_plane_m of that of the ceiling-owned points in the band
+    ring_m outside its plan outline and within level_m of its height (at least min_ring of them; a luminaire
+    stands proud of the ceiling or is recessed into it), whose median brightness (max of R, G, B in 0..1) is no
+    more than `darker` above the band's and whose brightest tenth is no brighter than the band's either (a lit
+    diffuser flush with the ceiling stays a luminaire), gives its points to the ceiling instance holding most of
+    that band. xyz (N, 3) metres, rgb (N, 3) uint8; returns {light: ceiling}."""
     ceilings = [i for i, inst in imap.instances.items() if inst.label == "ceiling"]
     on_ceiling = np.nonzero(np.isin(imap.owner, ceilings))[0]
     lights = [i for i, inst in imap.instances.items() if inst.label == "light"]
@@ -117,9 +119,11 @@ def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, f
             continue
         lo, hi = xyz[idx, :2].min(axis=0), xyz[idx, :2].max(axis=0)
         out_by = np.maximum(np.maximum(lo - q[:, :2], q[:, :2] - hi), 0.0).max(axis=1)
-        band = on_ceiling[(out_by > ring_m[0]) & (out_by < ring_m[1])
-                          & (np.abs(q[:, 2] - float(np.median(xyz[idx, 2]))) < level_m)]
-        if len(band) < min_ring or float(np.median(value[idx])) >= float(np.median(value[band])) - darker:
+        z = float(np.median(xyz[idx, 2]))
+        band = on_ceiling[(out_by > ring_m[0]) & (out_by < ring_m[1]) & (np.abs(q[:, 2] - z) < level_m)]
+        if len(band) < min_ring or abs(float(np.median(xyz[band, 2])) - z) > in_plane_m:
+            continue
+        if float(np.median(value[idx])) > float(np.median(value[band])) + darker:
             continue
         if float(np.percentile(value[idx], 90)) > float(np.percentile(value[band], 90)) + darker:
             continue
