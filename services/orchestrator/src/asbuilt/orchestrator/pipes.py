@@ -490,6 +490,16 @@ def pipe_section_axis(points: np.ndarray, max_radius_m: float = 0.13) -> tuple[n
     return c + centre[0] * u + centre[1] * v, d, t0, t1, float(r)
 
 
+def pipe_runs(imap, xyz: np.ndarray, min_points: int, fit=pipe_axis):
+    """(instance id, point indices, fit(points)) of every pipe instance of at least min_points; fit gives
+    (centre (3,), unit axis (3,), t_min, t_max, radius) from (N, 3) metre points (`pipe_axis`,
+    `pipe_section_axis`)."""
+    for inst_id in [i for i, inst in imap.instances.items() if inst.label == "pipe"]:
+        idx = imap.points_of(inst_id)
+        if len(idx) >= min_points:
+            yield inst_id, idx, fit(xyz[idx])
+
+
 def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 20, reach_m: float = 0.35,
                  touch_m: float = 0.08, stub_m: float = 0.05, free_m: float = 0.08, end_margin_m: float = 0.15,
                  min_stub_points: int = 3, link_m: float = 0.06, own_m: float = 0.03) -> list[dict]:
@@ -514,11 +524,7 @@ def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int =
         return []
     tree = cKDTree(xyz[candidates])
     out = []
-    for inst_id in [i for i, inst in imap.instances.items() if inst.label == "pipe"]:
-        idx = imap.points_of(inst_id)
-        if len(idx) < min_points:
-            continue
-        c, d, t0, t1, radius = pipe_section_axis(xyz[idx])
+    for inst_id, idx, (c, d, t0, t1, radius) in pipe_runs(imap, xyz, min_points, pipe_section_axis):
         if abs(float(d[2])) > 0.3 or t1 - t0 < 2 * end_margin_m:
             continue
         near = candidates[tree.query_ball_point(c + 0.5 * (t0 + t1) * d, 0.5 * (t1 - t0) + reach_m)]
@@ -829,11 +835,7 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
     planes = np.asarray(planes, float).reshape(-1, 4)
     loose = [i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve")]
     out = []
-    for inst_id in [i for i, inst in imap.instances.items() if inst.label == "pipe"]:
-        idx = imap.points_of(inst_id)
-        if len(idx) < min_points:
-            continue
-        c, d, t0, t1, radius = pipe_axis(xyz[idx])
+    for inst_id, idx, (c, d, t0, t1, radius) in pipe_runs(imap, xyz, min_points, pipe_axis):
         if t1 - t0 < 2 * end_margin_m + min_len_m:
             continue
         near = np.nonzero(near_axis_box(xyz, c, d, t0, t1, reach_m + beyond_m))[0]
