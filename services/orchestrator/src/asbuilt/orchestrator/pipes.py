@@ -887,4 +887,3 @@ def _links(a: np.ndarray, b: np.ndarray, link_m: float) -> bool:
     from scipy.spatial import cKDTree
 
     return bool(np.isfinite(cKDTree(b).query(a, k=1, distance_upper_bound=link_m)[0]).any())
-
