@@ -689,17 +689,21 @@ class SegmentJob(OperationPlanning):
 
     def _hidden_plates(self) -> list[np.ndarray]:
         """Plates of the splat around the partition instances that the scan did not see (`plates.hidden_plates`),
-        (G, 3) cloud-frame Gaussian means each; none without the splat's Gaussians."""
+        (G, 3) cloud-frame Gaussian means each; none without the splat's Gaussians, which are brought into the cloud
+        frame once per job."""
         from .plates import hidden_plates
 
         assert self.imap is not None
         part = np.isin(self.imap.owner, [i for i, inst in self.imap.instances.items() if inst.label == "partition"])
-        gauss = self._gaussians() if part.any() else None
-        if gauss is None:
+        if not part.any():
             return []
-        means = self.sim.to_cloud(gauss[0])
-        return hidden_plates(means, np.asarray(gauss[1], float) @ self.sim.rotation.T, self.scene.xyz,
-                             self.scene.xyz[part])
+        if not hasattr(self, "_gauss_cloud"):
+            gauss = self._gaussians()
+            self._gauss_cloud = None if gauss is None else (
+                self.sim.to_cloud(gauss[0]), np.asarray(gauss[1], float) @ self.sim.rotation.T)
+        if self._gauss_cloud is None:
+            return []
+        return hidden_plates(*self._gauss_cloud, self.scene.xyz, self.scene.xyz[part])
 
     def _seam_apart(self, a: int, b: int) -> bool:
         """Two partition instances with a seam between them, or a plate abutting both, stay two plates; the scan
