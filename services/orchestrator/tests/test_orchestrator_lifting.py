@@ -434,3 +434,16 @@ def test_a_urinal_rim_named_a_basin_joins_the_urinal_but_a_basin_beside_it_stays
     assert join_sanitary_pieces(m, xyz) == [(u, r)]
     assert m.instances[u].label == "urinal" and len(m.points_of(u)) == 175
     assert {b, g} <= set(m.instances), "a basin beside it and a piece over a third of its size stay"
+
+
+def test_a_run_end_cut_off_short_of_the_tee_at_its_far_end_joins_the_run_again():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    rng = np.random.default_rng(10)
+    run = _tube(rng, [0, 0, 2.45], [4, 0, 2.45], 0.025, 1600)
+    for cut_at, tee_at, joined in ((0.14, 0.02, 1), (2.0, 2.05, 0)):
+        m = InstanceMap(len(run))
+        m.add_observation(np.nonzero(run[:, 0] >= cut_at)[0], _ev(0, 0, "pipe"))
+        m.add_observation(np.nonzero(run[:, 0] < cut_at)[0], _ev(0, 1, "pipe"))
+        got = merge_coplanar_fragments(m, run, known_joints=[[tee_at, 0.0, 2.45]])
+        assert len(got) == joined, "a tee at the far end of the short piece parts nothing; one at the gap does"

@@ -203,7 +203,8 @@ def test_coplanar_fronts_are_cut_at_the_joint_where_the_side_behind_shows_and_sc
     assert len({int(imap.owner[i]) for i in range(len(fronts[0]) + len(fronts[1]))} - {-1}) == 2
 
     def apart(a, b):
-        return seam_between(pts[imap.owner == a], pts[imap.owner == b])
+        rest = (imap.owner != a) & (imap.owner != b)
+        return seam_between(pts[imap.owner == a], pts[imap.owner == b], context=pts[rest])
 
     merge_coplanar_fragments(imap, pts, apart=apart)
     assert imap.owner[0] != imap.owner[len(fronts[0])]

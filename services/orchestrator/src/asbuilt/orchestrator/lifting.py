@@ -584,7 +584,9 @@ def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach
     if ta.mean() > tb.mean():
         ta, tb = tb, ta
     lo, hi = sorted((float(ta.max()), float(tb.min())))
-    return any(lo - slack_m <= s <= hi + slack_m for s in _joints_on(axis, joints, skip, reach_m=reach_m))
+    mid_a, mid_b = 0.5 * float(ta.min() + ta.max()), 0.5 * float(tb.min() + tb.max())
+    return any(max(lo - slack_m, mid_a) < s < min(hi + slack_m, mid_b)
+               for s in _joints_on(axis, joints, skip, reach_m=reach_m))
 
 
 
