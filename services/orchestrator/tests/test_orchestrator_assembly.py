@@ -128,14 +128,35 @@ def test_a_window_takes_the_sparse_pane_a_wall_held_in_its_opening_but_not_the_f
     held = held[RNG.permutation(len(held))[: len(held) * 2 // 3]]
     face = np.array([[x, 0.0, z] for x in np.arange(0.0, 3.0, 0.05) for z in np.arange(0.0, 2.5, 0.1)])
     pipe = np.array([[1.5, 0.08, z] for z in np.arange(0.2, 2.4, 0.02)])          # a riser in front of it
-    pts = np.vstack([seen, held, face, pipe])
+    floor = np.array([[x, y, 0.0] for x in np.arange(0.0, 3.0, 0.1) for y in np.arange(0.1, 3.0, 0.1)])
+    pts = np.vstack([seen, held, face, pipe, floor])
+    n_wall = len(pts) - len(floor)
+    for sign in (1.0, -1.0):
+        imap = InstanceMap(len(pts))
+        win, _ = imap.add_observation(np.arange(len(seen)), Evidence(0, 0, 0.9, "window", 0.95, len(seen)))
+        rest = np.arange(len(seen), n_wall)
+        w, _ = imap.add_observation(rest, Evidence(0, 1, 0.9, "wall", 0.95, len(rest)))
+        imap.add_observation(np.arange(n_wall, len(pts)), Evidence(0, 2, 0.9, "floor", 0.95, len(floor)))
+        assert fill_opening(imap, pts, sign * np.array([[0.0, 1.0, 0.0, 0.0]])) == {win: len(held)}
+        assert (imap.owner[: len(seen) + len(held)] == win).all()
+        assert (imap.owner[len(seen) + len(held):n_wall] == w).all(), "the wall face and the riser in front stay"
+
+
+def test_a_plane_set_back_in_the_wall_takes_no_wall_face_in_front_of_it():
+    from asbuilt.orchestrator.assembly import facing_room, fill_opening
+
+    leaf = np.array([[1.0 + x, -0.05, z] for x in np.arange(0.0, 0.9, 0.03) for z in np.arange(0.0, 2.1, 0.03)])
+    face = np.array([[x, 0.0, z] for x in np.arange(0.0, 3.0, 0.03) for z in np.arange(0.0, 2.5, 0.03)
+                     if not 0.97 < x < 1.93 or z > 2.13])
+    floor = np.array([[x, y, 0.0] for x in np.arange(0.0, 3.0, 0.1) for y in np.arange(0.1, 3.0, 0.1)])
+    pts = np.vstack([leaf, face, floor])
+    walls = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.05]])
+    assert (facing_room(walls, pts)[:, 1] > 0).all(), "both planes face the room (+y)"
     imap = InstanceMap(len(pts))
-    win, _ = imap.add_observation(np.arange(len(seen)), Evidence(0, 0, 0.9, "window", 0.95, len(seen)))
-    rest = np.arange(len(seen), len(pts))
-    w, _ = imap.add_observation(rest, Evidence(0, 1, 0.9, "wall", 0.95, len(rest)))
-    assert fill_opening(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]])) == {win: len(held)}
-    assert (imap.owner[: len(seen) + len(held)] == win).all()
-    assert (imap.owner[len(seen) + len(held):] == w).all(), "the wall face and the riser in front stay the wall's"
+    named, _ = imap.add_observation(np.arange(len(leaf)), Evidence(0, 0, 0.9, "window", 0.95, len(leaf)))
+    w, _ = imap.add_observation(np.arange(len(leaf), len(leaf) + len(face)), Evidence(0, 1, 0.9, "wall", 0.95, 1))
+    assert fill_opening(imap, pts, walls) == {}
+    assert (imap.owner[len(leaf):len(leaf) + len(face)] == w).all()
 
 
 def test_a_door_keeps_its_leaf_and_frame_and_gives_the_wall_face_beyond_them_back():

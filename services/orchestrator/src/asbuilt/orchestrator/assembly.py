@@ -220,15 +220,31 @@ def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, label: str = "
     return out
 
 
+def facing_room(walls: np.ndarray, xyz: np.ndarray, *, beyond_m: float = 0.05) -> np.ndarray:
+    """The (W, 4) wall planes turned so that their normals point into the room: towards the side holding more of
+    the (N, 3) metre scan points more than beyond_m off the plane (what stands behind a wall's face is only seen
+    through its openings)."""
+    walls = np.asarray(walls, float).reshape(-1, 4).copy()
+    pts = xyz[np.isfinite(xyz).all(axis=1)]
+    if len(pts) > 50000:
+        pts = pts[np.random.default_rng(0).choice(len(pts), 50000, replace=False)]
+    signed = pts @ walls[:, :3].T + walls[:, 3]
+    flip = (signed < -beyond_m).sum(axis=0) > (signed > beyond_m).sum(axis=0)
+    walls[flip] *= -1.0
+    return walls
+
+
 def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "window", recess_m: float = 0.04,
                  deep_m: float = 0.3, link_m: float = 0.15, min_points: int = 10) -> dict[int, int]:
     """A window is what its wall opening holds: the points a wall instance took that lie recessed in the wall plane
-    (W, 4) it sits in (recess_m..deep_m off the face), at the window's own depth across its plane (its points'
-    2nd-98th percentile grown by DEPTH_TOL_M), reached from its points in steps of at most link_m (glazing lets
-    most pulses through, so the pane scans sparse), go to the window. xyz (N, 3) metres; returns {window: taken}."""
+    (W, 4) it sits in (recess_m..deep_m behind the face, away from the room: `facing_room`), at the window's own
+    depth across its plane (its points' 2nd-98th percentile grown by DEPTH_TOL_M), reached from its points in steps
+    of at most link_m (glazing lets most pulses through, so the pane scans sparse), go to the window; the wall face
+    in front of a plane set back in it (a door leaf in its frame) is no recess. xyz (N, 3) metres; returns
+    {window: taken}."""
     from .recut import reached
 
-    walls = np.asarray(walls, float).reshape(-1, 4)
+    walls = facing_room(walls, xyz)
     surface = [i for i, inst in imap.instances.items() if inst.label == "wall"]
     out: dict[int, int] = {}
     if not len(walls) or not surface:
@@ -243,7 +259,7 @@ def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "wind
         d_lo, d_hi = np.percentile((own - c) @ n, [2.0, 98.0]) + [-DEPTH_TOL_M[label], DEPTH_TOL_M[label]]
         pool = np.nonzero(np.isin(imap.owner, surface))[0]
         depth = (xyz[pool] - c) @ n
-        set_in = np.abs(xyz[pool] @ walls[k, :3] + walls[k, 3])
+        set_in = -(xyz[pool] @ walls[k, :3] + walls[k, 3])
         pool = pool[(depth >= d_lo) & (depth <= d_hi) & (set_in > recess_m) & (set_in < deep_m)]
         if not len(pool):
             continue
