@@ -447,3 +447,30 @@ def test_a_run_end_cut_off_short_of_the_tee_at_its_far_end_joins_the_run_again()
         m.add_observation(np.nonzero(run[:, 0] < cut_at)[0], _ev(0, 1, "pipe"))
         got = merge_coplanar_fragments(m, run, known_joints=[[tee_at, 0.0, 2.45]])
         assert len(got) == joined, "a tee at the far end of the short piece parts nothing; one at the gap does"
+
+
+def _column(rng, x, y, n, z0=0.15, z1=1.95, noise=0.003):
+    """A vertical line of scan points at (x, y): a plate's edge seen end-on."""
+    return np.column_stack([np.full(n, x), np.full(n, y), np.linspace(z0, z1, n)]) + rng.normal(0, noise, (n, 3))
+
+
+def test_edge_columns_of_one_plate_join_each_other_and_a_small_plate_in_line_but_not_a_plate_across():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    rng = np.random.default_rng(11)
+    edge = [_column(rng, 1.735, 1.5, 60), _column(rng, 1.755, 1.5, 60)]
+    front = np.array([[x, 1.6, z] for x in np.arange(0.3, 1.7, 0.04) for z in np.arange(0.15, 1.95, 0.04)])
+    stub = np.array([[1.745, y, z] for y in np.arange(1.27, 1.45, 0.04) for z in np.arange(0.15, 1.95, 0.04)])
+    far = _column(rng, 1.745, 1.9, 60)
+    for parts, joined in (([edge[0], edge[1], front, far], (0, 1)), ([stub, edge[0], edge[1], front], (0, 1, 2))):
+        xyz = np.vstack(parts)
+        m = InstanceMap(len(xyz))
+        start = 0
+        for k, p in enumerate(parts):
+            m.add_observation(np.arange(start, start + len(p)), _ev(0, k, "partition", n=len(p)))
+            start += len(p)
+        merge_coplanar_fragments(m, xyz)
+        owner = m.owner[np.cumsum([0] + [len(p) for p in parts[:-1]])]
+        assert len({int(owner[k]) for k in joined}) == 1, "a plate's edge columns and the plate they end join"
+        assert all(owner[k] != owner[joined[0]] for k in range(len(parts)) if k not in joined), (
+            "the front across the joint and a column 0.4 m beyond the plate's end are other plates")

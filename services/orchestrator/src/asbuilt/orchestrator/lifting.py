@@ -385,15 +385,43 @@ def _touching_part(imap: InstanceMap, xyz: np.ndarray, b: int, tree, gap_m: floa
     return None if near.all() else idx[near]
 
 
+def _line_like(p: np.ndarray, width_share: float = 0.05) -> bool:
+    """Whether (N, 3) metre points form a line rather than a plate (their second principal spread under
+    width_share of the first): a plate's edge seen end-on, whose own plane is no plane."""
+    if len(p) < 3:
+        return True
+    sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    return bool(sv[1] < width_share * sv[0])
+
+
+def _in_plane_of(a: np.ndarray, b: np.ndarray, ca: np.ndarray, na: np.ndarray, small_share: float, in_plane_m: float,
+                 angle_deg: float, edge_m: float = 0.03, touch_m: float = 0.05) -> bool:
+    """Whether plate piece b (M, 3), whose fitted plane disagrees with a's (centre ca, unit normal na), still
+    lies in a's plate: b under small_share of a's points or a line (`_line_like`), with 90% of its points within
+    in_plane_m of a's plane (edge_m for a line: a plate's end face is as wide as the plate is thick); or a and b
+    both lines, parallel within angle_deg and closer than touch_m (two columns of one plate seen edge-on)."""
+    from scipy.spatial import cKDTree
+
+    line_b = _line_like(b)
+    if line_b and _line_like(a):
+        da, db = fit_axis(a)[1], fit_axis(b)[1]
+        return (abs(float(da @ db)) >= np.cos(np.deg2rad(angle_deg))
+                and float(cKDTree(a).query(b, k=1)[0].min()) <= touch_m)
+    if not (line_b or len(b) <= small_share * len(a)):
+        return False
+    return float(np.percentile(np.abs((b - ca) @ na), 90)) <= (edge_m if line_b else in_plane_m)
+
+
 def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tuple[str, ...] = PLANAR_LABELS + LINEAR_LABELS,
                              angle_deg: float = 10.0, offset_m: float = 0.08, gap_m: float = 0.25,
                              sample: int = 2000, apart=None, whole: tuple[str, ...] = ("partition",),
                              small_share: float = 0.25, in_plane_m: float = 0.02,
                              known_joints: list | None = None) -> list[tuple[int, int]]:
     """Join same-label instances that lie in one plane (planar labels) or on one axis (pipes) and touch: the
-    parts of one door, wall or pipe run seen from different views. A planar piece under small_share of the other's
-    points whose own plane is unsure (a strip along the plate's edge, seen at a grazing angle) is in its plane when
-    90% of its points lie within in_plane_m of it. xyz (N, 3) metres; apart(a, b) -> bool, when
+    parts of one door, wall or pipe run seen from different views. A planar piece whose own plane is unsure (under
+    small_share of the other's points: a strip along the plate's edge seen at a grazing angle; or a line: the
+    plate's edge seen end-on) is in the other's plane when 90% of its points lie within in_plane_m of it
+    (`_in_plane_of`). xyz (N, 3) metres; apart(a, b) -> bool, when
     given, vetoes joining instances a and b (two plates with a seam between them). Returns (kept id, absorbed id)
     pairs; the larger instance survives. An instance of a label in whole (a single plate) takes only the
     connected parts of the other that touch it: a fragment strewn over a row of plates joins none of them whole.
@@ -426,8 +454,7 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                 for b in order[a_pos + 1:]:
                     cb, nb = fit_axis(pts[b]) if linear else fit_plane(pts[b])
                     if abs(float(na @ nb)) < np.cos(np.deg2rad(angle_deg)) and (
-                            linear or len(pts[b]) > small_share * len(pts[a])
-                            or float(np.percentile(np.abs((pts[b] - ca) @ na), 90)) > in_plane_m):
+                            linear or not _in_plane_of(pts[a], pts[b], ca, na, small_share, in_plane_m, angle_deg)):
                         continue
                     d = cb - ca
                     off = np.linalg.norm(d - (d @ na) * na) if linear else abs(float(d @ na))
