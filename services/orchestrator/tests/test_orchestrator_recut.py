@@ -682,3 +682,29 @@ def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it():
     resegment_plates(imap, row, hidden=hidden)
     assert _matched(imap, _truth(fronts)) == 2
     assert hidden_plates(means[: len(seen)], normals[: len(seen)], seen, row) == []
+
+
+def test_basins_share_out_the_rims_of_one_unnamed_mask_over_the_row_by_nearness_while_the_whole_fits_one():
+    def bowl(x0):
+        ang = RNG.uniform(0, np.pi, 300)
+        return np.c_[x0 + 0.25 * np.cos(ang), 0.1 + 0.15 * np.sin(ang), 0.8 + RNG.uniform(-0.1, 0.05, 300)]
+
+    def rim(x0):
+        return np.c_[RNG.uniform(x0 - 0.28, x0 + 0.28, 120), np.full(120, 0.45), RNG.uniform(0.75, 0.85, 120)]
+
+    wall = np.c_[RNG.uniform(0, 2, 2000), np.zeros(2000), RNG.uniform(0, 2, 2000)]
+    parts = [wall, bowl(0.5), bowl(1.2), rim(0.5), rim(1.2)]
+    far = np.c_[np.full(80, 1.9), np.full(80, 0.45), np.linspace(0.3, 1.5, 80)]
+    pts = np.vstack(parts + [far])
+    imap = InstanceMap(len(pts))
+    bounds = np.cumsum([0] + [len(p) for p in parts + [far]])
+    imap.add_observation(np.arange(bounds[0], bounds[1]), Evidence(0, 0, 0.9, "wall", 0.95, 2000))
+    imap.add_observation(np.arange(bounds[1], bounds[2]), Evidence(0, 1, 0.9, "basin", 0.95, 300))
+    imap.add_observation(np.arange(bounds[2], bounds[3]), Evidence(0, 2, 0.9, "basin", 0.95, 300))
+    rims = np.r_[np.arange(bounds[3], bounds[5]), np.arange(bounds[5], bounds[6])]
+    imap.add_observation(rims, Evidence(1, 0, 0.8, "unknown", 0.6, len(rims)))
+    grow_fixtures(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]))
+    left, right = int(imap.owner[bounds[1]]), int(imap.owner[bounds[2]])
+    assert (imap.owner[bounds[3]:bounds[4]] == left).all() and (imap.owner[bounds[4]:bounds[5]] == right).all()
+    assert (imap.owner[bounds[5]:] != left).all() and (imap.owner[bounds[5]:] != right).all(), (
+        "a riser beyond the basins stays out: it would make the basin larger than one fixture")

@@ -69,14 +69,20 @@ def recut_instances(imap, ids: list[int], idx: np.ndarray, pieces: list[np.ndarr
 def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
                   labels: tuple[str, ...] = ("basin", "urinal", "light", "vent"),
                   link_m: float = 0.04, surface_m: float = 0.02, small: int = 60,
-                  sizes: dict[str, float] | None = None) -> list[dict]:
+                  sizes: dict[str, float] | None = None,
+                  claim: tuple[str, ...] = ("basin", "urinal")) -> list[dict]:
     """Grow compact fixtures (basins, urinals, luminaires, vents) over the scan points beside them that nothing
     else explains: points off the site's planes (P, 4) that belong to no instance or to a small (under `small`
     points) unknown, pipe or same-label one (a bowl's rim, a frame, the pieces other views saw), linked to the
     fixture within link_m and inside
-    the sphere of the fixture's largest size (`COMPACT_SIZES_M`) about its centre. Emptied pieces are dropped.
-    xyz (N, 3) metres; returns {"instance", "points"} per grown fixture."""
-    from .lifting import COMPACT_SIZES_M
+    the sphere of the fixture's largest size (`COMPACT_SIZES_M`) about its centre. A fixture of a `claim` label
+    also takes the points of a larger unknown inside that sphere that lie nearer to it than to every other fixture
+    of those labels (as they stood before any grew), linked or not, when the whole still fits one fixture (`fits_one`): one mask over the front
+    rims of a row of basins, named nothing. Emptied pieces are dropped. xyz (N, 3) metres; returns
+    {"instance", "points"} per grown fixture."""
+    from scipy.spatial import cKDTree
+
+    from .lifting import COMPACT_SIZES_M, fits_one
 
     sizes = sizes or COMPACT_SIZES_M
     planes = np.asarray(planes, float).reshape(-1, 4)
@@ -84,6 +90,11 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
     out = []
     fixtures = sorted((i for i, inst in imap.instances.items() if inst.label in labels),
                       key=lambda i: -int(counts[i]) if i < len(counts) else 0)
+    large = [i for i, inst in imap.instances.items() if inst.label == "unknown" and counts[i] >= small]
+    shared_all = np.nonzero(np.isin(imap.owner, large))[0]
+    claimants = np.nonzero(np.isin(imap.owner, [f for f in fixtures if imap.instances[f].label in claim]))[0]
+    nearest = (imap.owner[claimants[cKDTree(xyz[claimants]).query(xyz[shared_all], k=1)[1]]]
+               if len(shared_all) and len(claimants) else np.zeros(0, int))
     for f in fixtures:
         if f not in imap.instances:
             continue
@@ -93,6 +104,8 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
                  if i != f and inst.label in ("unknown", "pipe", label) and 0 < sizes_now[i] < small]
         pool = np.nonzero((imap.owner < 0) | np.isin(imap.owner, loose))[0]
         idx = imap.points_of(f)
+        shared = shared_all[(nearest == f) & np.isin(imap.owner[shared_all], large)] if label in claim else pool[:0]
+        pool = np.concatenate([pool, shared])
         if not len(pool) or not len(idx):
             continue
         centre = np.median(xyz[idx], axis=0)
@@ -103,6 +116,9 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
         if not len(pool):
             continue
         taken = reached(xyz[pool], xyz[idx], link_m)
+        claimed = np.isin(pool, shared) & ~taken
+        if claimed.any() and fits_one(np.vstack([xyz[idx], xyz[pool[taken | claimed]]]), sizes.get(label, 1.0)):
+            taken |= claimed
         if not taken.any():
             continue
         got = pool[taken]
