@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.surfaces import dim_lights, free_clusters, off_surface_candidates, reclaim_off_surface
+from asbuilt.orchestrator.surfaces import (dim_lights, flat_doors, free_clusters, off_surface_candidates,
+                                           reclaim_off_surface)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -101,3 +102,27 @@ def test_a_patch_of_the_ceiling_named_light_goes_back_to_it_and_a_luminaire_prou
     rgb[light_a[::4]] = 250
     framed = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
     assert dim_lights(framed, flush, rgb) == {}, "a dark frame round a bright diffuser is a luminaire"
+
+
+def _upright(x0, x1, z0, z1, y, step=0.03, noise=0.003):
+    """Scan points on an upright rectangle in the plane y (metres), x in [x0, x1), z in [z0, z1)."""
+    x, z = np.meshgrid(np.arange(x0, x1, step), np.arange(z0, z1, step))
+    pts = np.stack([x.ravel(), np.full(x.size, y), z.ravel()], 1)
+    return pts + RNG.normal(0, noise, pts.shape)
+
+
+def test_a_door_lying_flat_in_the_wall_face_goes_back_to_the_wall_and_one_set_in_or_framed_stays():
+    walls = np.array([[0.0, 1.0, 0.0, 0.0]])
+    face = _upright(0.0, 4.0, 0.0, 2.6, 0.0)
+    for leaf_y, framed, back in ((0.0, False, True), (-0.05, False, False), (0.0, True, False)):
+        opening = (face[:, 0] > 1.0) & (face[:, 0] < 1.9) & (face[:, 2] < 2.1)
+        leaf = _upright(1.0, 1.9, 0.0, 2.1, leaf_y)
+        frame = (np.vstack([_upright(0.95, 1.0, 0.0, 2.15, 0.025), _upright(1.9, 1.95, 0.0, 2.15, 0.025),
+                            _upright(0.95, 1.95, 2.1, 2.15, 0.025)]) if framed else np.zeros((0, 3)))
+        pts = np.vstack([face[~opening], leaf, frame])
+        n_face = int((~opening).sum())
+        imap = _map(len(pts), [(np.arange(n_face), "wall"), (np.arange(n_face, len(pts)), "door")])
+        got = flat_doors(imap, pts, walls)
+        assert bool(got) == back, (leaf_y, framed)
+        assert (len(set(imap.owner.tolist())) == 1) == back
+

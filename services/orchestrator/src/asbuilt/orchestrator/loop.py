@@ -1023,7 +1023,7 @@ class SegmentJob(OperationPlanning):
         if L.recut_by_geometry:
             from .pipes import branch_stubs, cut_at_branches, stripes_to_surfaces
             from .recut import grow_fixtures
-            from .surfaces import dim_lights
+            from .surfaces import dim_lights, flat_doors
 
             planes = self._site_planes()
             stubs = branch_stubs(self.imap, self.scene.xyz, planes)
@@ -1048,6 +1048,11 @@ class SegmentJob(OperationPlanning):
             if back:
                 self.trace("surfaces", f"gave {len(back)} 'lights' lying in the ceiling's plane, no brighter than the "
                            "ceiling around them, back to the ceiling", pairs=[[k, v] for k, v in back.items()])
+            back = flat_doors(self.imap, self.scene.xyz, self._site_walls())
+            if back:
+                self.trace("surfaces", f"gave {len(back)} 'doors' lying flat in their wall's face (no leaf set back "
+                           "or standing proud, no frame standing out) back to the wall",
+                           pairs=[[k, v] for k, v in back.items()])
         res = self._reason()
         for _ in range(3):
             new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None

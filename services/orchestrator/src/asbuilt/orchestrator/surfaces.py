@@ -132,3 +132,38 @@ def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, f
         del imap.instances[i]
         out[i] = host
     return out
+
+
+def flat_doors(imap, xyz: np.ndarray, walls: np.ndarray, *, face_m: float = 0.01, relief_m: float = 0.02,
+               relief_share: float = 0.01, min_relief: int = 10, ring_m: float = 0.3) -> dict[int, int]:
+    """Doors lying flat in their wall's face are patches of that wall: a door instance whose points' median
+    distance from the nearest of the (W, 4) wall planes is within face_m and that has fewer than
+    max(min_relief, relief_share of its points) more than relief_m off it (no leaf set back in its frame or
+    standing proud of it, no frame standing out around it) gives its points to the wall instance holding most of
+    the wall's face points within ring_m of the door's box. xyz (N, 3) metres; returns {door: wall}."""
+    walls = np.asarray(walls, float).reshape(-1, 4)
+    faces = [i for i, inst in imap.instances.items() if inst.label == "wall"]
+    doors = [i for i, inst in imap.instances.items() if inst.label == "door"]
+    if not len(walls) or not faces or not doors:
+        return {}
+    on_wall = np.nonzero(np.isin(imap.owner, faces))[0]
+    out: dict[int, int] = {}
+    for i in doors:
+        idx = imap.points_of(i)
+        if not len(idx):
+            continue
+        dist = np.abs(xyz[idx] @ walls[:, :3].T + walls[:, 3])
+        k = int(np.argmin(np.median(dist, axis=0)))
+        relief = int((dist[:, k] > relief_m).sum())
+        if float(np.median(dist[:, k])) > face_m or relief >= max(min_relief, relief_share * len(idx)):
+            continue
+        lo, hi = xyz[idx].min(axis=0) - ring_m, xyz[idx].max(axis=0) + ring_m
+        q = xyz[on_wall]
+        near = on_wall[((q >= lo) & (q <= hi)).all(axis=1) & (np.abs(q @ walls[k, :3] + walls[k, 3]) <= face_m)]
+        if not len(near):
+            continue
+        host = int(np.bincount(imap.owner[near]).argmax())
+        imap.owner[idx] = host
+        del imap.instances[i]
+        out[i] = host
+    return out
