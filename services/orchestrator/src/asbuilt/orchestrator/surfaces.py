@@ -127,11 +127,17 @@ def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, f
             continue
         if float(np.percentile(value[idx], 90)) > float(np.percentile(value[band], 90)) + darker:
             continue
-        host = int(np.bincount(imap.owner[band]).argmax())
-        imap.owner[idx] = host
-        del imap.instances[i]
-        out[i] = host
+        out[i] = _hand_back(imap, i, idx, band)
     return out
+
+
+def _hand_back(imap, inst_id: int, idx: np.ndarray, around: np.ndarray) -> int:
+    """Give instance inst_id's points idx to the instance owning most of the points `around` and drop it; returns
+    that host's id."""
+    host = int(np.bincount(imap.owner[around]).argmax())
+    imap.owner[idx] = host
+    del imap.instances[inst_id]
+    return host
 
 
 def flat_doors(imap, xyz: np.ndarray, walls: np.ndarray, *, face_m: float = 0.01, relief_m: float = 0.02,
@@ -160,10 +166,6 @@ def flat_doors(imap, xyz: np.ndarray, walls: np.ndarray, *, face_m: float = 0.01
         lo, hi = xyz[idx].min(axis=0) - ring_m, xyz[idx].max(axis=0) + ring_m
         q = xyz[on_wall]
         near = on_wall[((q >= lo) & (q <= hi)).all(axis=1) & (np.abs(q @ walls[k, :3] + walls[k, 3]) <= face_m)]
-        if not len(near):
-            continue
-        host = int(np.bincount(imap.owner[near]).argmax())
-        imap.owner[idx] = host
-        del imap.instances[i]
-        out[i] = host
+        if len(near):
+            out[i] = _hand_back(imap, i, idx, near)
     return out
