@@ -77,9 +77,9 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
     fixture within link_m and inside
     the sphere of the fixture's largest size (`COMPACT_SIZES_M`) about its centre. A fixture of a `claim` label
     also takes the points of a larger unknown inside that sphere that lie nearer to it than to every other fixture
-    of those labels (as they stood before any grew), linked or not, when the whole still fits one fixture (`fits_one`): one mask over the front
-    rims of a row of basins, named nothing. Emptied pieces are dropped. xyz (N, 3) metres; returns
-    {"instance", "points"} per grown fixture."""
+    of those labels (as they stood before any grew), linked or not, when the whole still fits one fixture
+    (`fits_one`): one mask over the front rims of a row of basins, named nothing. Emptied pieces are dropped. xyz
+    (N, 3) metres; returns {"instance", "points"} per grown fixture."""
     from scipy.spatial import cKDTree
 
     from .lifting import COMPACT_SIZES_M, fits_one
