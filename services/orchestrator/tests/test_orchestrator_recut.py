@@ -666,6 +666,24 @@ def test_a_valve_a_mask_gave_to_its_pipe_bulges_from_the_run_and_a_drop_or_a_pla
     assert inline_bulges(plain_map, plain, ceiling) == []
 
 
+def test_a_sparsely_scanned_valve_with_its_rows_6_cm_apart_and_one_near_the_run_end_still_bulges():
+    from asbuilt.orchestrator.pipes import inline_bulges
+
+    ceiling = np.array([[0.0, 0.0, 1.0, -3.0]])
+    run = _pipe([0, 0, 2.6], [1.0, 0, 2.6], r=0.02, step=0.04, lines=3)
+    rows = np.array([0.78, 0.84, 0.90])
+    ang = np.array([-0.6, 0.0, 0.6])
+    body = np.array([[x, 0.05 * np.cos(a), 2.6 + 0.05 * np.sin(a)] for x in rows for a in ang])
+    pts = np.vstack([run, body])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.9, "pipe", 0.95, len(pts)))
+    found = inline_bulges(imap, pts, ceiling)
+    assert len(found) == 1
+    assert set(range(len(run), len(pts))) <= set(found[0]["points"].tolist())
+    assert inline_bulges(imap, pts, ceiling, gap_m=0.04) == [], "rows 6 cm apart part at a 4 cm gap"
+    assert inline_bulges(imap, pts, ceiling, end_margin_m=0.1) == [], "its last row lies 6 cm from the run's end"
+
+
 def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it():
     from asbuilt.orchestrator.plates import hidden_plates
 

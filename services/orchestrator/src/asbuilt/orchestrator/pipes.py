@@ -821,17 +821,18 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
 
 
 def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 30, bin_m: float = 0.02,
-                  bulge_m: float = 0.015, reach_m: float = 0.15, beyond_m: float = 0.1, min_len_m: float = 0.08,
-                  max_len_m: float = 0.4, end_margin_m: float = 0.1, min_bulge_points: int = 5,
-                  link_m: float = 0.05, surface_m: float = 0.02) -> list[dict]:
+                  gap_m: float = 0.08, bulge_m: float = 0.015, reach_m: float = 0.15, beyond_m: float = 0.1,
+                  min_len_m: float = 0.08, max_len_m: float = 0.4, end_margin_m: float = 0.05,
+                  min_bulge_points: int = 5, link_m: float = 0.05, surface_m: float = 0.02) -> list[dict]:
     """Inline devices that masks gave to the run they sit on (a valve's body, flanges and lever): a stretch of a
     pipe run, min_len_m to max_len_m long and end_margin_m clear of its ends, where at least min_bulge_points scan
     points (the run's own, free ones, an unknown's or a valve's, off the site's planes (P, 4)) stand between
     bulge_m beyond the run's radius and reach_m off its axis, and none of them links (link_m) to points standing
-    further out (a branch, a drop, a hanger leaves the run; a device ends beside it). xyz (N, 3) metres; one
-    {"instance", "points", "segment"} per bulge: the scan points of the stretch within reach_m of the axis (the
-    run's own there too: the device's body wraps the pipe) and the run's axis as a pipe segment {start, end,
-    radius} for labelling them."""
+    further out (a branch, a drop, a hanger leaves the run; a device ends beside it). A stretch bridges gaps up to
+    gap_m along the axis (a sparse scan leaves 4-8 cm between its points on a valve's body). xyz (N, 3) metres;
+    one {"instance", "points", "segment"} per bulge: the scan points of the stretch and bin_m past its ends
+    within reach_m of the axis (the run's own there too: the device's body wraps the pipe) and the run's axis as a
+    pipe segment {start, end, radius} for labelling them."""
     planes = np.asarray(planes, float).reshape(-1, 4)
     loose = [i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve")]
     out = []
@@ -851,7 +852,7 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
         if bulge.sum() < min_bulge_points:
             continue
         outer = near[(radial > reach_m) & (radial <= reach_m + beyond_m)]
-        for lo, hi in _stretches(t[bulge], bin_m):
+        for lo, hi in _stretches(t[bulge], gap_m):
             if hi - lo < min_len_m or hi - lo > max_len_m:
                 continue
             here = bulge & (t >= lo) & (t <= hi)
@@ -870,13 +871,13 @@ def near_axis_box(xyz: np.ndarray, c: np.ndarray, d: np.ndarray, t0: float, t1: 
     return ((xyz >= np.minimum(a, b) - margin_m) & (xyz <= np.maximum(a, b) + margin_m)).all(1)
 
 
-def _stretches(t: np.ndarray, bin_m: float) -> list[tuple[float, float]]:
-    """(first, last) positions of the runs of occupied bin_m bins along (K,) axis positions t, one empty bin
-    bridged (metres)."""
+def _stretches(t: np.ndarray, gap_m: float) -> list[tuple[float, float]]:
+    """(first, last) positions of the stretches of (K,) axis positions t that no gap wider than gap_m breaks
+    (metres)."""
     if not len(t):
         return []
     ts = np.sort(t)
-    breaks = np.nonzero(np.diff(ts) > 2 * bin_m)[0]
+    breaks = np.nonzero(np.diff(ts) > gap_m)[0]
     starts = np.r_[0, breaks + 1]
     ends = np.r_[breaks, len(ts) - 1]
     return [(float(ts[a]), float(ts[e])) for a, e in zip(starts, ends)]
