@@ -232,3 +232,24 @@ def test_a_cluster_off_the_ceiling_named_a_light_with_some_doubt_stays_a_light_b
     (light,) = owners[0]
     assert light != ceiling and job.imap.instances[light].label == "light"
     assert not job.imap.instances[light].confident(0.7, 0.9), "kept, but flagged as doubtful"
+
+
+def _view_png(job):
+    from asbuilt.orchestrator import overlay
+
+    (job.ckpt.dir / "views").mkdir(parents=True, exist_ok=True)
+    (job.ckpt.dir / "views" / "000_rgb.png").write_bytes(overlay.png_bytes(np.full((72, 96, 3), 128, np.uint8)))
+
+
+def test_overlapping_candidate_groups_that_are_refused_give_every_point_back_to_its_owner(tmp_path):
+    job, box, cam, events = _job(tmp_path)
+    _view_png(job)
+    near = _near(box, [2, 2, 1.2], 0.8)
+    held, _ = job.imap.add_observation(near[: len(near) // 2], Evidence(0, 0, 0.9, "wall", 0.95, len(near) // 2))
+    before = job.imap.owner.copy()
+    job.ports = _FixedAnswers([("unknown", 0.6)] * 4)
+    tried, kept = job._candidates([near[: 2 * len(near) // 3], near[len(near) // 3:]], "overlapping groups", set())
+    assert len(tried) == 2 and kept == []
+    assert (job.imap.owner == before).all()
+    assert set(job.imap.instances) == {held}
+

@@ -532,13 +532,19 @@ class SegmentJob(OperationPlanning):
         """Try point groups (index arrays) as objects of their own: each becomes an instance, labelled on the view
         that frames it best (with `extra_pipes` among the known pipes), and is kept only when the VLM names it
         with a label outside `refused` and a probability of at least min_prob (default label_prob_min); the
-        others give their points back. Returns (tried, kept) ids."""
+        others give their points back. A point in two groups goes to the first (so each gives back only its own);
+        a group left empty is not tried. Returns (tried, kept) ids."""
         from .lifting import Instance
 
         assert self.imap is not None
         before: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         scores: dict[int, float] = {}
+        claimed = np.zeros(len(self.imap.owner), bool)
         for idx in groups:
+            idx = idx[~claimed[idx]]
+            if not len(idx):
+                continue
+            claimed[idx] = True
             src = self.imap.owner[idx]
             new = self.imap.next_id
             self.imap.next_id += 1
@@ -861,7 +867,8 @@ class SegmentJob(OperationPlanning):
                        f"the VLM named {len(kept)} of those parts with confidence", candidates=tried, kept=kept)
 
     def _known_pipes(self) -> list[dict]:
-        """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far."""
+        """Axis segments {start, end, radius} (cloud frame, metres) of the pipe instances found so far, down to the
+        short drops a head hangs from (min_device_points)."""
         if self.imap is None:
             return []
         out = []
@@ -869,7 +876,7 @@ class SegmentJob(OperationPlanning):
             if inst.label != "pipe":
                 continue
             idx = self.imap.points_of(inst.id)
-            if len(idx) < 10:
+            if len(idx) < self.loop.min_device_points:
                 continue
             c, d, t0, t1, radius = pipe_axis(self.scene.xyz[idx])
             out.append({"start": (c + t0 * d).tolist(), "end": (c + t1 * d).tolist(), "radius": radius})
