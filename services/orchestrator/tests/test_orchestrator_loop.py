@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -253,3 +255,37 @@ def test_overlapping_candidate_groups_that_are_refused_give_every_point_back_to_
     assert (job.imap.owner == before).all()
     assert set(job.imap.instances) == {held}
 
+
+def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_reported(tmp_path):
+    from asbuilt.orchestrator.results import write_results
+
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(1.0, 3.0, 300)
+    a = rng.uniform(np.pi, 2 * np.pi, 300)
+    run = np.stack([x, np.full(300, 2.0) + 0.025 * np.cos(a), 2.3 + 0.025 * np.sin(a)], 1)
+    drop = np.array([[2.0, 2.0, z] for z in (2.25, 2.21, 2.17, 2.13)])
+    head = np.array([[2.0, 2.01, 2.10], [2.01, 1.99, 2.08], [1.99, 2.0, 2.07]])
+    floor = box[box[:, 2] < 1.5]
+    xyz = np.vstack([floor, run, drop, head])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.doc["site"]["ceiling_z"] = 2.5
+    job.imap = InstanceMap(len(xyz))
+    n = len(floor)
+    pipe, _ = job.imap.add_observation(np.arange(n, n + len(run) + len(drop)), Evidence(0, 0, 0.9, "pipe", 0.95, 304))
+    job.ports = _FixedAnswers([("unknown", 0.6)])
+    job._drop_columns()
+    head_ids = set(job.imap.owner[n + len(run) + len(drop):].tolist())
+    drop_ids = set(job.imap.owner[n + len(run): n + len(run) + len(drop)].tolist())
+    assert len(head_ids) == 1 and len(drop_ids) == 1 and head_ids != drop_ids != {pipe}
+    (h,), (d,) = head_ids, drop_ids
+    assert job.imap.instances[h].label == "sprinkler" and not job.imap.instances[h].confident(0.7, 0.9)
+    assert job.imap.instances[d].label == "pipe"
+    assert job.doc["columns"] == {str(d): "drop", str(h): "head"}
+    job.doc["stop"] = {"reason": "test", "coverage": 0.0}
+    job.doc["views"][0]["reason"] = "an initial look"
+    write_results(job)
+    seg = json.loads((tmp_path / "out" / "segments.json").read_text())
+    labels = {e["id"]: e["label"] for e in seg["instances"]}
+    assert labels[h] == "sprinkler" and labels[d] == "pipe", "3 and 4 points, reported as the column's parts"

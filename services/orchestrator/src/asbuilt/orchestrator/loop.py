@@ -626,6 +626,98 @@ class SegmentJob(OperationPlanning):
             self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
                        f"{len(kept)}", candidates=tried, kept=kept)
 
+    def _drop_columns(self) -> None:
+        """Plumb columns of points at the runs (`drops`): each drop hanging below a level run under the ceiling
+        becomes a pipe of its own with its run's evidence and the head at its free lower end is tried as its
+        terminal device (`_column_heads`); then each riser between a run and the one above it becomes a pipe
+        with the upper run's evidence. The ids made go to doc["columns"], reported down to the columns'
+        min_points."""
+        from .drops import DropSettings, drop_columns, riser_columns
+
+        assert self.imap is not None
+        imap, xyz = self.imap, self.scene.xyz
+        s = DropSettings()
+        cols = drop_columns(imap, xyz, self.doc["site"]["ceiling_z"], s=s)
+        made: dict[str, str] = {}
+        for col in cols:
+            col["drop_id"] = None
+            if len(col["drop"]) >= s.min_points:
+                col["drop_id"] = self._piece_of(col["run"], col["drop"])
+                made[str(col["drop_id"])] = "drop"
+        heads = [col for col in cols if len(col["head"]) >= s.min_points]
+        kept, named = self._column_heads(heads, made)
+        risers = riser_columns(imap, xyz, s=s, fixed=frozenset(int(k) for k in made))
+        for col in risers:
+            made[str(self._piece_of(col["upper"], col["points"]))] = "riser"
+        self.doc["columns"] = made
+        if cols:
+            self.trace("drop_ends", f"{len(cols)} columns of points hang plumb below the runs: "
+                       f"{sum(v == 'drop' for v in made.values())} drops cut off as pipes; the VLM named a device at "
+                       f"the foot of {len(kept)} of {len(heads)}, {len(named)} too thinly scanned for it named by the "
+                       "drop they end (flagged)", kept=kept, named=named, columns=made)
+        if risers:
+            self.trace("split_pipes", f"cut {len(risers)} risers off the runs: plumb columns of points between a run "
+                       "and the one above it, where they meet seen from above",
+                       risers=[int(k) for k, v in made.items() if v == "riser"])
+
+    def _piece_of(self, source: int, points: np.ndarray) -> int:
+        """A new instance holding scan points `points` (K,) with instance source's evidence (a piece cut off it)."""
+        from .lifting import Instance
+
+        assert self.imap is not None
+        new = self.imap.next_id
+        self.imap.next_id += 1
+        self.imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in self.imap.instances[source].evidence])
+        self.imap.owner[points] = new
+        return new
+
+    def _column_heads(self, cols: list[dict], made: dict[str, str]) -> tuple[list[int], list[int]]:
+        """The heads at the feet of drop columns are tried as terminal devices (`_candidates`, each with its drop
+        as the pipe it sits on). A head the VLM does not name (answers 'unknown') and that holds fewer than
+        min_device_points (too few for its shape descriptors) is named by the drop it ends, a sprinkler at
+        drop_head_probability (flagged) with the mask score of the run the drop hangs from; one the VLM refuses
+        otherwise joins its drop. Returns (kept, named)."""
+        from .lifting import Instance
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        imap, xyz, L = self.imap, self.scene.xyz, self.loop
+        segs = []
+        for col in cols:
+            q = xyz[col["points"]]
+            foot = xyz[col["head"]].mean(axis=0)
+            foot[2] = float(xyz[col["head"], 2].max())
+            segs.append({"start": q[np.argmax(q[:, 2])].tolist(), "end": foot.tolist(), "radius": 0.0})
+        tried, kept = self._candidates([col["head"] for col in cols], "the free lower end of a drop hanging below a "
+                                       "run", set(SURFACES) | {"pipe"}, extra_pipes=segs)
+        named = []
+        for new, col in zip(tried, cols):
+            head = col["head"]
+            asked = self._relabel_record(new)
+            if new in kept:
+                made[str(new)] = "head"
+            elif len(head) < L.min_device_points and asked is not None and asked[1]["label"] == "unknown":
+                vid, rec = asked
+                seen = dict(view=vid, mask=rec["mask"], n_points=len(head), truncated=rec["touches_border"])
+                imap.instances[new] = Instance(new, [
+                    Evidence(**seen, score=rec["score"], label="unknown", probability=rec["probability"]),
+                    Evidence(**seen, score=imap.instances[col["run"]].best_score, label="sprinkler",
+                             probability=L.drop_head_probability)])
+                imap.owner[head] = new
+                made[str(new)] = "head"
+                named.append(new)
+            elif col["drop_id"] is not None:
+                imap.owner[head] = col["drop_id"]
+        return kept, named
+
+    def _relabel_record(self, inst_id: int) -> tuple[int, dict] | None:
+        """(view id, mask record) of the last time `_relabel` drew instance inst_id on a view; None if never."""
+        for view in reversed(self.doc["views"]):
+            for rec in reversed(view["masks"]):
+                if rec.get("instance") == inst_id:
+                    return view["id"], rec
+        return None
+
     def _inline_devices(self) -> None:
         """Bulges on pipe runs that no branch leaves (`pipes.inline_bulges`: an inline valve that masks gave to its
         pipe) are tried as devices (`_candidates`), labelled with the run as the pipe they sit on; what the VLM
@@ -1060,6 +1152,7 @@ class SegmentJob(OperationPlanning):
                 self.trace("surfaces", f"gave {len(back)} 'doors' lying flat in their wall's face (no leaf set back "
                            "or standing proud, no frame standing out) back to the wall",
                            pairs=[[k, v] for k, v in back.items()])
+            self._drop_columns()
         res = self._reason()
         for _ in range(3):
             new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None

@@ -105,9 +105,10 @@ def write_results(job: "SegmentJob") -> list[str]:
     implausible = off_pipe_valves(imap, job.scene.xyz, L.valve_pipe_m)
     final_label = {}
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id)
+    columns = {int(k) for k in job.doc.get("columns", {})}
     for inst in imap.instances.values():
         weak = too_weak_to_report(inst, L) and _flag_reasons(job, inst, reason)
-        small = too_small_to_report(int(counts[inst.id]), L)
+        small = too_small_to_report(int(counts[inst.id]), L) and inst.id not in columns
         final_label[inst.id] = "unknown" if weak or small or inst.id in implausible else inst.label
     labels = list(vocab)
     if "unknown" in final_label.values():
@@ -125,7 +126,7 @@ def write_results(job: "SegmentJob") -> list[str]:
         label[idx] = labels.index(final_label[inst.id])
         pts = job.scene.xyz[idx]
         flags = _flag_reasons(job, inst, reason, implausible)
-        if too_small_to_report(len(idx), L):
+        if too_small_to_report(len(idx), L) and inst.id not in columns:
             flags.append(f"only {len(idx)} scan points (fewer than {L.min_device_points}): not named")
         entry = {
             "id": int(inst.id), "label": final_label[inst.id], "best_label": inst.label,

@@ -45,6 +45,10 @@ class LoopSettings(BaseModel):
                                                         "the VLM names with confidence (3 at least: its shape "
                                                         "descriptors need them); other instances need "
                                                         "min_instance_points")
+    drop_head_probability: float = Field(0.75, ge=0.0, le=1.0,
+                                         description="label probability of a head at the free end of a drop column "
+                                                     "too thinly scanned for the VLM to name it (under "
+                                                     "min_device_points), named by the drop it ends; flagged")
     recut_by_geometry: bool = Field(True, description="before each reasoning round, re-cut pipe instances into straight "
                                                       "joint-to-joint runs, partitions into single plates and unknown "
                                                       "instances into their fixtures, and hand points standing off "

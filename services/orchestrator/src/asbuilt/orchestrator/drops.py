@@ -1,0 +1,186 @@
+"""Drops hanging below level pipe runs and the heads at their free lower ends, read from the scan's columns of points."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lifting import pipe_axis
+from .recut import connected_parts
+
+
+@dataclass(frozen=True)
+class DropSettings:
+    """Geometry of a drop column below a run (metres, scan points)."""
+
+    run_min_points: int = 10
+    """Fewest points of a run that drops are looked for under."""
+    service_m: float = 0.8
+    """Runs whose axis lies within this of the ceiling: the branches sprinkler drops hang from."""
+    level_max_dz: float = 0.25
+    """Largest vertical component of a level run's unit axis."""
+    beside_m: float = 0.04
+    """Seen from above, a column lies within the run's radius + this of its axis, and within this past its ends."""
+    below_m: float = 0.015
+    """A column's points lie this far under the run's lowest surface at least (its own points end there)."""
+    reach_m: float = 0.45
+    """Longest drop with its head, under the run's axis."""
+    top_gap_m: float = 0.06
+    """A column's top comes this close under the run's lowest surface (`below_m` on top): it hangs from it."""
+    link_m: float = 0.05
+    """Points of one column link closer than this (a scan line's spacing on a thin pipe is 3-4 cm)."""
+    max_width_m: float = 0.07
+    """Widest column across (a head's deflector is 5 cm): a lamp or a plate below the run is no drop."""
+    free_below_m: float = 0.1
+    """A column's lowest point ends free: no scan point within this under it (a riser runs on to the floor)."""
+    head_m: float = 0.06
+    """A pendent head's height: the points within this of a column's lowest point are its head."""
+    small_points: int = 25
+    """Instances under this many points (a piece of a drop, a head, an unnamed scrap) give their points up."""
+    min_points: int = 3
+    """Fewest points of a drop or head made an instance of its own (the shape descriptors' minimum)."""
+
+
+def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, ...] = ("unknown", "sprinkler", "pipe"),
+                 s: DropSettings = DropSettings()) -> list[dict]:
+    """Columns of scan points hanging plumb below the level pipe runs near the ceiling (height ceiling_z, metres):
+    points under a run (`DropSettings`) that nobody, the run itself or a small instance labelled one of `loose`
+    holds, linked into columns no wider than a head, hanging from the run and ending free. A column two runs
+    share goes to the first. Each is {run, points, drop, head} (index arrays): the head is what lies within head_m
+    of the lowest point, the drop the rest. xyz (N, 3) metres, z up."""
+    from scipy.spatial import cKDTree
+
+    owner = imap.owner
+    counts = np.bincount(owner[owner >= 0], minlength=imap.next_id) if imap.next_id else np.zeros(0, int)
+    small = np.zeros(max(imap.next_id, 1), bool)
+    for i, inst in imap.instances.items():
+        small[i] = inst.label in loose and counts[i] < s.small_points
+    tree = cKDTree(xyz)
+    taken = np.zeros(len(xyz), bool)
+    out = []
+    for run in [i for i, inst in imap.instances.items() if inst.label == "pipe" and counts[i] >= s.run_min_points]:
+        idx = imap.points_of(run)
+        c, d, t0, t1, radius = pipe_axis(xyz[idx])
+        if abs(float(d[2])) > s.level_max_dz or float(c[2]) < ceiling_z - s.service_m:
+            continue
+        bottom = float(np.percentile(xyz[idx, 2] - (c[2] + ((xyz[idx] - c) @ d) * d[2]), 5))
+        h = np.array([d[0], d[1], 0.0])
+        h /= max(np.linalg.norm(h), 1e-9)
+        mid = c + 0.5 * (t0 + t1) * d
+        half = 0.5 * (t1 - t0) + s.beside_m + radius
+        near = np.asarray(tree.query_ball_point(mid - np.array([0, 0, s.reach_m / 2]),
+                                                float(np.hypot(half, s.reach_m))), int)
+        if not len(near):
+            continue
+        p = xyz[near]
+        t = (p - c) @ d
+        across = np.linalg.norm((p - c - t[:, None] * d)[:, :2] - ((p - c - t[:, None] * d)[:, :2] @ h[:2])[:, None]
+                                * h[:2], axis=1)
+        axis_z = c[2] + t * d[2]
+        dz = p[:, 2] - axis_z
+        o = owner[near]
+        ok = (o < 0) | (o == run) | small[np.maximum(o, 0)] & (o >= 0)
+        sel = ((t >= t0 - s.beside_m) & (t <= t1 + s.beside_m) & (across <= radius + s.beside_m)
+               & (dz < bottom - s.below_m) & (dz > -s.reach_m) & ok & ~taken[near])
+        cand = near[sel]
+        if len(cand) < 2:
+            continue
+        comp = connected_parts(xyz[cand], s.link_m)
+        for k in np.unique(comp):
+            col = cand[comp == k]
+            q = xyz[col]
+            top_dz = float(q[:, 2].max() - (c[2] + float(((q[np.argmax(q[:, 2])] - c) @ d)) * d[2]))
+            if top_dz < bottom - s.below_m - s.top_gap_m or len(col) < 2:
+                continue
+            width = float(np.max(np.ptp(q[:, :2], axis=0)))
+            if width > s.max_width_m:
+                continue
+            lo = q[np.argmin(q[:, 2])]
+            under = np.asarray(tree.query_ball_point(lo - np.array([0, 0, s.free_below_m / 2]),
+                                                     s.free_below_m / 2 + s.beside_m), int)
+            if (xyz[under, 2] < lo[2] - 0.01).any():
+                continue
+            head = col[q[:, 2] < lo[2] + s.head_m]
+            taken[col] = True
+            out.append({"run": run, "points": col, "drop": col[q[:, 2] >= lo[2] + s.head_m], "head": head})
+    return out
+
+
+def _level_runs(imap, xyz: np.ndarray, counts: np.ndarray, s: DropSettings) -> list[tuple[int, tuple]]:
+    """(id, `pipe_axis`) of the level pipe runs of at least run_min_points."""
+    out = []
+    for i, inst in imap.instances.items():
+        if inst.label == "pipe" and counts[i] >= s.run_min_points:
+            axis = pipe_axis(xyz[imap.points_of(i)])
+            if abs(float(axis[1][2])) <= s.level_max_dz:
+                out.append((i, axis))
+    return out
+
+
+def _plan_meeting(a: tuple, b: tuple, within_m: float) -> np.ndarray | None:
+    """The plan point (2,) where the spans of two level axes (`pipe_axis` tuples) come within within_m of each
+    other seen from above (the middle of their closest points), or None."""
+    def seg(ax):
+        c, d, t0, t1, _ = ax
+        return (c + t0 * d)[:2], (c + t1 * d)[:2]
+
+    (p0, p1), (q0, q1) = seg(a), seg(b)
+    best = None
+    for k in np.linspace(0.0, 1.0, 41):
+        for x, (u0, u1) in ((p0 + k * (p1 - p0), (q0, q1)), (q0 + k * (q1 - q0), (p0, p1))):
+            e = u1 - u0
+            t = float(np.clip((x - u0) @ e / max(float(e @ e), 1e-12), 0.0, 1.0))
+            y = u0 + t * e
+            dist = float(np.linalg.norm(x - y))
+            if best is None or dist < best[0]:
+                best = (dist, 0.5 * (x + y))
+    return best[1] if best is not None and best[0] <= within_m else None
+
+
+def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown", "sprinkler", "pipe"),
+                  s: DropSettings = DropSettings(), clear_m: float = 0.1, side_m: float = 0.4,
+                  fixed: frozenset[int] = frozenset()) -> list[dict]:
+    """Risers between two level runs one above the other, whose spans meet seen from above (a branch rising from a
+    tee on the main): the scan points around their meeting point (within the upper run's radius + beside_m) from
+    below_m over the lower run's top to below_m under the upper run's bottom (each measured on the run's points
+    clear_m..side_m from that point), that nobody, either run or a small `loose` instance holds, when at least
+    min_points of them link into one column; instances in `fixed` (drops just made) keep theirs. Each is {lower,
+    upper, points} (index array). xyz (N, 3) metres."""
+    owner = imap.owner
+    counts = np.bincount(owner[owner >= 0], minlength=imap.next_id) if imap.next_id else np.zeros(0, int)
+    small = np.zeros(max(imap.next_id, 1), bool)
+    for i, inst in imap.instances.items():
+        small[i] = inst.label in loose and counts[i] < s.small_points and i not in fixed
+    runs = _level_runs(imap, xyz, counts, s)
+    taken = np.zeros(len(xyz), bool)
+    out = []
+    for lo_id, lo in runs:
+        for up_id, up in runs:
+            if up_id == lo_id or float(up[0][2]) <= float(lo[0][2]) + 2 * s.below_m:
+                continue
+            x = _plan_meeting(lo, up, lo[4] + up[4] + s.beside_m)
+            if x is None:
+                continue
+            sides = []
+            for rid in (lo_id, up_id):
+                q = xyz[imap.points_of(rid)]
+                plan = np.linalg.norm(q[:, :2] - x, axis=1)
+                sides.append(q[(plan >= clear_m) & (plan <= side_m), 2])
+            if not all(len(z) for z in sides):
+                continue
+            z0, z1 = float(np.percentile(sides[0], 98)) + s.below_m, float(np.percentile(sides[1], 2)) - s.below_m
+            o = owner
+            ok = (o < 0) | (o == lo_id) | (o == up_id) | (small[np.maximum(o, 0)] & (o >= 0))
+            sel = (ok & ~taken & (xyz[:, 2] > z0) & (xyz[:, 2] < z1)
+                   & (np.linalg.norm(xyz[:, :2] - x, axis=1) <= up[4] + s.beside_m))
+            col = np.flatnonzero(sel)
+            if len(col) < s.min_points:
+                continue
+            comp = connected_parts(xyz[col], s.link_m)
+            k = np.bincount(comp).argmax()
+            col = col[comp == k]
+            if len(col) >= s.min_points:
+                taken[col] = True
+                out.append({"lower": lo_id, "upper": up_id, "points": col})
+    return out

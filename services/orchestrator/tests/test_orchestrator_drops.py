@@ -1,0 +1,110 @@
+"""Drop columns below level runs: the drop and the head at its free end, read from sparse scan points."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from asbuilt.orchestrator.drops import drop_columns, riser_columns
+from asbuilt.orchestrator.lifting import Evidence, InstanceMap
+
+CEILING = 2.8
+
+
+def _run(rng, x0, x1, z, r=0.025, y=1.0, n=300):
+    """Points on the lower half of a level pipe along x at height z (the side a scanner below sees)."""
+    x = rng.uniform(x0, x1, n)
+    a = rng.uniform(np.pi, 2 * np.pi, n)
+    return np.stack([x, y + r * np.cos(a), z + r * np.sin(a)], 1)
+
+
+def _column(rng, x, top, bottom, y=1.0, step=0.04, spread=0.008):
+    """Points every `step` metres down a plumb line from top to bottom, a scan line's spacing."""
+    z = np.arange(top, bottom, -step)
+    return np.stack([x + rng.normal(0, spread, len(z)), y + rng.normal(0, spread, len(z)), z], 1)
+
+
+def _scene(parts):
+    pts = np.vstack([p for p, _ in parts])
+    imap = InstanceMap(len(pts))
+    start = 0
+    for k, (p, lab) in enumerate(parts):
+        if lab is not None:
+            imap.add_observation(np.arange(start, start + len(p)), Evidence(k, 0, 0.9, lab, 0.95, len(p)))
+        start += len(p)
+    return pts, imap
+
+
+def test_a_drop_below_a_branch_splits_into_the_drop_and_the_head_at_its_free_end():
+    rng = np.random.default_rng(0)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    drop = _column(rng, 1.0, 2.55, 2.42)
+    head = _column(rng, 1.0, 2.41, 2.36, step=0.015, spread=0.012)
+    pts, imap = _scene([(run, "pipe"), (drop, None), (head, None)])
+    cols = drop_columns(imap, pts, CEILING)
+    assert len(cols) == 1
+    n_run, n_drop = len(run), len(drop)
+    got_drop, got_head = set(cols[0]["drop"].tolist()), set(cols[0]["head"].tolist())
+    assert got_head == set(range(n_run + n_drop, len(pts)))
+    assert got_drop == set(range(n_run, n_run + n_drop))
+    assert cols[0]["run"] == int(imap.owner[0])
+
+
+def test_the_drop_a_mask_gave_to_its_run_is_found_but_not_a_riser_to_the_floor_or_a_drop_from_a_run_low_in_the_room():
+    rng = np.random.default_rng(1)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    drop = _column(rng, 0.5, 2.55, 2.40)
+    riser = _column(rng, 1.5, 2.55, 0.1)
+    low_run = _run(rng, 0.0, 2.0, 1.0, y=3.0)
+    low_drop = _column(rng, 1.0, 0.95, 0.82, y=3.0)
+    pts, imap = _scene([(np.vstack([run, drop]), "pipe"), (riser, None), (low_run, "pipe"), (low_drop, None)])
+    cols = drop_columns(imap, pts, CEILING)
+    assert len(cols) == 1
+    assert set(cols[0]["points"].tolist()) == set(range(len(run), len(run) + len(drop)))
+
+
+def test_a_column_two_runs_meet_over_goes_to_one_and_a_wide_lump_below_is_no_column():
+    rng = np.random.default_rng(2)
+    left, right = _run(rng, 0.0, 1.0, 2.6), _run(rng, 1.0, 2.0, 2.6)
+    drop = _column(rng, 1.0, 2.55, 2.40)
+    lump = np.array([0.4, 1.0, 2.45]) + rng.uniform(-0.1, 0.1, (40, 3))
+    pts, imap = _scene([(left, "pipe"), (right, "pipe"), (drop, None), (lump, None)])
+    cols = drop_columns(imap, pts, CEILING)
+    assert len(cols) == 1
+    assert len(cols[0]["points"]) == len(drop)
+
+
+def test_a_large_instance_below_a_run_keeps_its_points():
+    rng = np.random.default_rng(3)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    light = _column(rng, 1.0, 2.55, 2.40, step=0.005)
+    pts, imap = _scene([(run, "pipe"), (light, "light")])
+    assert drop_columns(imap, pts, CEILING) == []
+
+
+def _run_y(rng, y0, y1, z, x=1.0, r=0.02, n=300):
+    """Points on the lower half of a level pipe along y at height z."""
+    y = rng.uniform(y0, y1, n)
+    a = rng.uniform(np.pi, 2 * np.pi, n)
+    return np.stack([x + r * np.cos(a), y, z + r * np.sin(a)], 1)
+
+
+def test_a_riser_from_the_main_up_to_its_branch_is_cut_out_of_the_runs_that_hold_it():
+    rng = np.random.default_rng(4)
+    main = _run(rng, 0.0, 2.0, 2.3, r=0.04)
+    branch = _run_y(rng, 1.0, 3.0, 2.6)
+    riser = _column(rng, 1.0, 2.56, 2.36)
+    pts, imap = _scene([(np.vstack([main, riser[:2]]), "pipe"), (branch, "pipe"), (riser[2:], None)])
+    cols = riser_columns(imap, pts)
+    assert len(cols) == 1
+    assert set(cols[0]["points"].tolist()) == set(range(len(main), len(main) + 2)) | set(
+        range(len(main) + 2 + len(branch), len(pts)))
+    assert (cols[0]["lower"], cols[0]["upper"]) == (int(imap.owner[0]), int(imap.owner[len(main) + 2]))
+
+
+def test_no_riser_between_runs_that_cross_without_one_or_do_not_meet_seen_from_above():
+    rng = np.random.default_rng(5)
+    main = _run(rng, 0.0, 2.0, 2.3, r=0.04)
+    crossing = _run_y(rng, -1.0, 1.0, 2.6, x=1.0)
+    apart = _run_y(rng, 1.0, 3.0, 2.6, x=3.0)
+    pts, imap = _scene([(main, "pipe"), (crossing, "pipe"), (apart, "pipe")])
+    assert riser_columns(imap, pts) == []
