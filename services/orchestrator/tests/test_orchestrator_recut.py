@@ -726,3 +726,31 @@ def test_basins_share_out_the_rims_of_one_unnamed_mask_over_the_row_by_nearness_
     assert (imap.owner[bounds[3]:bounds[4]] == left).all() and (imap.owner[bounds[4]:bounds[5]] == right).all()
     assert (imap.owner[bounds[5]:] != left).all() and (imap.owner[bounds[5]:] != right).all(), (
         "a riser beyond the basins stays out: it would make the basin larger than one fixture")
+
+
+def test_two_pieces_of_a_riser_join_across_the_stretch_an_unknown_held_but_not_across_a_valve_or_a_short_joint():
+    from asbuilt.orchestrator.pipes import bridge_runs
+
+    wall = np.array([[0.0, 1.0, 0.0, 0.0]])
+    riser = _pipe([1.0, 0.07, 0.3], [1.0, 0.07, 2.6], r=0.015, step=0.03, lines=3)
+    z = riser[:, 2]
+    low, mid, high = np.flatnonzero(z < 1.2), np.flatnonzero((z >= 1.2) & (z <= 1.7)), np.flatnonzero(z > 1.7)
+    mirror = np.column_stack([RNG.uniform(1.1, 1.6, 200), np.full(200, 0.02), RNG.uniform(1.2, 1.7, 200)])
+    pts = np.vstack([riser, mirror])
+    imap = InstanceMap(len(pts))
+    a, _ = imap.add_observation(low, Evidence(0, 0, 0.9, "pipe", 0.95, len(low)))
+    b, _ = imap.add_observation(high, Evidence(1, 0, 0.9, "pipe", 0.95, len(high)))
+    unk, _ = imap.add_observation(np.r_[mid, np.arange(len(riser), len(pts))], Evidence(2, 0, 0.9, "unknown", 0.6, 1))
+    assert bridge_runs(imap, pts, wall) == [(a, b, len(mid))]
+    assert set(imap.points_of(a).tolist()) == set(range(len(riser)))
+    assert len(imap.points_of(unk)) == 200, "the unknown keeps what lies off the riser's axis"
+    held = InstanceMap(len(pts))
+    held.add_observation(low, Evidence(0, 0, 0.9, "pipe", 0.95, len(low)))
+    held.add_observation(high, Evidence(1, 0, 0.9, "pipe", 0.95, len(high)))
+    held.add_observation(mid, Evidence(2, 0, 0.9, "valve", 0.95, len(mid)))
+    assert bridge_runs(held, pts, wall) == [], "a device between them is a joint"
+    short = np.flatnonzero((z < 1.2) | (z > 1.3))
+    near = InstanceMap(len(pts))
+    near.add_observation(short[z[short] < 1.2], Evidence(0, 0, 0.9, "pipe", 0.95, 1))
+    near.add_observation(short[z[short] > 1.3], Evidence(1, 0, 0.9, "pipe", 0.95, 1))
+    assert bridge_runs(near, pts, wall) == [], "a 10 cm gap is a joint's, not a stretch a mask took"

@@ -1120,7 +1120,7 @@ class SegmentJob(OperationPlanning):
             self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "
                        "joint-to-joint run)", pairs=[list(p) for p in cut])
         if L.recut_by_geometry:
-            from .pipes import branch_stubs, cut_at_branches, stripes_to_surfaces
+            from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
             from .recut import grow_fixtures
             from .surfaces import dim_lights, flat_doors
 
@@ -1152,6 +1152,11 @@ class SegmentJob(OperationPlanning):
                 self.trace("surfaces", f"gave {len(back)} 'doors' lying flat in their wall's face (no leaf set back "
                            "or standing proud, no frame standing out) back to the wall",
                            pairs=[[k, v] for k, v in back.items()])
+            bridged = bridge_runs(self.imap, self.scene.xyz, planes, known_joints=tees)
+            if bridged:
+                self.trace("merge_fragments", f"joined {len(bridged)} pairs of collinear pipe pieces across the stretch "
+                           "of their run that an unknown or another object held between them",
+                           pairs=[[a, b] for a, b, _ in bridged], points=[n for _, _, n in bridged])
             self._drop_columns()
         res = self._reason()
         for _ in range(3):

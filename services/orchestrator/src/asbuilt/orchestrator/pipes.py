@@ -888,3 +888,69 @@ def _links(a: np.ndarray, b: np.ndarray, link_m: float) -> bool:
     from scipy.spatial import cKDTree
 
     return bool(np.isfinite(cKDTree(b).query(a, k=1, distance_upper_bound=link_m)[0]).any())
+
+
+
+def bridge_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 10, angle_deg: float = 10.0,
+                tol_m: float = 0.02, step_m: float = 0.1, min_gap_m: float = 0.15, max_gap_m: float = 1.5,
+                min_fill: int = 5, surface_m: float = 0.02, known_joints: list | None = None,
+                joint_m: float = 0.1) -> list[tuple[int, int, int]]:
+    """Two collinear pieces of one pipe run (parallel within angle_deg, each on the other's axis line within the
+    larger radius + tol_m) with a gap of min_gap_m..max_gap_m between them that the scan points on that line fill
+    (at least min_fill within the radius + tol_m of the joint axis, off every site plane (P, 4) by surface_m, no
+    step along it over step_m) held by nobody or by instances that are neither pipes nor devices (an unknown or a
+    window a mask joined the stretch to): the first takes the second and those points. No pieces join across a
+    joint (`junction_points`: a device, another pipe's end, a known tee within joint_m of the gap). xyz (N, 3)
+    metres; returns (kept, absorbed, points taken) triples."""
+    from .lifting import JUNCTION_LABELS, fit_axis, junction_points
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    out = []
+    changed = True
+    while changed:
+        changed = False
+        hard = {i for i, inst in imap.instances.items() if inst.label in JUNCTION_LABELS}
+        runs = list(pipe_runs(imap, xyz, min_points, pipe_axis))
+        joints = junction_points(imap, xyz, known=known_joints)
+        for k, (a, ia, (ca, da, a0, a1, ra)) in enumerate(runs):
+            for b, ib, (cb, db, b0, b1, rb) in runs[k + 1:]:
+                if abs(float(da @ db)) < np.cos(np.radians(angle_deg)):
+                    continue
+                both = np.concatenate([ia, ib])
+                c, d = fit_axis(xyz[both])
+                r = max(ra, rb) + tol_m
+                ta, tb = (xyz[ia] - c) @ d, (xyz[ib] - c) @ d
+                off = [np.median(np.linalg.norm(xyz[i] - c - np.outer(t, d), axis=1)) for i, t in ((ia, ta), (ib, tb))]
+                if max(off) > r:
+                    continue
+                lo, hi = (ta.max(), tb.min()) if ta.mean() < tb.mean() else (tb.max(), ta.min())
+                if not min_gap_m <= hi - lo <= max_gap_m:
+                    continue
+                mid = c + 0.5 * (lo + hi) * d
+                if any(j not in (a, b) and float(np.linalg.norm(q - mid)) <= 0.5 * (hi - lo) + joint_m
+                       for j, q, _ in joints):
+                    continue
+                cand = np.flatnonzero(near_axis_box(xyz, c, d, lo, hi, r))
+                t = (xyz[cand] - c) @ d
+                radial = np.linalg.norm(xyz[cand] - c - np.outer(t, d), axis=1)
+                cand = cand[(t > lo) & (t < hi) & (radial <= r)]
+                if len(planes) and len(cand):
+                    cand = cand[plane_distance(xyz[cand], planes) > surface_m]
+                owners = imap.owner[cand]
+                if len(cand) < min_fill or np.isin(owners, list(hard)).any():
+                    continue
+                if np.diff(np.sort(np.r_[lo, (xyz[cand] - c) @ d, hi])).max() > step_m:
+                    continue
+                imap.owner[cand] = a
+                imap.owner[ib] = a
+                imap.instances[a].evidence.extend(imap.instances[b].evidence)
+                del imap.instances[b]
+                for i in set(owners[owners >= 0].tolist()) - {a, b}:
+                    if i in imap.instances and not (imap.owner == i).any():
+                        del imap.instances[i]
+                out.append((a, b, len(cand)))
+                changed = True
+                break
+            if changed:
+                break
+    return out
