@@ -52,18 +52,14 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     from scipy.spatial import cKDTree
 
     owner = imap.owner
-    counts = np.bincount(owner[owner >= 0], minlength=imap.next_id) if imap.next_id else np.zeros(0, int)
-    small = np.zeros(max(imap.next_id, 1), bool)
-    for i, inst in imap.instances.items():
-        small[i] = inst.label in loose and counts[i] < s.small_points
+    counts, small = _small_pieces(imap, loose, s)
     tree = cKDTree(xyz)
     taken = np.zeros(len(xyz), bool)
     out = []
-    for run in [i for i, inst in imap.instances.items() if inst.label == "pipe" and counts[i] >= s.run_min_points]:
-        idx = imap.points_of(run)
-        c, d, t0, t1, radius = pipe_axis(xyz[idx])
-        if abs(float(d[2])) > s.level_max_dz or float(c[2]) < ceiling_z - s.service_m:
+    for run, (c, d, t0, t1, radius) in _level_runs(imap, xyz, counts, s):
+        if float(c[2]) < ceiling_z - s.service_m:
             continue
+        idx = imap.points_of(run)
         bottom = float(np.percentile(xyz[idx, 2] - (c[2] + ((xyz[idx] - c) @ d) * d[2]), 5))
         h = np.array([d[0], d[1], 0.0])
         h /= max(np.linalg.norm(h), 1e-9)
@@ -107,6 +103,18 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     return out
 
 
+def _small_pieces(imap, loose: tuple[str, ...], s: DropSettings,
+                  fixed: frozenset[int] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
+    """(points per instance id, whether the id is a small piece that gives its points up): labelled one of
+    `loose`, under small_points, not in `fixed`."""
+    owner = imap.owner
+    counts = np.bincount(owner[owner >= 0], minlength=imap.next_id) if imap.next_id else np.zeros(0, int)
+    small = np.zeros(max(imap.next_id, 1), bool)
+    for i, inst in imap.instances.items():
+        small[i] = inst.label in loose and counts[i] < s.small_points and i not in fixed
+    return counts, small
+
+
 def _level_runs(imap, xyz: np.ndarray, counts: np.ndarray, s: DropSettings) -> list[tuple[int, tuple]]:
     """(id, `pipe_axis`) of the level pipe runs of at least run_min_points."""
     out = []
@@ -148,10 +156,7 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
     min_points of them link into one column; instances in `fixed` (drops just made) keep theirs. Each is {lower,
     upper, points} (index array). xyz (N, 3) metres."""
     owner = imap.owner
-    counts = np.bincount(owner[owner >= 0], minlength=imap.next_id) if imap.next_id else np.zeros(0, int)
-    small = np.zeros(max(imap.next_id, 1), bool)
-    for i, inst in imap.instances.items():
-        small[i] = inst.label in loose and counts[i] < s.small_points and i not in fixed
+    counts, small = _small_pieces(imap, loose, s, fixed)
     runs = _level_runs(imap, xyz, counts, s)
     taken = np.zeros(len(xyz), bool)
     out = []
