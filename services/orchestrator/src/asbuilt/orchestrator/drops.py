@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lifting import pipe_axis
+from .pipes import pipe_runs
 from .recut import connected_parts
 
 
@@ -52,11 +53,11 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     from scipy.spatial import cKDTree
 
     owner = imap.owner
-    counts, small = _small_pieces(imap, loose, s)
+    small = _small_pieces(imap, loose, s)
     tree = cKDTree(xyz)
     taken = np.zeros(len(xyz), bool)
     out = []
-    for run, (c, d, t0, t1, radius) in _level_runs(imap, xyz, counts, s):
+    for run, (c, d, t0, t1, radius) in _level_runs(imap, xyz, s):
         if float(c[2]) < ceiling_z - s.service_m:
             continue
         idx = imap.points_of(run)
@@ -104,26 +105,21 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
 
 
 def _small_pieces(imap, loose: tuple[str, ...], s: DropSettings,
-                  fixed: frozenset[int] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
-    """(points per instance id, whether the id is a small piece that gives its points up): labelled one of
-    `loose`, under small_points, not in `fixed`."""
+                  fixed: frozenset[int] = frozenset()) -> np.ndarray:
+    """(next_id,) bool by instance id: a small piece that gives its points up (labelled one of `loose`, under
+    small_points, not in `fixed`)."""
     owner = imap.owner
     counts = np.bincount(owner[owner >= 0], minlength=imap.next_id) if imap.next_id else np.zeros(0, int)
     small = np.zeros(max(imap.next_id, 1), bool)
     for i, inst in imap.instances.items():
         small[i] = inst.label in loose and counts[i] < s.small_points and i not in fixed
-    return counts, small
+    return small
 
 
-def _level_runs(imap, xyz: np.ndarray, counts: np.ndarray, s: DropSettings) -> list[tuple[int, tuple]]:
+def _level_runs(imap, xyz: np.ndarray, s: DropSettings) -> list[tuple[int, tuple]]:
     """(id, `pipe_axis`) of the level pipe runs of at least run_min_points."""
-    out = []
-    for i, inst in imap.instances.items():
-        if inst.label == "pipe" and counts[i] >= s.run_min_points:
-            axis = pipe_axis(xyz[imap.points_of(i)])
-            if abs(float(axis[1][2])) <= s.level_max_dz:
-                out.append((i, axis))
-    return out
+    return [(i, axis) for i, _, axis in pipe_runs(imap, xyz, s.run_min_points, pipe_axis)
+            if abs(float(axis[1][2])) <= s.level_max_dz]
 
 
 def _plan_meeting(a: tuple, b: tuple, within_m: float) -> np.ndarray | None:
@@ -156,8 +152,8 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
     min_points of them link into one column; instances in `fixed` (drops just made) keep theirs. Each is {lower,
     upper, points} (index array). xyz (N, 3) metres."""
     owner = imap.owner
-    counts, small = _small_pieces(imap, loose, s, fixed)
-    runs = _level_runs(imap, xyz, counts, s)
+    small = _small_pieces(imap, loose, s, fixed)
+    runs = _level_runs(imap, xyz, s)
     taken = np.zeros(len(xyz), bool)
     out = []
     for lo_id, lo in runs:
