@@ -236,6 +236,15 @@ class InstanceMap:
         self.instances: dict[int, Instance] = {}
         self.next_id = 0
 
+    def split_off(self, source: int, points: np.ndarray) -> int:
+        """A new instance holding scan points `points` (K,) with a copy of instance source's evidence (a piece cut
+        off it); returns its id."""
+        new = self.next_id
+        self.next_id += 1
+        self.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in self.instances[source].evidence])
+        self.owner[points] = new
+        return new
+
     def points_of(self, inst_id: int) -> np.ndarray:
         """Scan-point indices (K,) int64 owned by `inst_id`."""
         return np.nonzero(self.owner == inst_id)[0]
@@ -593,11 +602,7 @@ def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: flo
         for k in range(len(cuts) + 1):
             if k == keep or counts[k] < min_points:
                 continue
-            new = imap.next_id
-            imap.next_id += 1
-            imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in inst.evidence])
-            imap.owner[idx[piece == k]] = new
-            made.append((inst.id, new))
+            made.append((inst.id, imap.split_off(inst.id, idx[piece == k])))
     return made
 
 

@@ -642,13 +642,13 @@ class SegmentJob(OperationPlanning):
         for col in cols:
             col["drop_id"] = None
             if len(col["drop"]) >= s.min_points:
-                col["drop_id"] = self._piece_of(col["run"], col["drop"])
+                col["drop_id"] = imap.split_off(col["run"], col["drop"])
                 made[str(col["drop_id"])] = "drop"
         heads = [col for col in cols if len(col["head"]) >= s.min_points]
         kept, named = self._column_heads(heads, made)
         risers = riser_columns(imap, xyz, s=s, fixed=frozenset(int(k) for k in made))
         for col in risers:
-            made[str(self._piece_of(col["upper"], col["points"]))] = "riser"
+            made[str(imap.split_off(col["upper"], col["points"]))] = "riser"
         self.doc["columns"] = made
         if cols:
             self.trace("drop_ends", f"{len(cols)} columns of points hang plumb below the runs: "
@@ -659,17 +659,6 @@ class SegmentJob(OperationPlanning):
             self.trace("split_pipes", f"cut {len(risers)} risers off the runs: plumb columns of points between a run "
                        "and the one above it, where they meet seen from above",
                        risers=[int(k) for k, v in made.items() if v == "riser"])
-
-    def _piece_of(self, source: int, points: np.ndarray) -> int:
-        """A new instance holding scan points `points` (K,) with instance source's evidence (a piece cut off it)."""
-        from .lifting import Instance
-
-        assert self.imap is not None
-        new = self.imap.next_id
-        self.imap.next_id += 1
-        self.imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in self.imap.instances[source].evidence])
-        self.imap.owner[points] = new
-        return new
 
     def _column_heads(self, cols: list[dict], made: dict[str, str]) -> tuple[list[int], list[int]]:
         """The heads at the feet of drop columns are tried as terminal devices (`_candidates`, each with its drop

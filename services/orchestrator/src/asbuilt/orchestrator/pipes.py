@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .lifting import AIM_M, Evidence, Instance, aims_at, fit_axis, pipe_axis
+from .lifting import AIM_M, aims_at, fit_axis, pipe_axis
 from .recut import connected_parts, plane_distance, recut_instances
 from .surfaces import free_off_plane
 
@@ -272,11 +272,7 @@ def free_drops(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02
         above = z >= z.min() + head_m
         if above.sum() >= min_points and (~above).sum() >= 3:
             q = q[above]
-        new = imap.next_id
-        imap.next_id += 1
-        imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in imap.instances[runs[host]].evidence])
-        imap.owner[q] = new
-        out.append({"instance": new, "from": runs[host], "points": len(q)})
+        out.append({"instance": imap.split_off(runs[host], q), "from": runs[host], "points": len(q)})
     return out
 
 
@@ -571,10 +567,7 @@ def cut_at_branches(imap, xyz: np.ndarray, stubs: list[dict], *, min_points: int
             bounds = np.delete(bounds, min(small, len(bounds) - 1))
             piece = np.searchsorted(bounds, tp)
         for q in np.unique(piece)[1:]:
-            new = imap.next_id
-            imap.next_id += 1
-            imap.instances[new] = Instance(new, [Evidence(**e.to_dict()) for e in imap.instances[inst_id].evidence])
-            imap.owner[idx[piece == q]] = new
+            new = imap.split_off(inst_id, idx[piece == q])
             out.append({"instance": inst_id, "cut_at": (c + bounds[q - 1] * d).tolist(), "new": new})
     return out
 
