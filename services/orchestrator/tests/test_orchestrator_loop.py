@@ -256,7 +256,8 @@ def test_overlapping_candidate_groups_that_are_refused_give_every_point_back_to_
     assert set(job.imap.instances) == {held}
 
 
-def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_reported(tmp_path):
+@pytest.mark.parametrize("answer", [("unknown", 0.6), ("sprinkler", 0.7)])
+def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_reported(tmp_path, answer):
     from asbuilt.orchestrator.results import write_results
 
     job, box, cam, events = _job(tmp_path, coverage=0.0)
@@ -274,7 +275,7 @@ def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_repo
     job.imap = InstanceMap(len(xyz))
     n = len(floor)
     pipe, _ = job.imap.add_observation(np.arange(n, n + len(run) + len(drop)), Evidence(0, 0, 0.9, "pipe", 0.95, 304))
-    job.ports = _FixedAnswers([("unknown", 0.6)])
+    job.ports = _FixedAnswers([answer])
     job._drop_columns()
     head_ids = set(job.imap.owner[n + len(run) + len(drop):].tolist())
     drop_ids = set(job.imap.owner[n + len(run): n + len(run) + len(drop)].tolist())

@@ -662,10 +662,10 @@ class SegmentJob(OperationPlanning):
 
     def _column_heads(self, cols: list[dict], made: dict[str, str]) -> tuple[list[int], list[int]]:
         """The heads at the feet of drop columns are tried as terminal devices (`_candidates`, each with its drop
-        as the pipe it sits on). A head the VLM does not name (answers 'unknown') and that holds fewer than
-        min_device_points (too few for its shape descriptors) is named by the drop it ends, a sprinkler at
-        drop_head_probability (flagged) with the mask score of the run the drop hangs from; one the VLM refuses
-        otherwise joins its drop. Returns (kept, named)."""
+        as the pipe it sits on). A head the VLM names a sprinkler with less than label_prob_min, or does not name
+        (answers 'unknown') while it holds fewer than min_device_points (too few for its shape descriptors), is
+        named by the drop it ends too: a sprinkler at drop_head_probability at least (flagged) with the mask score
+        of the run the drop hangs from; one the VLM refuses otherwise joins its drop. Returns (kept, named)."""
         from .lifting import Instance
         from .surfaces import SURFACES
 
@@ -685,7 +685,8 @@ class SegmentJob(OperationPlanning):
             asked = self._relabel_record(new)
             if new in kept:
                 made[str(new)] = "head"
-            elif len(head) < L.min_device_points and asked is not None and asked[1]["label"] == "unknown":
+            elif asked is not None and (asked[1]["label"] == "sprinkler" or len(head) < L.min_device_points
+                                        and asked[1]["label"] == "unknown"):
                 vid, rec = asked
                 seen = dict(view=vid, mask=rec["mask"], n_points=len(head), truncated=rec["touches_border"])
                 imap.instances[new] = Instance(new, [
