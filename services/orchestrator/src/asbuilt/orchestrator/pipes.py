@@ -895,7 +895,7 @@ def bridge_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 
     window a mask joined the stretch to): the first takes the second and those points. No pieces join across a
     joint (`junction_points`: a device, another pipe's end, a known tee within joint_m of the gap). xyz (N, 3)
     metres; returns (kept, absorbed, points taken) triples."""
-    from .lifting import JUNCTION_LABELS, fit_axis, junction_points
+    from .lifting import JUNCTION_LABELS, _absorb, fit_axis, junction_points
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     out = []
@@ -935,9 +935,7 @@ def bridge_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 
                 if np.diff(np.sort(np.r_[lo, (xyz[cand] - c) @ d, hi])).max() > step_m:
                     continue
                 imap.owner[cand] = a
-                imap.owner[ib] = a
-                imap.instances[a].evidence.extend(imap.instances[b].evidence)
-                del imap.instances[b]
+                _absorb(imap, a, b, ib)
                 for i in set(owners[owners >= 0].tolist()) - {a, b}:
                     if i in imap.instances and not (imap.owner == i).any():
                         del imap.instances[i]
