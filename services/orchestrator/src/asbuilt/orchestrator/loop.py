@@ -796,13 +796,19 @@ class SegmentJob(OperationPlanning):
     def _seam_apart(self, a: int, b: int) -> bool:
         """Two partition instances with a seam between them, or a plate abutting both, stay two plates; the scan
         points of other instances near them count as seen into a seam, the other partitions near them as plates
-        that may abut."""
+        that may abut. Two pipes on the two sides of a wall they pass through stay two pipes."""
         from .plates import PlateSettings, near_box, seam_between
+        from .walls import wall_sides
 
         assert self.imap is not None
-        if not self.loop.recut_by_geometry or self.imap.instances[a].label != "partition":
+        label = self.imap.instances[a].label
+        if not self.loop.recut_by_geometry or label not in ("partition", "pipe"):
             return False
         xyz, owner = self.scene.xyz, self.imap.owner
+        if label == "pipe":
+            ia, ib = self.imap.points_of(a), self.imap.points_of(b)
+            side = wall_sides(xyz, xyz[np.r_[ia, ib]], self._site_walls())[0]
+            return bool(np.bincount(side[:len(ia)]).argmax() != np.bincount(side[len(ia):]).argmax())
         pa, pb = xyz[self.imap.points_of(a)], xyz[self.imap.points_of(b)]
         rest = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m) & (owner != a) & (owner != b)
         others = np.unique(owner[rest & (owner >= 0)])
@@ -1096,7 +1102,7 @@ class SegmentJob(OperationPlanning):
             if filled:
                 self.trace("assemble", f"{len(filled)} windows took {sum(filled.values())} points recessed in their "
                            "openings that a wall held", windows={str(k): v for k, v in filled.items()})
-            joined = absorb_pipe_pieces(self.imap, self.scene.xyz)
+            joined = absorb_pipe_pieces(self.imap, self.scene.xyz, walls=self._site_walls())
             if joined:
                 self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
                            "them", pairs=[list(p) for p in joined])
@@ -1113,6 +1119,7 @@ class SegmentJob(OperationPlanning):
             from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
             from .recut import grow_fixtures
             from .surfaces import dim_lights, flat_doors
+            from .walls import cut_at_walls
 
             planes = self._site_planes()
             stubs = branch_stubs(self.imap, self.scene.xyz, planes)
@@ -1147,6 +1154,10 @@ class SegmentJob(OperationPlanning):
                 self.trace("merge_fragments", f"joined {len(bridged)} pairs of collinear pipe pieces across the stretch "
                            "of their run that an unknown or another object held between them",
                            pairs=[[a, b] for a, b, _ in bridged], points=[n for _, _, n in bridged])
+            cut = cut_at_walls(self.imap, self.scene.xyz, self._site_walls())
+            if cut:
+                self.trace("split_pipes", f"cut {len(cut)} pieces off pipe runs where they pass through a wall (a "
+                           "pipe of its own on each side)", cuts=cut)
             self._drop_columns()
         res = self._reason()
         for _ in range(3):

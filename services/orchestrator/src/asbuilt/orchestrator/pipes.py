@@ -277,11 +277,15 @@ def free_drops(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02
 
 
 def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: float = 0.03, extend_m: float = 0.2,
-                       share: float = 0.8) -> list[tuple[int, int]]:
+                       share: float = 0.8, walls: np.ndarray | None = None) -> list[tuple[int, int]]:
     """Join small pipe pieces (under max_points, smallest first) to the larger pipe run whose axis holds them: at
     least `share` of the piece's points within the run's radius + tol_m of its axis and within extend_m beyond its
-    ends (a stretch of one pipe that a mask or a re-cut left on its own). xyz (N, 3) metres; returns (run, piece)
+    ends (a stretch of one pipe that a mask or a re-cut left on its own), never through one of the (W, 4) walls
+    (`walls.wall_crossings`: the pipe on the wall's far side is another). xyz (N, 3) metres; returns (run, piece)
     pairs."""
+    from .walls import wall_crossings
+
+    walls = np.zeros((0, 4)) if walls is None else np.asarray(walls, float).reshape(-1, 4)
     pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
     size = {i: len(imap.points_of(i)) for i in pipes}
     axes = {}
@@ -297,8 +301,12 @@ def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: fl
             t = rel @ d
             near_axis = np.linalg.norm(rel - t[:, None] * d, axis=1) <= radius + tol_m
             on = near_axis & (t >= t0 - extend_m) & (t <= t1 + extend_m)
-            if on.mean() >= rel_best:
-                rel_best, run = float(on.mean()), j
+            if on.mean() < rel_best:
+                continue
+            end = c + float(np.clip(np.median(t), t0, t1)) * d
+            if len(walls) and wall_crossings(xyz, walls, end, xyz[idx].mean(0), radius):
+                continue
+            rel_best, run = float(on.mean()), j
         if run is not None:
             imap.owner[idx] = run
             imap.instances[run].evidence.extend(imap.instances[i].evidence)
@@ -398,11 +406,13 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
     only beyond surface_m of every site plane (P, 4) and of their own instance's plane (a wall the site planes
     missed stays whole); an unknown only when `share` of its points off those planes
     lie on the axis (a basin a supply rises into is another object). A run grows no farther than the first point
-    of another object (a fixture, a device, an unknown that is no piece of it) on its axis; below a plumb run
+    of another object (a fixture, a device, an unknown that is no piece of it) on its axis, nor through a wall
+    (`walls.wall_crossings`); below a plumb run
     (|axis z| >= plumb_cos) farther than wall_m from every wall it takes only surface points: what hangs free under
     a drop is its device, where a riser runs on down its wall. Emptied unknowns are dropped. xyz (N, 3) metres;
     returns {run: points taken}."""
     from .surfaces import SURFACES
+    from .walls import wall_crossings
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
@@ -433,6 +443,11 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
             keep = ~(t < t0 if d[2] > 0 else t > t1) | np.isin(owner, surfaces)
             pool, t = pool[keep], t[keep]
         take = (t >= t0) & (t <= t1)
+        for far in (t.max(initial=t1), t.min(initial=t0)):
+            end = t1 if far > t1 else t0
+            if far != end:
+                hits = wall_crossings(xyz, walls, c + end * d, c + far * d, radius)
+                t_block = np.r_[t_block, [end + f * (far - end) for f in hits]]
         up = t_block[t_block > t1].min(initial=np.inf)
         down = t_block[t_block < t0].max(initial=-np.inf)
         for ahead, end in (((t > t1) & (t < up), t1), ((t < t0) & (t > down), t0)):
@@ -454,10 +469,13 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
 
 
 def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: RunSettings = RunSettings()) -> list[dict]:
-    """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees
-    (`recut_instances`); xyz (N, 3) metres, planes (P, 4) the site's walls, floor and ceiling. Runs lying on one
-    of those planes are stripes of the surface, not pipes."""
+    """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees and where they
+    pass through a wall (`walls.wall_sides`) (`recut_instances`); xyz (N, 3) metres, planes (P, 4) the site's
+    walls, floor and ceiling. Runs lying on one of those planes are stripes of the surface, not pipes."""
+    from .walls import wall_sides
+
     planes = np.zeros((0, 4)) if planes is None else np.asarray(planes, float).reshape(-1, 4)
+    walls = planes[np.abs(planes[:, 2]) < 0.5]
     ids = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
     if not ids:
         return []
@@ -466,6 +484,8 @@ def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: 
     runs = join_strips(pts, straight_runs(pts, s), s)
     runs = [r for r in cut_at_tees(pts, runs + hanging_bars(pts, runs, s), s)
             if len(r) >= s.min_points and float(np.median(plane_distance(pts[r], planes))) > s.surface_m]
+    runs = [r[side == k] for r in runs for side in [wall_sides(xyz, pts[r], walls)[0]]
+            for k in np.unique(side) if (side == k).sum() >= s.min_points]
     if not runs:
         return []
     return recut_instances(imap, ids, idx, runs, xyz, attach_m=s.attach_m)

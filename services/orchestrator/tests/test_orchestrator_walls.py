@@ -1,0 +1,85 @@
+"""Pipes through walls on constructed scan points: a run cut where a wall stands around it, not at a plane a
+ceiling alone spans, and kept apart there by the steps that join pipe pieces."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from asbuilt.orchestrator.lifting import Evidence, InstanceMap
+from asbuilt.orchestrator.pipes import absorb_pipe_pieces, grow_along_axes
+from asbuilt.orchestrator.walls import cut_at_walls, wall_crossings
+
+RNG = np.random.default_rng(11)
+WALL_X0, WALL_X1 = 3.0, 3.14
+WALLS = np.array([[1.0, 0.0, 0.0, -WALL_X0], [-1.0, 0.0, 0.0, WALL_X1]])
+
+
+def _pipe(x0, x1, *, y=0.2, z=2.3, r=0.03, step=0.02):
+    """Scan points on the near half of a horizontal pipe along x from x0 to x1 (metres)."""
+    t = np.arange(x0, x1, step)
+    ang = np.linspace(-np.pi / 2, np.pi / 2, 5)
+    tt, aa = np.meshgrid(t, ang)
+    pts = np.c_[tt.ravel(), y - r * np.cos(aa).ravel(), z + r * np.sin(aa).ravel()]
+    return pts + RNG.normal(0, 0.003, pts.shape)
+
+
+def _wall_faces(height=2.8, hole_r=0.06, at=(0.2, 2.3)):
+    """Both faces of a wall between x = 3.0 and 3.14, floor to `height`, with the hole the pipe passes through."""
+    out = []
+    for x in (WALL_X0, WALL_X1):
+        yz = np.c_[RNG.uniform(0.0, 1.0, 1500), RNG.uniform(0.0, height, 1500)]
+        yz = yz[np.linalg.norm(yz - np.asarray(at), axis=1) > hole_r]
+        out.append(np.c_[np.full(len(yz), x) + RNG.normal(0, 0.003, len(yz)), yz])
+    return np.vstack(out)
+
+
+def _scene(height=2.8):
+    west, east, faces = _pipe(1.0, WALL_X0), _pipe(WALL_X1, 3.6), _wall_faces(height)
+    pts = np.vstack([west, east, faces])
+    return pts, len(west), len(east)
+
+
+def test_a_pipe_through_a_wall_is_cut_into_a_pipe_on_each_side():
+    pts, nw, ne = _scene()
+    imap = InstanceMap(len(pts))
+    pipe, _ = imap.add_observation(np.arange(nw + ne), Evidence(0, 0, 0.9, "pipe", 0.95, nw + ne))
+    imap.add_observation(np.arange(nw + ne, len(pts)), Evidence(0, 1, 0.9, "wall", 0.95, len(pts) - nw - ne))
+    cut = cut_at_walls(imap, pts, WALLS)
+    assert len(cut) == 1 and cut[0]["pipe"] == pipe and cut[0]["points"] == ne
+    assert (imap.owner[:nw] == pipe).all() and (imap.owner[nw:nw + ne] == cut[0]["piece"]).all()
+    assert imap.instances[cut[0]["piece"]].label == "pipe"
+    assert abs(cut[0]["at"][0] - 0.5 * (WALL_X0 + WALL_X1)) < 0.02, "one cut, inside the wall"
+
+
+def test_a_plane_with_no_wall_face_below_the_pipe_cuts_nothing():
+    pts, nw, ne = _scene(height=2.0)
+    ceiling = np.c_[RNG.uniform(2.9, 3.2, 400), RNG.uniform(0.0, 1.0, 400), np.full(400, 2.45)]
+    pts = np.vstack([pts, ceiling])
+    imap = InstanceMap(len(pts))
+    pipe, _ = imap.add_observation(np.arange(nw + ne), Evidence(0, 0, 0.9, "pipe", 0.95, nw + ne))
+    assert wall_crossings(pts, WALLS, np.array([2.0, 0.2, 2.3]), np.array([3.5, 0.2, 2.3]), 0.03) == []
+    assert cut_at_walls(imap, pts, WALLS) == [] and (imap.owner[:nw + ne] == pipe).all()
+
+
+def test_a_small_piece_beyond_a_wall_stays_a_pipe_of_its_own():
+    west, east, faces = _pipe(1.0, WALL_X0), _pipe(WALL_X1, 3.19), _wall_faces()
+    pts = np.vstack([west, east, faces])
+    imap = InstanceMap(len(pts))
+    run, _ = imap.add_observation(np.arange(len(west)), Evidence(0, 0, 0.9, "pipe", 0.95, len(west)))
+    piece, _ = imap.add_observation(np.arange(len(west), len(west) + len(east)), Evidence(1, 0, 0.9, "pipe", 0.95, len(east)))
+    assert len(east) < 30
+    assert absorb_pipe_pieces(imap, pts, walls=WALLS) == []
+    assert absorb_pipe_pieces(imap, pts) == [(run, piece)], "without the wall the piece is a stretch of the run"
+
+
+def test_a_run_does_not_grow_through_a_wall_onto_the_pipe_beyond_it():
+    pts, nw, ne = _scene()
+    imap = InstanceMap(len(pts))
+    run, _ = imap.add_observation(np.arange(nw), Evidence(0, 0, 0.9, "pipe", 0.95, nw))
+    planes = np.vstack([WALLS, [[0.0, 0.0, 1.0, 0.0]]])
+    grow_along_axes(imap, pts, planes)
+    assert (imap.owner[nw:nw + ne] < 0).all(), "the pipe beyond the wall is left to be found as its own"
+    bare = InstanceMap(nw + ne)
+    run, _ = bare.add_observation(np.arange(nw), Evidence(0, 0, 0.9, "pipe", 0.95, nw))
+    grow_along_axes(bare, pts[:nw + ne], planes)
+    assert (bare.owner[nw:] == run).mean() > 0.9, "with no wall standing there the run takes its own axis"
