@@ -684,6 +684,23 @@ def test_a_sparsely_scanned_valve_with_its_rows_6_cm_apart_and_one_near_the_run_
     assert inline_bulges(imap, pts, ceiling, end_margin_m=0.1) == [], "its last row lies 6 cm from the run's end"
 
 
+def test_a_valve_past_a_runs_end_between_it_and_a_stub_nobody_holds_still_bulges():
+    from asbuilt.orchestrator.pipes import inline_bulges
+
+    ceiling = np.array([[0.0, 0.0, 1.0, -3.0]])
+    run = _pipe([0, 0, 2.6], [1.0, 0, 2.6], r=0.03)
+    ang = RNG.uniform(-np.pi / 2, np.pi / 2, 24)
+    body = np.column_stack([RNG.uniform(1.04, 1.16, 24), -0.065 * np.cos(ang), 2.6 + 0.065 * np.sin(ang)])
+    stub = _pipe([1.2, 0, 2.6], [1.4, 0, 2.6], r=0.03)
+    pts = np.vstack([run, body, stub])
+    imap = InstanceMap(len(pts))
+    pipe, _ = imap.add_observation(np.arange(len(run)), Evidence(0, 0, 0.9, "pipe", 0.95, len(run)))
+    found = inline_bulges(imap, pts, ceiling)
+    assert len(found) == 1 and found[0]["instance"] == pipe
+    assert set(range(len(run), len(run) + len(body))) <= set(found[0]["points"].tolist())
+    assert inline_bulges(imap, pts, ceiling, past_m=0.0) == [], "within the run's own length there is no bulge"
+
+
 def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it():
     from asbuilt.orchestrator.plates import hidden_plates
 

@@ -836,9 +836,11 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
 def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 30, bin_m: float = 0.02,
                   gap_m: float = 0.08, bulge_m: float = 0.015, reach_m: float = 0.15, beyond_m: float = 0.1,
                   min_len_m: float = 0.08, max_len_m: float = 0.4, end_margin_m: float = 0.05,
-                  min_bulge_points: int = 5, link_m: float = 0.05, surface_m: float = 0.02) -> list[dict]:
+                  min_bulge_points: int = 5, link_m: float = 0.05, surface_m: float = 0.02,
+                  past_m: float = 0.3) -> list[dict]:
     """Inline devices that masks gave to the run they sit on (a valve's body, flanges and lever): a stretch of a
-    pipe run, min_len_m to max_len_m long and end_margin_m clear of its ends, where at least min_bulge_points scan
+    pipe run, min_len_m to max_len_m long and end_margin_m clear of its ends or on its axis up to past_m beyond
+    an end (a valve between the run and a short stub that masks left to nobody), where at least min_bulge_points scan
     points (the run's own, free ones, an unknown's or a valve's, off the site's planes (P, 4)) stand between
     bulge_m beyond the run's radius and reach_m off its axis, and none of them links (link_m) to points standing
     further out (a branch, a drop, a hanger leaves the run; a device ends beside it). A stretch bridges gaps up to
@@ -852,7 +854,7 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
     for inst_id, idx, (c, d, t0, t1, radius) in pipe_runs(imap, xyz, min_points, pipe_axis):
         if t1 - t0 < 2 * end_margin_m + min_len_m:
             continue
-        near = np.nonzero(near_axis_box(xyz, c, d, t0, t1, reach_m + beyond_m))[0]
+        near = np.nonzero(near_axis_box(xyz, c, d, t0 - past_m, t1 + past_m, reach_m + beyond_m))[0]
         near = near[(imap.owner[near] < 0) | np.isin(imap.owner[near], loose + [inst_id])]
         near = near[plane_distance(xyz[near], planes) > surface_m] if len(planes) and len(near) else near
         if not len(near):
@@ -860,7 +862,8 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
         rel = xyz[near] - c
         t = rel @ d
         radial = np.linalg.norm(rel - t[:, None] * d, axis=1)
-        inner = (t > t0 + end_margin_m) & (t < t1 - end_margin_m)
+        inner = ((t > t0 + end_margin_m) & (t < t1 - end_margin_m)) | ((t > t0 - past_m) & (t < t0)) | (
+            (t > t1) & (t < t1 + past_m))
         bulge = inner & (radial > radius + bulge_m) & (radial <= reach_m)
         if bulge.sum() < min_bulge_points:
             continue
