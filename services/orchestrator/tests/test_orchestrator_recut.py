@@ -370,6 +370,13 @@ def test_a_run_is_cut_where_a_thin_drop_leaves_it_its_head_is_found_and_a_hanger
     lone = InstanceMap(len(bare))
     lone.add_observation(np.arange(len(run)), Evidence(0, 0, 0.8, "pipe", 0.9, len(run)))
     assert branch_stubs(lone, bare, planes) == [], "a hanger up to the ceiling is no branch"
+    rod = np.c_[np.full(6, 2.2), np.zeros(6), [2.53, 2.555, 2.58, 2.6, 2.615, 2.675]]
+    taken = np.vstack([run, rod, ceiling])
+    topped = InstanceMap(len(taken))
+    topped.add_observation(np.arange(len(run)), Evidence(0, 0, 0.8, "pipe", 0.9, len(run)))
+    topped.add_observation(np.r_[len(run) + 5, np.arange(len(run) + 6, len(taken))],
+                           Evidence(1, 0, 0.9, "ceiling", 0.95, len(ceiling) + 1))
+    assert branch_stubs(topped, taken, planes) == [], "nor is one scanned sparsely whose top the ceiling's mask took"
 
 
 def test_a_pipe_lying_on_the_ceiling_plane_goes_back_to_the_ceiling_and_a_hanging_pipe_stays():

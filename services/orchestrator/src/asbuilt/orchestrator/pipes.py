@@ -525,7 +525,8 @@ def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int =
     lie off the site's planes (P, 4), touch the pipe's surface (within touch_m), stand out at least stub_m
     beyond it within reach_m of its axis, and whose far end stays free_m off every plane (a hanger or a wall
     bracket reaches its surface: its last point more than 2 cm off it lies within the link distance and those
-    2 cm of it); the run's own points more than own_m outside its radius count too (the root
+    2 cm of it) and does not reach one along the stub's line (`_reaches_plane`: a hanger rod scanned sparsely
+    up to a ceiling a mask took its top with); the run's own points more than own_m outside its radius count too (the root
     of a branch that a re-cut gave to the run). xyz (N, 3) metres; one {"instance", "t", "points", "axis":
     (centre, unit direction, radius)} per stub, t its position along the run's axis."""
     from scipy.spatial import cKDTree
@@ -561,11 +562,37 @@ def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int =
             if m.sum() < min_stub_points or radial[m].min() > radius + touch_m or radial[m].max() < radius + stub_m:
                 continue
             far = xyz[near[m]][np.argmax(radial[m])]
-            if float(plane_distance(far[None], planes)[0]) < free_m:
+            root = xyz[near[m]][np.argmin(radial[m])]
+            if float(plane_distance(far[None], planes)[0]) < free_m or _reaches_plane(xyz, far, far - root, planes):
                 continue
             out.append({"instance": inst_id, "t": float(np.median(t[m][radial[m] <= radial[m].min() + 0.03])),
                         "points": near[m], "axis": (c, d, radius)})
     return out
+
+
+def _reaches_plane(xyz: np.ndarray, start: np.ndarray, direction: np.ndarray, planes: np.ndarray, *,
+                   max_m: float = 0.3, width_m: float = 0.02, step_m: float = 0.08) -> bool:
+    """Whether the line from `start` along `direction` meets one of the planes (P, 4) within max_m and scan points
+    xyz (N, 3) of any owner lie along it within width_m, no step between them (nor from start, nor to the plane)
+    over step_m: a rod or bracket running on to a surface. Metres."""
+    n = float(np.linalg.norm(direction))
+    if n < 1e-9 or not len(planes):
+        return False
+    d = direction / n
+    for w in planes:
+        toward = float(w[:3] @ d)
+        if abs(toward) < 1e-6:
+            continue
+        s = -(float(w[:3] @ start) + w[3]) / toward
+        if not 0.0 < s <= max_m:
+            continue
+        box = np.nonzero(near_axis_box(xyz, start, d, 0.0, s, width_m))[0]
+        rel = xyz[box] - start
+        t = rel @ d
+        on = (t > 0) & (t < s) & (np.linalg.norm(rel - np.outer(t, d), axis=1) <= width_m)
+        if np.diff(np.sort(np.r_[0.0, t[on], s])).max() <= step_m:
+            return True
+    return False
 
 
 def cut_at_branches(imap, xyz: np.ndarray, stubs: list[dict], *, min_points: int = 20) -> list[dict]:
