@@ -329,6 +329,27 @@ def test_a_valve_on_a_main_cuts_it_but_a_patch_named_a_valve_above_a_branch_does
     assert len(m.points_of(b)) == 600
 
 
+def test_the_short_stub_between_a_valve_and_the_run_end_is_cut_off_but_not_one_beyond_a_tee():
+    from asbuilt.orchestrator.lifting import split_pipes_at_junctions
+
+    rng = np.random.default_rng(9)
+    run = _tube(rng, [0, 0, 2.5], [0.4, 0, 2.5], 0.03, 7)
+    main = _tube(rng, [0.6, 0, 2.5], [3.0, 0, 2.5], 0.03, 200)
+    valve = rng.normal([0.5, 0, 2.53], [0.03, 0.03, 0.03], (20, 3))
+    xyz = np.vstack([run, main, valve])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(0, 207), _ev(0, 0, "pipe"))
+    m.add_observation(np.arange(207, 227), _ev(0, 1, "valve"))
+    cut = split_pipes_at_junctions(m, xyz)
+    assert len(cut) == 1 and cut[0][0] == a and set(m.points_of(cut[0][1])) == set(range(7))
+    riser = _tube(rng, [0.5, 0, 2.53], [0.5, 0, 3.0], 0.02, 40)
+    tee = np.vstack([run, main, riser])
+    t = InstanceMap(len(tee))
+    t.add_observation(np.arange(0, 207), _ev(0, 0, "pipe"))
+    t.add_observation(np.arange(207, 247), _ev(0, 1, "pipe"))
+    assert split_pipes_at_junctions(t, tee) == [], "beyond a tee a piece needs 10 points"
+
+
 def test_a_branch_is_cut_at_a_drop_kept_from_a_few_points_but_not_at_a_sliver():
     from asbuilt.orchestrator.lifting import split_pipes_at_junctions
 

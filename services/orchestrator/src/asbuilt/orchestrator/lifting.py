@@ -571,16 +571,18 @@ def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints,
 
 
 def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: float = 0.15, end_margin_m: float = 0.15,
-                             min_points: int = 10, joint_points: int = 5,
+                             min_points: int = 10, joint_points: int = 5, device_piece_points: int = 5,
                              known_joints: list | None = None) -> list[tuple[int, int]]:
     """Cut pipe instances where another pipe branches off mid-run or a device sits on them (a tee, a drop to a
     sprinkler): a pipe segment runs from joint to joint, as an as-built model counts it. A joint counts when it
     lies within the pipe's radius + reach_m of its axis (a riser passing a hand's width beside a main is no tee on
     it) and comes from an instance of at least joint_points (a short drop kept from that many points is a tee);
-    cut runs and their pieces have at least min_points; known_joints are (3,) points where a run was found to
-    branch before (`junction_points`). xyz (N, 3) metres. Returns (cut id, new id) pairs; the piece with most
-    points keeps the old id, the others share its evidence."""
+    cut runs and their pieces have at least min_points, an end piece beyond a device at least device_piece_points
+    (the stub between a valve and the wall it enters); known_joints are (3,) points where a run was found to branch
+    before (`junction_points`). xyz (N, 3) metres. Returns (cut id, new id) pairs; the piece with most points
+    keeps the old id, the others share its evidence."""
     joints = junction_points(imap, xyz, min_points=joint_points, known=known_joints)
+    devices = [j for j in joints if j[2] is None and j[0] >= 0]
     made: list[tuple[int, int]] = []
     for inst in list(imap.instances.values()):
         if inst.label != "pipe":
@@ -595,12 +597,14 @@ def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: flo
                       if t0 + end_margin_m < s < t1 - end_margin_m)
         if not cuts:
             continue
+        at_device = set(_joints_on(axis, devices, {inst.id}, reach_m=reach_m))
         t = (p - c) @ d
         piece = np.searchsorted(np.asarray(cuts), t)
         counts = np.bincount(piece, minlength=len(cuts) + 1)
         keep = int(np.argmax(counts))
         for k in range(len(cuts) + 1):
-            if k == keep or counts[k] < min_points:
+            end_stub = k in (0, len(cuts)) and bool(set(cuts[max(0, k - 1):k + 1]) & at_device)
+            if k == keep or counts[k] < (device_piece_points if end_stub else min_points):
                 continue
             made.append((inst.id, imap.split_off(inst.id, idx[piece == k])))
     return made
