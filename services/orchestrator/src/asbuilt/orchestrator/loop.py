@@ -1119,6 +1119,7 @@ class SegmentJob(OperationPlanning):
             from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
             from .recut import grow_fixtures
             from .surfaces import dim_lights, flat_doors
+            from .stubs import stubs_beyond_devices
             from .walls import cut_at_walls
 
             planes = self._site_planes()
@@ -1158,6 +1159,10 @@ class SegmentJob(OperationPlanning):
             if cut:
                 self.trace("split_pipes", f"cut {len(cut)} pieces off pipe runs where they pass through a wall (a "
                            "pipe of its own on each side)", cuts=cut)
+            made = stubs_beyond_devices(self.imap, self.scene.xyz, planes)
+            if made:
+                self.trace("pipe_runs", f"{len(made)} pipes read from the free points on a run's axis between its "
+                           "valve and the wall the run enters", stubs=made)
             self._drop_columns()
         res = self._reason()
         for _ in range(3):
