@@ -66,7 +66,8 @@ def test_a_small_piece_beyond_a_wall_stays_a_pipe_of_its_own():
     pts = np.vstack([west, east, faces])
     imap = InstanceMap(len(pts))
     run, _ = imap.add_observation(np.arange(len(west)), Evidence(0, 0, 0.9, "pipe", 0.95, len(west)))
-    piece, _ = imap.add_observation(np.arange(len(west), len(west) + len(east)), Evidence(1, 0, 0.9, "pipe", 0.95, len(east)))
+    piece, _ = imap.add_observation(np.arange(len(west), len(west) + len(east)),
+                                    Evidence(1, 0, 0.9, "pipe", 0.95, len(east)))
     assert len(east) < 30
     assert absorb_pipe_pieces(imap, pts, walls=WALLS) == []
     assert absorb_pipe_pieces(imap, pts) == [(run, piece)], "without the wall the piece is a stretch of the run"

@@ -526,9 +526,9 @@ def branch_stubs(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int =
     beyond it within reach_m of its axis, and whose far end stays free_m off every plane (a hanger or a wall
     bracket reaches its surface: its last point more than 2 cm off it lies within the link distance and those
     2 cm of it) and does not reach one along the stub's line (`_reaches_plane`: a hanger rod scanned sparsely
-    up to a ceiling a mask took its top with); the run's own points more than own_m outside its radius count too (the root
-    of a branch that a re-cut gave to the run). xyz (N, 3) metres; one {"instance", "t", "points", "axis":
-    (centre, unit direction, radius)} per stub, t its position along the run's axis."""
+    up to a ceiling a mask took its top with); the run's own points more than own_m outside its radius count too
+    (the root of a branch that a re-cut gave to the run). xyz (N, 3) metres; one {"instance", "t", "points",
+    "axis": (centre, unit direction, radius)} per stub, t its position along the run's axis."""
     from scipy.spatial import cKDTree
 
     planes = np.asarray(planes, float).reshape(-1, 4)

@@ -32,6 +32,7 @@ class StubSettings:
     wall_m: float = 0.1
     """The stub ends this close to a wall it enters (or at a wall it passes through)."""
     min_points: int = 5
+    """Fewest points of a stub."""
 
 
 def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSettings = StubSettings()) -> list[dict]:
@@ -46,6 +47,8 @@ def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSetti
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     walls = planes[np.abs(planes[:, 2]) < 0.5]
+    if not len(walls):
+        return []
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
     runs = [i for i, inst in imap.instances.items() if inst.label == "pipe" and counts[i] >= s.min_run_points]
     devices = [i for i, inst in imap.instances.items() if inst.label == "valve" and counts[i] >= 3]
@@ -75,8 +78,6 @@ def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSetti
                 continue
             gaps = np.nonzero(np.diff(t) > s.step_m)[0]
             n = int(gaps[0]) + 1 if len(gaps) else len(t)
-            if not len(walls):
-                continue
             hits = wall_crossings(xyz, walls, c + sign * edge * d, c + sign * t[n - 1] * d, radius)
             if hits:
                 n = int(np.searchsorted(t, edge + hits[0] * (t[n - 1] - edge)))
