@@ -10,6 +10,7 @@ import numpy as np
 from .lifting import AIM_M, aims_at, fit_axis, pipe_axis
 from .recut import connected_parts, plane_distance, recut_instances
 from .surfaces import free_off_plane
+from .walls import wall_crossings, wall_planes, wall_sides
 
 
 @dataclass(frozen=True)
@@ -283,8 +284,6 @@ def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: fl
     ends (a stretch of one pipe that a mask or a re-cut left on its own), never through one of the (W, 4) walls
     (`walls.wall_crossings`: the pipe on the wall's far side is another). xyz (N, 3) metres; returns (run, piece)
     pairs."""
-    from .walls import wall_crossings
-
     walls = np.zeros((0, 4)) if walls is None else np.asarray(walls, float).reshape(-1, 4)
     pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
     size = {i: len(imap.points_of(i)) for i in pipes}
@@ -412,7 +411,6 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
     a drop is its device, where a riser runs on down its wall. Emptied unknowns are dropped. xyz (N, 3) metres;
     returns {run: points taken}."""
     from .surfaces import SURFACES
-    from .walls import wall_crossings
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
@@ -420,7 +418,7 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
                   key=lambda i: -int(counts[i]))
     off_plane = off_surfaces(imap, xyz, planes, surface_m)
     surfaces = [i for i, inst in imap.instances.items() if inst.label in SURFACES]
-    walls = planes[np.abs(planes[:, 2]) < 0.5]
+    walls = wall_planes(planes)
     unknown = [i for i, inst in imap.instances.items() if inst.label == "unknown"]
     objects = [i for i, inst in imap.instances.items() if inst.label not in ("pipe", "unknown", *SURFACES)]
     out: dict[int, int] = {}
@@ -443,8 +441,7 @@ def grow_along_axes(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: in
             keep = ~(t < t0 if d[2] > 0 else t > t1) | np.isin(owner, surfaces)
             pool, t = pool[keep], t[keep]
         take = (t >= t0) & (t <= t1)
-        for far in (t.max(initial=t1), t.min(initial=t0)):
-            end = t1 if far > t1 else t0
+        for end, far in ((t1, max(t1, t.max(initial=t1))), (t0, min(t0, t.min(initial=t0)))):
             if far != end:
                 hits = wall_crossings(xyz, walls, c + end * d, c + far * d, radius)
                 t_block = np.r_[t_block, [end + f * (far - end) for f in hits]]
@@ -472,10 +469,8 @@ def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: 
     """Re-cut the points of every pipe instance of an `InstanceMap` into straight runs cut at tees and where they
     pass through a wall (`walls.wall_sides`) (`recut_instances`); xyz (N, 3) metres, planes (P, 4) the site's
     walls, floor and ceiling. Runs lying on one of those planes are stripes of the surface, not pipes."""
-    from .walls import wall_sides
-
     planes = np.zeros((0, 4)) if planes is None else np.asarray(planes, float).reshape(-1, 4)
-    walls = planes[np.abs(planes[:, 2]) < 0.5]
+    walls = wall_planes(planes)
     ids = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
     if not ids:
         return []

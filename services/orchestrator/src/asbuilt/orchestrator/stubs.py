@@ -9,6 +9,7 @@ import numpy as np
 
 from .lifting import pipe_axis
 from .recut import plane_distance
+from .walls import wall_crossings, wall_planes
 
 
 @dataclass(frozen=True)
@@ -43,10 +44,8 @@ def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSetti
     `walls.wall_crossings`) become a pipe of their own with the run's evidence when there are at least min_points
     (loose pieces of the valve's own body end at no wall). xyz (N, 3) metres; returns {"run", "device", "pipe",
     "points"} per stub made."""
-    from .walls import wall_crossings
-
     planes = np.asarray(planes, float).reshape(-1, 4)
-    walls = planes[np.abs(planes[:, 2]) < 0.5]
+    walls = wall_planes(planes)
     if not len(walls):
         return []
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)

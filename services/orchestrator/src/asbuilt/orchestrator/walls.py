@@ -28,6 +28,12 @@ class WallSettings:
     """Crossings of a wall's two faces closer than this along a pipe are one cut, halfway between them."""
 
 
+def wall_planes(planes: np.ndarray) -> np.ndarray:
+    """The walls (W, 4) among site planes (P, 4) with unit normals: the planes standing upright."""
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    return planes[np.abs(planes[:, 2]) < 0.5]
+
+
 def wall_crossings(xyz: np.ndarray, walls: np.ndarray, a: np.ndarray, b: np.ndarray, radius: float,
                    s: WallSettings = WallSettings()) -> list[float]:
     """Fractions f in (0, 1), sorted, where the segment a + f (b - a) passes through one of the (W, 4) wall planes
