@@ -1,0 +1,551 @@
+"""The geometric steps of a reasoning round: pruning, re-cutting pipes, plates and fixtures, handing points off the
+surfaces to their objects, joining fragments, assembling openings, and cutting runs at joints, branches and walls;
+point groups they find are tried as objects through `Relabelling`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .lifting import (Evidence, join_sanitary_pieces, merge_compact_fragments, merge_coplanar_fragments,
+                      split_pipes_at_junctions)
+from .settings import DEVICES
+
+
+class GeometricSteps:
+    """The geometric steps of a `SegmentJob` (it provides doc, loop, imap, scene, sim, inputs, trace, _relabel,
+    _candidates, _relabel_record, _site_walls, _site_planes and _gaussians)."""
+
+    def _settle_instances(self) -> None:
+        """The round's geometric work before the scene graph: instances too small pruned; then re-cut into runs,
+        plates and fixtures, joined across views, assembled and cut at joints, branches and walls (the re-cuts, the
+        assembly and the branch and wall cuts with recut_by_geometry)."""
+        assert self.imap is not None
+        L = self.loop
+        dropped = self.imap.prune(L.min_instance_points, min_small=L.min_device_points, small_ok=self._small_device)
+        if dropped:
+            self.trace("prune", f"dropped {len(dropped)} instances left with fewer than {L.min_instance_points} points",
+                       instances=dropped)
+        if L.recut_by_geometry:
+            self._recut_pieces()
+        self._join_fragments()
+        if L.recut_by_geometry:
+            self._assemble_pieces()
+        tees = self.doc.setdefault("tees", [])
+        cut = split_pipes_at_junctions(self.imap, self.scene.xyz, known_joints=tees)
+        if cut:
+            self.trace("split_pipes", f"cut {len(cut)} pipe segments off runs at tees and devices (one segment per "
+                       "joint-to-joint run)", pairs=[list(p) for p in cut])
+        if L.recut_by_geometry:
+            self._cut_branches_and_walls()
+
+    def _recut_pieces(self) -> None:
+        """Pipes re-cut into straight runs, partitions into single plates, basin rows into fixtures; points off the
+        surfaces, free clusters, drop ends and pipe bulges tried as objects of their own; runs grown along their
+        axes."""
+        from .plates import resegment_plates
+
+        assert self.imap is not None
+        self._recut_runs()
+        self._pipes_off_surfaces()
+        self._split_fixture_rows()
+        self._hidden = self._hidden_plates()
+        cut = resegment_plates(self.imap, self.scene.xyz, hidden=self._hidden)
+        if cut:
+            self.trace("plates", f"re-cut partition instances into {len(cut)} single plates ({len(self._hidden)} "
+                       "plates the splat holds and the scan did not see among the cutters)", plates=cut)
+        self._surface_handover()
+        self._hidden_runs()
+        self._free_pieces()
+        self._drop_ends()
+        self._inline_devices()
+        self._grow_runs()
+
+    def _join_fragments(self) -> None:
+        """Fragments of one object seen apart joined: coplanar touching pieces of one label, touching pieces of one
+        compact fixture, a urinal's rim named a basin."""
+        assert self.imap is not None
+        tees = self.doc.setdefault("tees", [])
+        joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart, known_joints=tees)
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",
+                       pairs=[list(p) for p in joined])
+        joined = merge_compact_fragments(self.imap, self.scene.xyz)
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
+                       pairs=[list(p) for p in joined])
+        joined = join_sanitary_pieces(self.imap, self.scene.xyz)
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} small pieces named basin or urinal to the fixture of "
+                       "the other kind that they touch and fit (a urinal's rim seen alone and named a basin)",
+                       pairs=[list(p) for p in joined])
+
+    def _assemble_pieces(self) -> None:
+        """Pieces lying in a window's, door's or light's outline joined to it, openings trimmed to the wall and filled
+        from it, small pipe pieces joined to their runs, fittings named devices given back to their pipes."""
+        from .assembly import assemble, fill_opening, join_trims, trim_to_opening
+        from .pipes import absorb_pipe_pieces, fittings_not_devices
+
+        assert self.imap is not None
+        L = self.loop
+        for host in ("window", "door", "light"):
+            joined = assemble(self.imap, self.scene.xyz, host, weak_below=L.report_min_probability)
+            if joined:
+                self.trace("assemble", f"joined {len(joined)} pieces lying in a {host}'s plane and outline to the "
+                           f"{host}", pairs=[list(p) for p in joined])
+        joined = join_trims(self.imap, self.scene.xyz, weak_below=L.report_min_probability)
+        if joined:
+            self.trace("assemble", f"joined {len(joined)} bars running along a window's edges (its head, sill "
+                       "or jambs) to the window", pairs=[list(p) for p in joined])
+        for host, grow_m in (("window", 0.03), ("door", 0.1)):
+            trimmed = trim_to_opening(self.imap, self.scene.xyz, self._site_walls(), label=host, grow_m=grow_m)
+            if trimmed:
+                self.trace("assemble", f"gave the wall face around {len(trimmed)} {host}s' openings back to the "
+                           "wall", **{f"{host}s": {str(k): v for k, v in trimmed.items()}})
+        filled = fill_opening(self.imap, self.scene.xyz, self._site_walls())
+        if filled:
+            self.trace("assemble", f"{len(filled)} windows took {sum(filled.values())} points recessed in their "
+                       "openings that a wall held", windows={str(k): v for k, v in filled.items()})
+        joined = absorb_pipe_pieces(self.imap, self.scene.xyz, walls=self._site_walls())
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
+                       "them", pairs=[list(p) for p in joined])
+        back = fittings_not_devices(self.imap, self.scene.xyz)
+        if back:
+            self.trace("merge_fragments", f"gave {len(back)} 'valves' and 'sprinklers' hugging a pipe (a collar, "
+                       "a clamp, an elbow, a stretch of the run; no valve body bulging out, no head below a drop) "
+                       "back to that pipe", pairs=[list(p) for p in back])
+
+    def _cut_branches_and_walls(self) -> None:
+        """Runs cut where a thin branch leaves them and where they pass through a wall; stripes on a surface given
+        back to it; unknowns labelled again and their cores tried; fixtures grown; dim lights and flat doors given
+        back; collinear pieces bridged; stubs beyond end valves and plumb columns cut off as pipes."""
+        from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
+        from .recut import grow_fixtures
+        from .stubs import stubs_beyond_devices
+        from .surfaces import dim_lights, flat_doors
+        from .walls import cut_at_walls
+
+        assert self.imap is not None
+        tees = self.doc.setdefault("tees", [])
+        planes = self._site_planes()
+        stubs = branch_stubs(self.imap, self.scene.xyz, planes)
+        cut = cut_at_branches(self.imap, self.scene.xyz, stubs)
+        tees.extend(c["cut_at"] for c in cut)
+        if cut:
+            self.trace("split_pipes", f"cut {len(cut)} pipe runs where a branch too thinly scanned to be a run "
+                       "of its own leaves them (a drop, a riser)", cuts=cut)
+        self._stub_heads(stubs)
+        back = stripes_to_surfaces(self.imap, self.scene.xyz, planes)
+        if back:
+            self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "
+                       "that surface (a bar among them standing off it stays a pipe)",
+                       pairs=[list(p) for p in back])
+        self._relabel_unknowns()
+        self._unknown_cores()
+        grown = grow_fixtures(self.imap, self.scene.xyz, planes)
+        if grown:
+            self.trace("merge_fragments", f"grew {len(grown)} fixtures over the free scan points and small "
+                       "pieces beside them", grown=grown)
+        back = dim_lights(self.imap, self.scene.xyz, self.scene.rgb)
+        if back:
+            self.trace("surfaces", f"gave {len(back)} 'lights' lying in the ceiling's plane, no brighter than the "
+                       "ceiling around them, back to the ceiling", pairs=[[k, v] for k, v in back.items()])
+        back = flat_doors(self.imap, self.scene.xyz, self._site_walls())
+        if back:
+            self.trace("surfaces", f"gave {len(back)} 'doors' lying flat in their wall's face (no leaf set back "
+                       "or standing proud, no frame standing out) back to the wall",
+                       pairs=[[k, v] for k, v in back.items()])
+        bridged = bridge_runs(self.imap, self.scene.xyz, planes, known_joints=tees)
+        if bridged:
+            self.trace("merge_fragments", f"joined {len(bridged)} pairs of collinear pipe pieces across the stretch "
+                       "of their run that an unknown or another object held between them",
+                       pairs=[[a, b] for a, b, _ in bridged], points=[n for _, _, n in bridged])
+        cut = cut_at_walls(self.imap, self.scene.xyz, self._site_walls())
+        if cut:
+            self.trace("split_pipes", f"cut {len(cut)} pieces off pipe runs where they pass through a wall (a "
+                       "pipe of its own on each side)", cuts=cut)
+        made = stubs_beyond_devices(self.imap, self.scene.xyz, planes)
+        if made:
+            self.trace("pipe_runs", f"{len(made)} pipes read from the free points on a run's axis between its "
+                       "valve and the wall the run enters", stubs=made)
+        self._drop_columns()
+
+    def _surface_handover(self) -> None:
+        """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
+        over are tried as objects of their own (`_candidates`, kept from off_surface_prob_min: off the plane,
+        the surface is no likelier than a doubtful object), else they go back to the surface."""
+        from .surfaces import SURFACES, off_surface_candidates, reclaim_off_surface
+
+        assert self.imap is not None
+        planes = self._site_planes()
+        gained = reclaim_off_surface(self.imap, self.scene.xyz, planes)
+        if gained:
+            self.trace("surfaces", f"handed {sum(gained.values())} points standing off the walls, floor and ceiling to "
+                       f"the {len(gained)} objects beside them", gained={str(k): v for k, v in gained.items()})
+        tried, kept = self._candidates(off_surface_candidates(self.imap, self.scene.xyz, planes),
+                                       "points standing off a wall, floor or ceiling", set(SURFACES),
+                                       min_prob=self.loop.off_surface_prob_min)
+        if tried:
+            self.trace("surfaces", f"{len(tried)} clusters stood off the walls, floor and ceiling; kept {len(kept)} "
+                       f"the VLM named an object with probability {self.loop.off_surface_prob_min} or more, the rest "
+                       "went back to the surface", candidates=tried, kept=kept)
+
+    def _hidden_runs(self) -> None:
+        """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody
+        holds (`pipes.hidden_runs`) are tried as pipes (`_candidates`): a riser on its clips that masks gave to
+        the wall behind it or cut into unnamed pieces."""
+        from .pipes import hidden_runs
+
+        assert self.imap is not None
+        refused = set(self.inputs.vocabulary) - {"pipe"}
+        tried, kept = self._candidates(hidden_runs(self.imap, self.scene.xyz, self._site_planes()),
+                                       "a straight run standing alone off the surfaces", refused)
+        if tried:
+            self.trace("pipe_runs", f"{len(tried)} straight runs stood alone off the walls, floor and ceiling among "
+                       f"points no object held; the VLM named {len(kept)} a pipe", candidates=tried, kept=kept)
+
+    def _drop_ends(self) -> None:
+        """The free lower end of every drop (a vertical pipe hanging from the service zone, or an unnamed one seen
+        with its head, which then makes most of it) is tried as the terminal device it should end with
+        (`_candidates`), labelled with the drop down to it as the pipe it sits on (what is left of a drop seen mostly
+        as its head is too short to be a known pipe); a drop with no device stays whole."""
+        from .pipes import drop_ends
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        ceiling_z = self.doc["site"]["ceiling_z"]
+        ends = (drop_ends(self.imap, self.scene.xyz, ceiling_z)
+                + drop_ends(self.imap, self.scene.xyz, ceiling_z, labels=("unknown",), max_share=0.9))
+        drops = []
+        for end in ends:
+            whole = self.imap.points_of(int(self.imap.owner[end[0]]))
+            top = self.scene.xyz[whole][np.argmax(self.scene.xyz[whole, 2])]
+            foot = self.scene.xyz[end].mean(axis=0)
+            foot[2] = float(self.scene.xyz[end, 2].max())
+            drops.append({"start": top.tolist(), "end": foot.tolist(), "radius": 0.0})
+        tried, kept = self._candidates(ends, "the free lower end of a drop", set(SURFACES) | {"pipe"},
+                                       extra_pipes=drops)
+        if tried:
+            self.trace("drop_ends", f"{len(tried)} drops end free in the air; the VLM named a device at the end of "
+                       f"{len(kept)}", candidates=tried, kept=kept)
+
+    def _drop_columns(self) -> None:
+        """Plumb columns of points at the runs (`drops`): each drop hanging below a level run under the ceiling
+        becomes a pipe of its own with its run's evidence and the head at its free lower end is tried as its
+        terminal device (`_column_heads`); then each riser between a run and the one above it becomes a pipe
+        with the upper run's evidence. The ids made go to doc["columns"], reported down to the columns'
+        min_points."""
+        from .drops import DropSettings, drop_columns, riser_columns
+
+        assert self.imap is not None
+        imap, xyz = self.imap, self.scene.xyz
+        s = DropSettings()
+        cols = drop_columns(imap, xyz, self.doc["site"]["ceiling_z"], s=s)
+        made: dict[str, str] = {}
+        for col in cols:
+            col["drop_id"] = None
+            if len(col["drop"]) >= s.min_points:
+                col["drop_id"] = imap.split_off(col["run"], col["drop"])
+                made[str(col["drop_id"])] = "drop"
+        heads = [col for col in cols if len(col["head"]) >= s.min_points]
+        kept, named = self._column_heads(heads, made)
+        risers = riser_columns(imap, xyz, s=s, fixed=frozenset(int(k) for k in made))
+        for col in risers:
+            made[str(imap.split_off(col["upper"], col["points"]))] = "riser"
+        self.doc["columns"] = made
+        if cols:
+            self.trace("drop_ends", f"{len(cols)} columns of points hang plumb below the runs: "
+                       f"{sum(v == 'drop' for v in made.values())} drops cut off as pipes; the VLM named a device at "
+                       f"the foot of {len(kept)} of {len(heads)}, {len(named)} too thinly scanned for it named by the "
+                       "drop they end (flagged)", kept=kept, named=named, columns=made)
+        if risers:
+            self.trace("split_pipes", f"cut {len(risers)} risers off the runs: plumb columns of points between a run "
+                       "and the one above it, where they meet seen from above",
+                       risers=[int(k) for k, v in made.items() if v == "riser"])
+
+    def _column_heads(self, cols: list[dict], made: dict[str, str]) -> tuple[list[int], list[int]]:
+        """The heads at the feet of drop columns are tried as terminal devices (`_candidates`, each with its drop
+        as the pipe it sits on). A head the VLM names a sprinkler with less than label_prob_min, or does not name
+        (answers 'unknown') while it holds fewer than min_device_points (too few for its shape descriptors), is
+        named by the drop it ends too: a sprinkler at drop_head_probability at least (flagged) with the mask score
+        of the run the drop hangs from; one the VLM refuses otherwise joins its drop. Returns (kept, named)."""
+        from .lifting import Instance
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        imap, xyz, L = self.imap, self.scene.xyz, self.loop
+        segs = []
+        for col in cols:
+            q = xyz[col["points"]]
+            foot = xyz[col["head"]].mean(axis=0)
+            foot[2] = float(xyz[col["head"], 2].max())
+            segs.append({"start": q[np.argmax(q[:, 2])].tolist(), "end": foot.tolist(), "radius": 0.0})
+        tried, kept = self._candidates([col["head"] for col in cols], "the free lower end of a drop hanging below a "
+                                       "run", set(SURFACES) | {"pipe"}, extra_pipes=segs)
+        named = []
+        for new, col in zip(tried, cols):
+            head = col["head"]
+            asked = self._relabel_record(new)
+            if new in kept:
+                made[str(new)] = "head"
+            elif asked is not None and (asked[1]["label"] == "sprinkler" or len(head) < L.min_device_points
+                                        and asked[1]["label"] == "unknown"):
+                vid, rec = asked
+                seen = dict(view=vid, mask=rec["mask"], n_points=len(head), truncated=rec["touches_border"])
+                imap.instances[new] = Instance(new, [
+                    Evidence(**seen, score=rec["score"], label="unknown", probability=rec["probability"]),
+                    Evidence(**seen, score=imap.instances[col["run"]].best_score, label="sprinkler",
+                             probability=L.drop_head_probability)])
+                imap.owner[head] = new
+                made[str(new)] = "head"
+                named.append(new)
+            elif col["drop_id"] is not None:
+                imap.owner[head] = col["drop_id"]
+        return kept, named
+
+    def _inline_devices(self) -> None:
+        """Bulges on pipe runs that no branch leaves (`pipes.inline_bulges`: an inline valve that masks gave to its
+        pipe) are tried as devices (`_candidates`), labelled with the run as the pipe they sit on; what the VLM
+        names a pipe goes back to the run."""
+        from .pipes import inline_bulges
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        bulges = inline_bulges(self.imap, self.scene.xyz, self._site_planes())
+        tried, kept = self._candidates([b["points"] for b in bulges], "a bulge on a pipe run that no branch leaves",
+                                       set(SURFACES) | {"pipe"}, extra_pipes=[b["segment"] for b in bulges])
+        if tried:
+            self.trace("inline_devices", f"{len(tried)} pipe runs bulge where no branch leaves them; the VLM named a "
+                       f"device on {len(kept)}", candidates=tried, kept=kept)
+
+    def _grow_runs(self) -> None:
+        """Pipe runs take the points on their own axis that no pipe holds (`pipes.grow_along_axes`): the stretches
+        between a riser's pieces that masks gave to the wall behind it, to unknowns or to nobody."""
+        from .pipes import grow_along_axes
+
+        assert self.imap is not None
+        grown = grow_along_axes(self.imap, self.scene.xyz, self._site_planes())
+        if grown:
+            self.trace("pipe_runs", f"{len(grown)} pipe runs took {sum(grown.values())} points on their axes that no "
+                       "pipe held", grown={str(k): v for k, v in grown.items()})
+
+    def _free_pieces(self) -> None:
+        """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
+        (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, then small ones
+        touching a pipe (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a
+        terminal device; those still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
+        from .pipes import free_drops, free_pieces_on_pipes
+        from .surfaces import SURFACES, free_clusters
+
+        assert self.imap is not None
+        planes = self._site_planes()
+        tried, kept = self._candidates(free_clusters(self.imap, self.scene.xyz, planes), "free scan points",
+                                       set(SURFACES) | {"pipe"})
+        if tried:
+            self.trace("free_pieces", f"{len(tried)} large clusters of free scan points; the VLM named {len(kept)} "
+                       "with confidence", candidates=tried, kept=kept)
+        groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
+        refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
+        tried, kept = self._candidates(groups, "free scan points touching a pipe", refused)
+        if tried:
+            self.trace("free_pieces", f"{len(tried)} clusters of free scan points touch the pipes; the VLM named "
+                       f"{len(kept)} a pipe or a device", candidates=tried, kept=kept)
+        drops = free_drops(self.imap, self.scene.xyz, planes)
+        if drops:
+            self.trace("free_pieces", f"{len(drops)} clusters of free scan points left hang plumb below a level pipe "
+                       "run: drops of it, pipes with its evidence", drops=drops)
+
+    def _stub_heads(self, stubs: list[dict]) -> None:
+        """The lower end of every thinly scanned drop (`pipes.stub_heads`) is tried as the terminal device it should
+        end with (`_candidates`), labelled with the drop as the pipe it sits on."""
+        from .pipes import stub_heads
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        heads = stub_heads(self.imap, self.scene.xyz, stubs)
+        if not heads:
+            return
+        tried, kept = self._candidates([h for h, _ in heads], "the lower end of a drop too thinly scanned to be a run",
+                                       set(SURFACES) | {"pipe"}, extra_pipes=[seg for _, seg in heads])
+        self.trace("drop_ends", f"{len(tried)} thinly scanned drops hang from the runs; the VLM named a device at the "
+                   f"end of {len(kept)}", candidates=tried, kept=kept)
+
+    def _hidden_plates(self) -> list[np.ndarray]:
+        """Plates of the splat around the partition instances that the scan did not see (`plates.hidden_plates`),
+        (G, 3) cloud-frame Gaussian means each; none without the splat's Gaussians, which are brought into the cloud
+        frame once per job."""
+        from .plates import hidden_plates
+
+        assert self.imap is not None
+        part = np.isin(self.imap.owner, [i for i, inst in self.imap.instances.items() if inst.label == "partition"])
+        if not part.any():
+            return []
+        if not hasattr(self, "_gauss_cloud"):
+            gauss = self._gaussians()
+            self._gauss_cloud = None if gauss is None else (
+                self.sim.to_cloud(gauss[0]), np.asarray(gauss[1], float) @ self.sim.rotation.T)
+        if self._gauss_cloud is None:
+            return []
+        return hidden_plates(*self._gauss_cloud, self.scene.xyz, self.scene.xyz[part])
+
+    def _seam_apart(self, a: int, b: int) -> bool:
+        """Two partition instances with a seam between them, or a plate abutting both, stay two plates; the scan
+        points of other instances near them count as seen into a seam, the other partitions near them as plates
+        that may abut. Two pipes on the two sides of a wall they pass through stay two pipes."""
+        from .plates import PlateSettings, near_box, seam_between
+        from .walls import wall_sides
+
+        assert self.imap is not None
+        label = self.imap.instances[a].label
+        if not self.loop.recut_by_geometry or label not in ("partition", "pipe"):
+            return False
+        xyz, owner = self.scene.xyz, self.imap.owner
+        if label == "pipe":
+            ia, ib = self.imap.points_of(a), self.imap.points_of(b)
+            side = wall_sides(xyz, xyz[np.r_[ia, ib]], self._site_walls())[0]
+            return bool(np.bincount(side[:len(ia)]).argmax() != np.bincount(side[len(ia):]).argmax())
+        pa, pb = xyz[self.imap.points_of(a)], xyz[self.imap.points_of(b)]
+        rest = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m) & (owner != a) & (owner != b)
+        others = np.unique(owner[rest & (owner >= 0)])
+        cutters = [xyz[self.imap.points_of(int(i))] for i in others if self.imap.instances[int(i)].label == "partition"]
+        both = np.vstack([pa, pb])
+        cutters += [q for q in self._hidden if near_box(q, both, PlateSettings().link_m).any()]
+        return seam_between(pa, pb, context=xyz[rest], cutters=cutters)
+
+    def _recut_runs(self) -> None:
+        """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
+        surface behind it, or straight runs touching a pipe (a junction's stub, drop and head seen apart from the
+        run), cut to their runs and labelled again."""
+        from .pipes import resegment_pipes, split_off_runs, touching_pipes
+        from .recut import split_off_fixtures
+
+        assert self.imap is not None
+        planes = self._site_planes()
+        fresh: list[int] = []
+        parts: list[int] = []
+        unknown = [i.id for i in self.imap.instances.values() if i.label == "unknown"]
+        on_pipes = touching_pipes(self.imap, self.scene.xyz, unknown)
+        for inst_id in unknown:
+            made = split_off_runs(self.imap, inst_id, self.scene.xyz, planes,
+                                  min_surface=0.0 if inst_id in on_pipes else 0.35)
+            fresh.extend(r["instance"] for r in made if r["points"] >= self.loop.min_instance_points)
+            if not made:
+                made = split_off_fixtures(self.imap, inst_id, self.scene.xyz, planes)
+                parts.extend(r["instance"] for r in made if r["points"] >= self.loop.min_instance_points)
+        if fresh:
+            self.trace("pipe_runs", f"cut {len(fresh)} straight runs out of unknown instances that held a pipe and the "
+                       "surface behind it, or touched a pipe", instances=fresh)
+            self._relabel(fresh, "straight runs cut out of an unknown instance")
+        if parts:
+            self.trace("fixtures", f"cut {len(parts)} separate fixtures out of unknown instances that held several and "
+                       "the surface between them", instances=parts)
+            self._relabel(parts, "fixtures cut out of an unknown instance")
+        runs = resegment_pipes(self.imap, self.scene.xyz, planes)
+        if runs:
+            self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "
+                       "to joint", runs=runs)
+            self._relabel_doubtful_runs(runs)
+
+    def _split_fixture_rows(self) -> None:
+        """Basin and urinal instances too large for one fixture are cut into the fixtures they hold
+        (`recut.split_fixture_rows`)."""
+        from .recut import split_fixture_rows
+
+        assert self.imap is not None
+        made = split_fixture_rows(self.imap, self.scene.xyz, self._site_planes())
+        if made:
+            self.trace("fixtures", f"cut basin and urinal instances too large for one fixture (a mask over a row of "
+                       f"them and the wall between) into {len(made)} fixtures", instances=made)
+
+    def _pipes_off_surfaces(self) -> None:
+        """Pipe instances give the wall, floor and ceiling points they hold back (`pipes.surface_points_back`)."""
+        from .pipes import surface_points_back
+
+        assert self.imap is not None
+        back = surface_points_back(self.imap, self.scene.xyz, self._site_planes())
+        if back:
+            self.trace("surfaces", f"{len(back)} pipe instances gave {sum(back.values())} points lying on a wall, "
+                       "floor or ceiling plane back to that surface", given={str(k): v for k, v in back.items()})
+
+    def _relabel_doubtful_runs(self, runs: list[dict]) -> None:
+        """Runs re-cut out of pipe instances whose label is in doubt are labelled again on their own points (the
+        VLM saw them inside a larger, mixed mask); a run is asked again only when its points changed by more
+        than a fifth since it was last asked."""
+        assert self.imap is not None
+        L = self.loop
+        asked = self.doc.setdefault("runs_relabelled", {})
+        doubtful = []
+        for r in runs:
+            inst = self.imap.instances.get(r["instance"])
+            if inst is None or r["points"] < L.min_instance_points or inst.confident(L.mask_score_min, L.label_prob_min):
+                continue
+            before = asked.get(str(inst.id))
+            if before is not None and abs(r["points"] - before) <= 0.2 * before:
+                continue
+            doubtful.append(inst.id)
+            asked[str(inst.id)] = r["points"]
+        if doubtful:
+            self._relabel(doubtful, "straight runs whose label is in doubt, on their own points")
+
+    def _small_device(self, inst) -> bool:
+        """True for an instance the VLM named a terminal device or a pipe (a short drop) with confidence: kept below
+        min_instance_points."""
+        return inst.label in (*DEVICES, "pipe") and inst.probability >= self.loop.label_prob_min
+
+    def _relabel_unknowns(self) -> None:
+        """Instances nobody named (every answer 'unknown') are labelled again on their own points once the round's
+        re-cuts have settled, measured against the pipes known by then (a sprinkler head seen before its drop
+        was a pipe is 'unknown'); only a terminal device named with confidence is taken (other answers on such
+        leftovers, mostly pieces of a window or a lamp, are not), and an instance is asked again only when its
+        points changed by more than a fifth."""
+        assert self.imap is not None
+        L = self.loop
+        asked = self.doc.setdefault("unknowns_relabelled", {})
+        ask = []
+        counts = np.bincount(self.imap.owner[self.imap.owner >= 0], minlength=self.imap.next_id)
+        for inst in self.imap.instances.values():
+            n = int(counts[inst.id])
+            if inst.label != "unknown" or n < L.min_instance_points:
+                continue
+            before = asked.get(str(inst.id))
+            if before is not None and abs(n - before) <= 0.2 * before:
+                continue
+            ask.append(inst.id)
+            asked[str(inst.id)] = n
+        if not ask:
+            return
+        n_before = {i: len(self.imap.instances[i].evidence) for i in ask}
+        for g in self._relabel(ask, "instances nobody named, on their own points against the pipes known now"):
+            if not (g["label"] in DEVICES and g["probability"] >= L.label_prob_min):
+                inst = self.imap.instances[g["instance"]]
+                inst.evidence = inst.evidence[:n_before[inst.id]]
+                view = next(v for v in self.doc["views"] if v["id"] == g["view"])
+                view["masks"][g["mask"]]["decision"] = "answer not taken: only a device named with confidence is"
+
+    def _unknown_cores(self) -> None:
+        """The part of an unknown instance standing off the walls, floor and ceiling (`recut.off_plane_core`: a
+        basin or a pipe that a mask joined to the wall behind it) is tried as an object of its own (`_candidates`;
+        not as a surface, nor as a window or door, whose off-plane parts are pieces of them), once per change of
+        more than a fifth of the instance's points."""
+        from .recut import off_plane_core
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        planes = self._site_planes()
+        asked = self.doc.setdefault("unknown_cores", {})
+        groups = []
+        for inst in [i for i in self.imap.instances.values() if i.label == "unknown"]:
+            n = len(self.imap.points_of(inst.id))
+            before = asked.get(str(inst.id))
+            if before is not None and abs(n - before) <= 0.2 * before:
+                continue
+            asked[str(inst.id)] = n
+            core = off_plane_core(self.imap, inst.id, self.scene.xyz, planes)
+            if core is not None:
+                groups.append(core)
+        tried, kept = self._candidates(groups, "the part of an unnamed instance standing off the surfaces",
+                                       set(SURFACES) | {"window", "door"})
+        if tried:
+            self.trace("fixtures", f"{len(tried)} unnamed instances stood partly off the walls, floor and ceiling; "
+                       f"the VLM named {len(kept)} of those parts with confidence", candidates=tried, kept=kept)
+
