@@ -290,3 +290,51 @@ def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_repo
     seg = json.loads((tmp_path / "out" / "segments.json").read_text())
     labels = {e["id"]: e["label"] for e in seg["instances"]}
     assert labels[h] == "sprinkler" and labels[d] == "pipe", "3 and 4 points, reported as the column's parts"
+
+
+def _leaf_halves(job, box):
+    """A 0.84 x 2.0 m leaf 4 cm off a wall at y = 0, sampled every 4 cm, its halves x < 1.42 and x >= 1.42."""
+    g = np.arange(1.0, 1.84, 0.04)
+    leaf = np.array([[x, 0.04, z] for x in g for z in np.arange(0.0, 2.0, 0.04)])
+    xyz = np.vstack([box[box[:, 1] > 1.0], leaf])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.imap = InstanceMap(len(xyz))
+    facing = cameras.look_at([1.4, 2.5, 1.0], [1.4, 0.0, 1.0], width=96, height=72, fov_deg=80)
+    job.doc["views"][0]["camera_cloud"] = camera_dict(facing)
+    n = len(xyz) - len(leaf)
+    left = n + np.nonzero(leaf[:, 0] < 1.42)[0]
+    right = n + np.nonzero(leaf[:, 0] >= 1.42)[0]
+    return xyz, left, right
+
+
+@pytest.mark.parametrize("answer,joined", [(("door", 0.68), True), (("door", 0.5), False), (("wall", 0.95), False)])
+def test_two_unnamed_halves_are_joined_when_the_vlm_names_the_whole_a_fixture(tmp_path, answer, joined):
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    xyz, left, right = _leaf_halves(job, box)
+    a, _ = job.imap.add_observation(left, Evidence(0, 0, 0.8, "unknown", 0.6, len(left)))
+    b, _ = job.imap.add_observation(right, Evidence(0, 1, 0.8, "unknown", 0.6, len(right)))
+    job.ports = _FixedAnswers([answer])
+    job._join_weak_pieces()
+    owners = set(job.imap.owner[np.r_[left, right]].tolist())
+    if joined:
+        (door,) = owners
+        assert door not in (a, b) and job.imap.instances[door].label == "door"
+        assert any(e["data"].get("step") == "merge_fragments" and e["data"].get("joined") for e in events)
+    else:
+        assert set(job.imap.owner[left].tolist()) == {a} and set(job.imap.owner[right].tolist()) == {b}
+
+
+def test_an_unnamed_piece_joins_a_named_fixture_only_when_the_whole_is_named_that_fixture_as_surely(tmp_path):
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    xyz, left, right = _leaf_halves(job, box)
+    piece, _ = job.imap.add_observation(left, Evidence(0, 0, 0.8, "unknown", 0.6, len(left)))
+    door, _ = job.imap.add_observation(right, Evidence(0, 1, 0.8, "door", 0.9, len(right)))
+    job.ports = _FixedAnswers([("door", 0.8)])
+    job._join_weak_pieces()
+    assert set(job.imap.owner[left].tolist()) == {piece}, "named less surely than the door alone: apart"
+    job.ports = _FixedAnswers([("door", 0.88)])
+    job._join_weak_pieces()
+    (whole,) = set(job.imap.owner[np.r_[left, right]].tolist())
+    assert job.imap.instances[whole].label == "door"

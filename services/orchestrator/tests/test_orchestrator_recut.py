@@ -778,3 +778,24 @@ def test_two_pieces_of_a_riser_join_across_the_stretch_an_unknown_held_but_not_a
     near.add_observation(short[z[short] < 1.2], Evidence(0, 0, 0.9, "pipe", 0.95, 1))
     near.add_observation(short[z[short] > 1.3], Evidence(1, 0, 0.9, "pipe", 0.95, 1))
     assert bridge_runs(near, pts, wall) == [], "a 10 cm gap is a joint's, not a stretch a mask took"
+
+
+def test_touching_pieces_pair_weak_pieces_with_what_they_touch_largest_first_and_never_a_surface():
+    from asbuilt.orchestrator.recut import touching_pieces
+
+    g = np.arange(0.0, 0.8, 0.05)
+    plate = np.array([[x, 0.0, z] for x in g for z in g])
+    wall = plate + [0.0, 0.9, 0.0]
+    far = plate[:40] + [3.0, 0.0, 0.0]
+    xyz = np.vstack([plate, wall, far])
+    imap = InstanceMap(len(xyz))
+    half = len(plate) // 2
+    a, _ = imap.add_observation(np.arange(half), Evidence(0, 0, 0.8, "unknown", 0.6, half))
+    b, _ = imap.add_observation(np.arange(half, len(plate)), Evidence(0, 1, 0.8, "door", 0.5, len(plate) - half))
+    w, _ = imap.add_observation(np.arange(len(plate), 2 * len(plate)) , Evidence(0, 2, 0.9, "wall", 0.95, len(plate)))
+    f, _ = imap.add_observation(np.arange(2 * len(plate), len(xyz)), Evidence(0, 3, 0.8, "unknown", 0.6, 40))
+    assert touching_pieces(imap, xyz, {a, b, f}) == [(a, b)], "each weak pair once; the far piece touches nothing"
+    near_wall = xyz.copy()
+    near_wall[len(plate):2 * len(plate), 1] = 0.06
+    assert touching_pieces(imap, near_wall, {a, f}) == [(a, b)], "a wall beside a piece is no partner"
+    assert touching_pieces(imap, xyz, {a}, min_points=half + 1) == []

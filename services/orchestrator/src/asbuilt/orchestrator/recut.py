@@ -132,6 +132,34 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
     return out
 
 
+FIXTURE_LABELS = ("door", "window", "vent", "light", "urinal", "partition", "basin")
+
+
+def touching_pieces(imap, xyz: np.ndarray, weak: set[int], *, labels: tuple[str, ...] = FIXTURE_LABELS,
+                    touch_m: float = 0.08, min_points: int = 15) -> list[tuple[int, int]]:
+    """Pairs (piece, neighbour) of instances that touch: a piece is one of the `weak` instances (unknown, or named
+    too weakly to report), its neighbour another weak one or a fixture of `labels`, with a scan point within
+    touch_m (about one and a half scan spacings: two halves of a door leaf seen from two sides meet across a
+    line of points no mask took). Both hold min_points at least; largest unions first, each weak pair once.
+    xyz (N, 3) metres."""
+    from scipy.spatial import cKDTree
+
+    counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
+    pieces = sorted(i for i in weak if i in imap.instances and counts[i] >= min_points)
+    if not pieces:
+        return []
+    tree = cKDTree(xyz)
+    pairs = []
+    for i in pieces:
+        near = np.unique(np.concatenate(tree.query_ball_point(xyz[imap.points_of(i)], touch_m)).astype(int))
+        for o in np.unique(imap.owner[near]).tolist():
+            if o < 0 or o == i or counts[o] < min_points or (o in weak and o < i):
+                continue
+            if o in weak or imap.instances[o].label in labels:
+                pairs.append((i, o, int(counts[i] + counts[o])))
+    return [(i, o) for i, o, _ in sorted(pairs, key=lambda t: -t[2])]
+
+
 def split_off_fixtures(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
                        link_m: float = 0.08, min_points: int = 30) -> list[dict]:
     """Cut an instance that holds several fixtures apart (a row of basins and the wall between them, seen as one

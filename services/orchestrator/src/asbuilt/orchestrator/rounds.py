@@ -169,6 +169,42 @@ class GeometricSteps:
             self.trace("pipe_runs", f"{len(made)} pipes read from the free points on a run's axis between its "
                        "valve and the wall the run enters", stubs=made)
         self._drop_columns()
+        self._join_weak_pieces()
+
+    def _join_weak_pieces(self) -> None:
+        """Pieces nobody named, or named too weakly to report, are tried together with the instance they touch
+        (`recut.touching_pieces`, largest unions first, each instance in one union a round): the union is kept when
+        the VLM names it a fixture from report_min_probability (two weak pieces: the halves of a door leaf seen
+        from two sides) or, beside a named fixture, names it that fixture as surely as the fixture alone (less
+        0.05: a urinal's bowl and its unnamed lip); else both keep their points."""
+        from .recut import touching_pieces
+        from .results import too_weak_to_report
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        imap, L = self.imap, self.loop
+        weak = {i for i, inst in imap.instances.items() if inst.label == "unknown" or too_weak_to_report(inst, L)}
+        others = set(SURFACES) | {"pipe", *DEVICES}
+        used: set[int] = set()
+        joined = []
+        for a, b in touching_pieces(imap, self.scene.xyz, weak, min_points=L.min_instance_points):
+            if used & {a, b} or a not in imap.instances or b not in imap.instances:
+                continue
+            host = imap.instances[b]
+            if b in weak:
+                refused, floor = others, L.report_min_probability
+            else:
+                refused = set(self.inputs.vocabulary) - {host.label}
+                floor = max(L.report_min_probability, host.probability - 0.05)
+            group = np.concatenate([imap.points_of(a), imap.points_of(b)])
+            _, kept = self._candidates([group], "a piece nobody named with the instance it touches", refused,
+                                       min_prob=floor)
+            if kept:
+                used |= {a, b}
+                joined.append({"pieces": [a, b], "instance": kept[0], "label": imap.instances[kept[0]].label})
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} pieces nobody named (or named too weakly) to the "
+                       "instance they touch: the VLM named each union a fixture", joined=joined)
 
     def _surface_handover(self) -> None:
         """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
