@@ -799,3 +799,25 @@ def test_touching_pieces_pair_weak_pieces_with_what_they_touch_largest_first_and
     near_wall[len(plate):2 * len(plate), 1] = 0.06
     assert touching_pieces(imap, near_wall, {a, f}) == [(a, b)], "a wall beside a piece is no partner"
     assert touching_pieces(imap, xyz, {a}, min_points=half + 1) == []
+
+
+def test_the_edge_of_a_side_seen_end_on_against_a_front_is_a_plate_of_its_own_but_a_short_or_wide_strip_is_not():
+    z = np.arange(0.18, 1.98, 0.03)
+    front = _plate([0.0, 3.13, 0.18], [0.9, 0, 0], [0, 0, 1.8], step=0.03, noise=0.002)
+    edge = np.c_[np.full(len(z), 0.86), 3.15 + RNG.normal(0, 0.002, len(z)), z]
+    pts = np.vstack([front, edge])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.8, "partition", 0.95, len(pts)))
+    assert resegment_plates(imap, pts)
+    n = len(front)
+    assert len(set(imap.owner[n:])) == 1 and imap.owner[n] != np.bincount(imap.owner[:n]).argmax()
+    assert imap.instances[int(imap.owner[n])].label == "partition", "the edge keeps the evidence of the plate"
+    assert not merge_coplanar_fragments(imap, pts, apart=lambda a, b: seam_between(pts[imap.points_of(a)],
+                                                                                     pts[imap.points_of(b)]))
+    short = edge[z < 0.6]
+    wide = np.vstack([edge[z < 1.0] - [dx, 0, 0] for dx in (0.0, 0.05, 0.1)])
+    for extra in (short, wide):
+        pts = np.vstack([front, extra])
+        imap = InstanceMap(len(pts))
+        imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.8, "partition", 0.95, len(pts)))
+        assert not resegment_plates(imap, pts)

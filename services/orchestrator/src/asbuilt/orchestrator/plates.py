@@ -10,6 +10,9 @@ import numpy as np
 from .lifting import fit_plane
 from .recut import connected_parts, recut_instances
 
+ACROSS_COS = float(np.cos(np.deg2rad(30.0)))
+"""Two plates whose unit normals' dot product is under this (in magnitude) stand across each other."""
+
 
 @dataclass(frozen=True)
 class PlateSettings:
@@ -36,6 +39,15 @@ class PlateSettings:
     be the end of the plate behind a joint, seen through it."""
     seam_min_points: int = 5
     """Fewest points seen into a seam."""
+    edge_min_m: float = 0.8
+    """Shortest edge of a plate seen end-on standing off another plate's face (a cubicle side behind a front: the
+    scan sees only its end, a plumb line of points 2 cm off the front's plane)."""
+    edge_width_m: float = 0.02
+    """Widest spread (standard deviation across the line, m) of such an edge's points."""
+    edge_min_points: int = 15
+    edge_reach_m: float = 0.01
+    """Points of the piece on the edge's side this close to its line join it (its points that scan noise brought
+    within seam_depth_m of the plane)."""
 
 
 def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.ndarray]:
@@ -219,6 +231,33 @@ def _near_plane_behind(points: np.ndarray, c: np.ndarray, n: np.ndarray, flat: n
     return inside & (np.abs(d) > s.seam_depth_m) & (np.abs(d) <= s.seam_behind_m)
 
 
+def proud_edges(p: np.ndarray, d: np.ndarray, off: np.ndarray, s: PlateSettings) -> list[np.ndarray]:
+    """Edges of other plates seen end-on against a plate: connected parts (s.link_m) of its points p (N, 3) lying
+    off its plane on one side (off, (N,) bool; d (N,) signed distances) that are straight lines at least
+    s.edge_min_m long and at most s.edge_width_m across, of s.edge_min_points or more, with the points on that side
+    within s.edge_reach_m of the line. Index arrays into p."""
+    out = []
+    for side in (d > 0, d < 0):
+        cand = np.nonzero(off & side)[0]
+        if len(cand) < s.edge_min_points:
+            continue
+        comp = connected_parts(p[cand], s.link_m)
+        for k in np.unique(comp):
+            m = cand[comp == k]
+            if len(m) < s.edge_min_points:
+                continue
+            centre = p[m].mean(0)
+            q = p[m] - centre
+            axes = np.linalg.svd(q, full_matrices=False)[2]
+            if float(np.ptp(q @ axes[0])) < s.edge_min_m or float((q @ axes[1]).std()) > s.edge_width_m:
+                continue
+            rel = p - centre
+            across = rel - (rel @ axes[0])[:, None] * axes[0]
+            near = np.linalg.norm(across, axis=1) <= s.edge_reach_m
+            out.append(np.nonzero(near & side)[0])
+    return out
+
+
 def cut_at_seams(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
                  context: np.ndarray | None = None) -> list[np.ndarray]:
     """`seam_pieces`, the plates and the ends behind joints in one list."""
@@ -234,7 +273,8 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
     the piece or of a piece parallel to it, are a plate of their own (the end of the plate behind) when there are
     s.min_points of them, else they are left out. context (M, 3), other scan points near the plates: those inside
     a piece's outline within s.seam_behind_m of its plane count as seen into a seam too (the side plate's end that
-    a mask gave to the side). pieces index (N, 3) metre points; returns (plates, ends behind joints)."""
+    a mask gave to the side). The edges of other plates seen end-on off a piece's face (`proud_edges`) that no
+    joint took are ends too. pieces index (N, 3) metre points; returns (plates, ends behind joints and edges)."""
     from scipy.spatial import cKDTree
 
     normals = [fit_plane(points[q])[1] if len(q) >= 3 else np.zeros(3) for q in pieces]
@@ -267,6 +307,9 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
                 if len(joint) >= s.min_points:
                     taken[joint] = True
                     ends.append(joint)
+        for edge in proud_edges(p, d, off & ~taken[piece], s):
+            taken[piece[edge]] = True
+            ends.append(piece[edge])
         if label.max() == 0:
             out.append((piece, True))
             continue
@@ -298,17 +341,19 @@ def near_box(xyz: np.ndarray, p: np.ndarray, margin_m: float) -> np.ndarray:
     return ((xyz >= p.min(0) - margin_m) & (xyz <= p.max(0) + margin_m)).all(1)
 
 
-def _plate_behind(end: np.ndarray, plates_: list[np.ndarray], s: PlateSettings) -> int | None:
+def _plate_behind(end: np.ndarray, plates_: list[np.ndarray], s: PlateSettings, front: np.ndarray) -> int | None:
     """Which of the plates_ ((M, 3) point arrays) an end strip (K, 3) belongs to: the first whose points come
     within s.attach_m of it and whose plane holds it (median distance within 2 s.tol_m; the 2-3 cm end of a
-    cubicle side lies in the side's plane). Returns its position in plates_, or None."""
+    cubicle side lies in the side's plane) and stands across the plate it was seen against (unit normal front:
+    normals more than 30° apart; the next front of a row holds the strip's line in its plane too). Returns its
+    position in plates_, or None."""
     from scipy.spatial import cKDTree
 
     for k, q in enumerate(plates_):
         if float(cKDTree(q).query(end, k=1)[0].min()) > s.attach_m:
             continue
         c, n = fit_plane(q)
-        if float(np.median(np.abs((end - c) @ n))) <= 2 * s.tol_m:
+        if abs(float(n @ front)) < ACROSS_COS and float(np.median(np.abs((end - c) @ n))) <= 2 * s.tol_m:
             return k
     return None
 
@@ -335,8 +380,9 @@ def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSe
         context = xyz[near_box(xyz, xyz[idx], s.seam_behind_m) & (imap.owner != inst_id)]
         pieces, ends = seam_pieces(xyz[idx], cut_at_abutments(xyz[idx], pieces, cutters, s), s, context)
         others = [(i, q) for i, q in owned if i != inst_id]
+        front = fit_plane(xyz[idx])[1]
         for end in ends:
-            k = _plate_behind(xyz[idx[end]], [xyz[q] for _, q in others], s)
+            k = _plate_behind(xyz[idx[end]], [xyz[q] for _, q in others], s, front)
             if k is None:
                 pieces.append(end)
             else:
