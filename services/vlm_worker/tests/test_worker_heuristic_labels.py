@@ -360,3 +360,16 @@ def test_a_short_thin_riser_on_clips_off_the_wall_is_a_pipe_and_a_bar_lying_on_t
     edge = cylinder(rng, [1.0, 2.0 - 0.012, 1.1], [1.0, 2.0 - 0.012, 1.4], 0.01, n=24, arc=np.pi / 3, noise=0.005)
     label, p = _label(backend, _features(edge, (184, 115, 51)))
     assert label != "pipe" or p < 0.5
+
+
+def test_a_bright_ceiling_panel_with_dark_slots_in_its_box_is_a_grille_not_a_light(backend):
+    rng = np.random.default_rng(13)
+    bars = plane(rng, [1.0, 1.0, 2.99], [1, 0, 0], [0, 1, 0], 0.4, 0.4, n=600)
+    slots = plane(rng, [1.0, 1.0, 2.995], [1, 0, 0], [0, 1, 0], 0.38, 0.38, n=300)
+    box = np.vstack([colour(len(bars), LAMP), colour(len(slots), (25, 25, 28))])
+    f = _features(bars, LAMP, box_colors=box)
+    assert f["box_dark_share"] == pytest.approx(1 / 3)
+    assert _confident(backend, f, "vent")
+    plain = _features(bars, LAMP, box_colors=colour(len(bars), LAMP))
+    assert plain["box_dark_share"] == 0.0 and _confident(backend, plain, "light")
+    assert "box_dark_share" not in _features(bars, LAMP)

@@ -42,6 +42,9 @@ World frame: metres, z up. Keys (units in brackets):
   `pipe_radius_m` [m] radius of the nearest pipe (a valve body is much thicker than its pipe, a clamp is not).
 - `color_rgb` [0..255, (3,)] mean colour; `color_hsv` [(3,)] hue in degrees 0..360, saturation and value 0..1 (of the mean).
 - `brightness` [0..1] mean of per-point HSV value.
+- `box_dark_share` [0..1] (only with `box_colors`) share of dark points (mean RGB under 0.35 of full scale) among
+  every scan point inside the segment's bounding box, whoever holds them: a grille's slots between its bars, which
+  a mask over the bars alone leaves to the ceiling behind, show here; a luminaire's diffuser has none.
 - `mask_area_px` [px], `mask_bbox` [px, (x0, y0, x1, y1)] when given.
 """
 
@@ -58,6 +61,8 @@ from .planes import ransac_plane
 _ORIENT_COS = float(np.cos(np.deg2rad(20.0)))
 _SIN20 = float(np.sin(np.deg2rad(20.0)))
 _PLANE_TOL_M = 0.015
+DARK = 0.35
+"""Mean RGB (share of full scale) below which a scan point counts as dark in `box_dark_share`."""
 """Points this close to a segment's best RANSAC plane count as lying on it (scan noise plus panel relief)."""
 
 
@@ -213,9 +218,11 @@ def segment_features(
     pipes: Sequence[dict[str, Any]] | None = None,
     mask_area_px: int | None = None,
     mask_bbox: Sequence[int] | None = None,
+    box_colors: np.ndarray | None = None,
     contact_tol_m: float = 0.05,
 ) -> dict[str, Any]:
-    """Descriptors of one segment: points (M, 3) metres, colors (M, 3) uint8 RGB or None.
+    """Descriptors of one segment: points (M, 3) metres, colors (M, 3) uint8 RGB or None; box_colors (K, 3) the
+    colours (same scale as colors) of all scan points inside the segment's bounding box.
 
     `floor_z` / `ceiling_z` heights [m]; `walls` (W, 4) planes n·x + d = 0 [m]; `pipes` a list of
     {'start': [x,y,z], 'end': [x,y,z], 'radius': r} [m] of already known pipes. Keys: see the module doc."""
@@ -309,6 +316,10 @@ def segment_features(
         h, s, v = colorsys.rgb_to_hsv(*(np.clip(mean, 0, 255) / 255.0))
         out["color_hsv"] = [float(h * 360.0), float(s), float(v)]
         out["brightness"] = float((col.max(axis=1) / 255.0).mean())
+    if box_colors is not None and len(box_colors):
+        box = np.asarray(box_colors, np.float64).reshape(-1, 3)
+        scale = 1.0 if np.asarray(box_colors).dtype.kind == "f" and box.max(initial=0.0) <= 1.0 else 255.0
+        out["box_dark_share"] = float((box.mean(axis=1) / scale < DARK).mean())
     if mask_area_px is not None:
         out["mask_area_px"] = int(mask_area_px)
     if mask_bbox is not None:

@@ -35,6 +35,8 @@ log = get_logger(__name__)
 
 EmitFn = Callable[[dict], None]
 PHASES = ("align", "plan", "views", "reason", "finalize", "done")
+BOX_GROW_M = 0.02
+"""Margin (m) of the box around a segment whose scan points' colours the labeller sees (`box_dark_share`)."""
 
 
 class SceneCache:
@@ -422,14 +424,24 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         return self._gauss
 
     def _features(self, pts: np.ndarray, pipes: list[dict], area_px: int, bbox) -> dict:
-        """The geometry and appearance features of scan points `pts` that the VLM labels a mask from."""
+        """The geometry and appearance features of scan points `pts` that the VLM labels a mask from, with the
+        colours of every scan point inside their bounding box grown by BOX_GROW_M (a grille's slots that another
+        instance holds)."""
         from asbuilt.core.features import segment_features
 
         site = self.doc["site"]
         walls = self._site_walls()
+        xyz = self.scene.xyz
+        q = xyz[pts]
+        q = q[np.isfinite(q).all(axis=1)]
+        box = None
+        if len(q):
+            lo, hi = q.min(axis=0) - BOX_GROW_M, q.max(axis=0) + BOX_GROW_M
+            box = self.scene.rgb[np.all((xyz >= lo) & (xyz <= hi), axis=1)]
         return _plain(segment_features(
-            self.scene.xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
-            walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=area_px, mask_bbox=bbox))
+            xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
+            walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=area_px, mask_bbox=bbox,
+            box_colors=box))
 
     def _site_walls(self) -> np.ndarray:
         """(W, 4) wall planes of the block found at planning (unit normals, cloud frame)."""

@@ -132,13 +132,18 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # A luminaire is a bounded panel (0.3-1.3 m by 0.15-0.7 m) flush with the ceiling with a bright, neutral
     # diffuser (scanner colour exposure varies between sites, so no tighter brightness bound holds); larger
     # bright patches and narrow strips are the ceiling itself.
+    # Dark points among the segment's box (`box_dark_share`) are a grille's slots between its bars: no diffuser
+    # has them, and a grille whose mask took only its bright bars is still dark between them.
+    slots = _get(f, "box_dark_share")
     glowing = ramp(val, 0.75, 0.88) * low(sat, 0.15, 0.3) if hsv else 0.5
     s["light"] = (
         is_h * flat * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.15, 0.3, 1.3, 1.7) * trap(e2, 0.08, 0.15, 0.7, 0.95)
-        * glowing
+        * glowing * (low(slots, 0.03, 0.08) if slots is not None else 1.0)
     )
     # A grille is a panel, square or oblong, never a bar: a dark run 3 cm across under the ceiling is a pipe.
     grille = ramp(e2, 0.04, 0.07)
+    if slots is not None:
+        dark_or_grey = max(dark_or_grey, ramp(slots, 0.04, 0.1))
     vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey * grille
     vent_wall = (is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8)
                  * dark_or_grey * grille)
