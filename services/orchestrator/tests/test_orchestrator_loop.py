@@ -338,3 +338,27 @@ def test_an_unnamed_piece_joins_a_named_fixture_only_when_the_whole_is_named_tha
     job._join_weak_pieces()
     (whole,) = set(job.imap.owner[np.r_[left, right]].tolist())
     assert job.imap.instances[whole].label == "door"
+
+
+def test_a_grille_the_ceiling_swallowed_is_tried_as_a_vent_once(tmp_path):
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    g = np.arange(1.0, 2.2, 0.02)
+    ceiling = np.array([[x, y, 2.5] for x in g for y in g])
+    xyz = np.vstack([box[box[:, 2] < 2.3], ceiling])
+    rgb = np.full((len(xyz), 3), 235, np.uint8)
+    n = len(xyz) - len(ceiling)
+    grille = n + np.nonzero((ceiling[:, 0] > 1.5) & (ceiling[:, 0] < 1.8) & (ceiling[:, 1] > 1.5)
+                            & (ceiling[:, 1] < 1.8))[0]
+    rgb[grille[::2]] = 25
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=rgb))
+    job.imap = InstanceMap(len(xyz))
+    held, _ = job.imap.add_observation(np.arange(n, len(xyz)), Evidence(0, 0, 0.9, "ceiling", 0.95, len(ceiling)))
+    job.ports = _FixedAnswers([("vent", 0.8)])
+    job._surface_grilles()
+    (vent,) = set(job.imap.owner[grille].tolist())
+    assert vent != held and job.imap.instances[vent].label == "vent"
+    job.ports = _FixedAnswers([])
+    job.imap.owner[grille] = held
+    job._surface_grilles()
+    assert set(job.imap.owner[grille].tolist()) == {held}, "a patch is asked about once"

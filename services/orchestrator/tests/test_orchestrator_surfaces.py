@@ -9,7 +9,7 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 from asbuilt.orchestrator.surfaces import (dim_lights, flat_doors, free_clusters, off_surface_candidates,
-                                           reclaim_off_surface)
+                                           reclaim_off_surface, slotted_patches)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -126,3 +126,24 @@ def test_a_door_lying_flat_in_the_wall_face_goes_back_to_the_wall_and_one_set_in
         assert bool(got) == back, (leaf_y, framed)
         assert (len(set(imap.owner.tolist())) == 1) == back
 
+
+
+def test_a_grille_flush_with_the_ceiling_is_found_by_its_dark_slots_but_a_dark_strip_or_a_door_leaf_is_not():
+    ceiling = _grid(0, 3, 0, 3, CEILING_Z)
+    rgb = np.full((len(ceiling), 3), 235, np.uint8)
+    x, y = ceiling[:, 0], ceiling[:, 1]
+    grille = (x > 1.0) & (x < 1.4) & (y > 1.0) & (y < 1.4)
+    slots = grille & (np.floor((x - 1.0) / 0.04) % 2 == 1)
+    strip = (x > 0.2) & (x < 2.6) & (y > 2.5) & (y < 2.54)
+    rgb[slots | strip] = 25
+    imap = InstanceMap(len(ceiling))
+    imap.add_observation(np.arange(len(ceiling)), Evidence(0, 0, 0.9, "ceiling", 0.95, len(ceiling)))
+    (patch,) = slotted_patches(imap, ceiling, rgb)
+    assert np.isin(np.nonzero(grille)[0], patch).mean() > 0.9 and len(patch) < 1.3 * grille.sum()
+    assert slotted_patches(imap, ceiling, np.full_like(rgb, 235)) == []
+    leaf = np.zeros(len(ceiling), bool)
+    leaf[(x > 1.0) & (x < 1.9) & (y > 0.1) & (y < 2.2)] = True
+    dark = rgb.copy()
+    dark[leaf] = 25
+    dark[grille] = 235
+    assert slotted_patches(imap, ceiling, dark) == [], "a dark leaf 2 m long is no grille"

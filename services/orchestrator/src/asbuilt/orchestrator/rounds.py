@@ -54,6 +54,7 @@ class GeometricSteps:
             self.trace("plates", f"re-cut partition instances into {len(cut)} single plates ({len(self._hidden)} "
                        "plates the splat holds and the scan did not see among the cutters)", plates=cut)
         self._surface_handover()
+        self._surface_grilles()
         self._hidden_runs()
         self._free_pieces()
         self._drop_ends()
@@ -225,6 +226,28 @@ class GeometricSteps:
             self.trace("surfaces", f"{len(tried)} clusters stood off the walls, floor and ceiling; kept {len(kept)} "
                        f"the VLM named an object with probability {self.loop.off_surface_prob_min} or more, the rest "
                        "went back to the surface", candidates=tried, kept=kept)
+
+    def _surface_grilles(self) -> None:
+        """Dark-slotted patches of a wall or ceiling (`surfaces.slotted_patches`: a grille flush with the surface
+        that its mask swallowed) are tried as vents (`_candidates`, kept from off_surface_prob_min), each patch
+        once; the others go back to the surface."""
+        from .surfaces import slotted_patches
+
+        assert self.imap is not None
+        asked = self.doc.setdefault("grilles_asked", [])
+        groups = []
+        for g in slotted_patches(self.imap, self.scene.xyz, self.scene.rgb):
+            centre = self.scene.xyz[g].mean(axis=0)
+            if any(np.linalg.norm(centre - np.asarray(c)) < 0.05 for c in asked):
+                continue
+            asked.append(centre.tolist())
+            groups.append(g)
+        refused = set(self.inputs.vocabulary) - {"vent"}
+        tried, kept = self._candidates(groups, "dark slots in a wall or ceiling", refused,
+                                       min_prob=self.loop.off_surface_prob_min)
+        if tried:
+            self.trace("surfaces", f"{len(tried)} patches of the walls and ceiling hold dark slots; the VLM named "
+                       f"{len(kept)} a grille", candidates=tried, kept=kept)
 
     def _hidden_runs(self) -> None:
         """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody

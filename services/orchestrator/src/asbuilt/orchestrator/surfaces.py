@@ -131,6 +131,37 @@ def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, f
     return out
 
 
+def slotted_patches(imap, xyz: np.ndarray, rgb: np.ndarray, *, labels: tuple[str, ...] = ("wall", "ceiling"),
+                    link_m: float = 0.06, min_dark: int = 5, size_m: tuple[float, float] = (0.1, 1.2),
+                    grow_m: float = 0.02) -> list[np.ndarray]:
+    """Grilles a wall or ceiling mask swallowed: connected parts (link_m) of at least min_dark dark scan points
+    (mean RGB under `features.DARK`: the slots between a grille's bars) that a wall or ceiling instance holds, whose
+    two larger extents lie within size_m (a grille, square or oblong, not a door leaf nor a dark strip), each with
+    the points that instance holds in the part's bounding box grown by grow_m (its bars). xyz (N, 3) metres, rgb
+    (N, 3) uint8; index arrays into xyz."""
+    from asbuilt.core.features import DARK
+
+    lum = np.asarray(rgb, float).mean(axis=1) / 255.0
+    out = []
+    for i in [i for i, inst in imap.instances.items() if inst.label in labels]:
+        idx = imap.points_of(i)
+        dark = idx[lum[idx] < DARK]
+        if len(dark) < min_dark:
+            continue
+        comp = connected_parts(xyz[dark], link_m)
+        for k in np.unique(comp):
+            m = dark[comp == k]
+            if len(m) < min_dark:
+                continue
+            lo, hi = xyz[m].min(axis=0), xyz[m].max(axis=0)
+            ext = np.sort(hi - lo)
+            if not (size_m[0] <= ext[1] and ext[2] <= size_m[1]):
+                continue
+            box = np.all((xyz[idx] >= lo - grow_m) & (xyz[idx] <= hi + grow_m), axis=1)
+            out.append(idx[box])
+    return out
+
+
 def _hand_back(imap, inst_id: int, idx: np.ndarray, around: np.ndarray) -> int:
     """Give instance inst_id's points idx to the instance owning most of the points `around` and drop it; returns
     that host's id."""
