@@ -821,3 +821,13 @@ def test_the_edge_of_a_side_seen_end_on_against_a_front_is_a_plate_of_its_own_bu
         imap = InstanceMap(len(pts))
         imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.8, "partition", 0.95, len(pts)))
         assert not resegment_plates(imap, pts)
+
+
+def test_an_edge_spread_wider_than_the_reach_of_its_line_keeps_its_own_points():
+    from asbuilt.orchestrator.plates import PlateSettings, proud_edges
+
+    z = np.arange(0.0, 1.5, 0.03)
+    p = np.vstack([np.c_[np.full(len(z), x), np.full(len(z), 0.02), z] for x in (0.0, 0.03)])
+    d = np.full(len(p), 0.02)
+    (edge,) = proud_edges(p, d, np.ones(len(p), bool), PlateSettings())
+    assert len(edge) == len(p), "both columns, 1.5 cm either side of the line, are the edge"

@@ -253,8 +253,9 @@ def proud_edges(p: np.ndarray, d: np.ndarray, off: np.ndarray, s: PlateSettings)
                 continue
             rel = p - centre
             across = rel - (rel @ axes[0])[:, None] * axes[0]
-            near = np.linalg.norm(across, axis=1) <= s.edge_reach_m
-            out.append(np.nonzero(near & side)[0])
+            near = (np.linalg.norm(across, axis=1) <= s.edge_reach_m) & side
+            near[m] = True
+            out.append(np.nonzero(near)[0])
     return out
 
 
@@ -308,8 +309,10 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
                     taken[joint] = True
                     ends.append(joint)
         for edge in proud_edges(p, d, off & ~taken[piece], s):
-            taken[piece[edge]] = True
-            ends.append(piece[edge])
+            edge = piece[edge[~taken[piece[edge]]]]
+            if len(edge) >= s.edge_min_points:
+                taken[edge] = True
+                ends.append(edge)
         if label.max() == 0:
             out.append((piece, True))
             continue
