@@ -108,3 +108,17 @@ def test_no_riser_between_runs_that_cross_without_one_or_do_not_meet_seen_from_a
     apart = _run_y(rng, 1.0, 3.0, 2.6, x=3.0)
     pts, imap = _scene([(main, "pipe"), (crossing, "pipe"), (apart, "pipe")])
     assert riser_columns(imap, pts) == []
+
+
+def test_a_head_seen_apart_from_its_drop_is_the_drop_s_head_but_a_sparse_riser_below_is_no_head():
+    rng = np.random.default_rng(5)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    drop = _column(rng, 1.0, 2.55, 2.43)
+    head = np.array([[1.005, 1.0, 2.33], [0.995, 1.005, 2.32]])
+    pts, imap = _scene([(run, "pipe"), (drop, None), (head, None)])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert set(col["head"].tolist()) == {len(pts) - 2, len(pts) - 1}
+    assert set(col["drop"].tolist()) == set(range(len(run), len(run) + len(drop)))
+    riser = _column(rng, 1.0, 2.31, 1.2, step=0.08)
+    pts, imap = _scene([(run, "pipe"), (drop, None), (riser, None)])
+    assert drop_columns(imap, pts, CEILING) == [], "points on down to the floor: a riser, not a drop"

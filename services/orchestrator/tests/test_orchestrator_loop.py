@@ -307,22 +307,16 @@ def _leaf_halves(job, box):
     return xyz, left, right
 
 
-@pytest.mark.parametrize("answer,joined", [(("door", 0.68), True), (("door", 0.5), False), (("wall", 0.95), False)])
-def test_two_unnamed_halves_are_joined_when_the_vlm_names_the_whole_a_fixture(tmp_path, answer, joined):
+def test_two_unnamed_halves_stay_apart_whatever_the_vlm_would_name_them(tmp_path):
     job, box, cam, events = _job(tmp_path, coverage=0.0)
     _view_png(job)
     xyz, left, right = _leaf_halves(job, box)
     a, _ = job.imap.add_observation(left, Evidence(0, 0, 0.8, "unknown", 0.6, len(left)))
-    b, _ = job.imap.add_observation(right, Evidence(0, 1, 0.8, "unknown", 0.6, len(right)))
-    job.ports = _FixedAnswers([answer])
+    b, _ = job.imap.add_observation(right, Evidence(0, 1, 0.8, "door", 0.5, len(right)))
+    job.ports = _FixedAnswers([("door", 0.97)])
     job._join_weak_pieces()
-    owners = set(job.imap.owner[np.r_[left, right]].tolist())
-    if joined:
-        (door,) = owners
-        assert door not in (a, b) and job.imap.instances[door].label == "door"
-        assert any(e["data"].get("step") == "merge_fragments" and e["data"].get("joined") for e in events)
-    else:
-        assert set(job.imap.owner[left].tolist()) == {a} and set(job.imap.owner[right].tolist()) == {b}
+    assert set(job.imap.owner[left].tolist()) == {a} and set(job.imap.owner[right].tolist()) == {b}
+    assert job.ports.script == [("door", 0.97)], "not even asked"
 
 
 def test_an_unnamed_piece_joins_a_named_fixture_only_when_the_whole_is_named_that_fixture_as_surely(tmp_path):
@@ -338,6 +332,7 @@ def test_an_unnamed_piece_joins_a_named_fixture_only_when_the_whole_is_named_tha
     job._join_weak_pieces()
     (whole,) = set(job.imap.owner[np.r_[left, right]].tolist())
     assert job.imap.instances[whole].label == "door"
+    assert any(e["data"].get("step") == "merge_fragments" and e["data"].get("joined") for e in events)
 
 
 def test_a_grille_the_ceiling_swallowed_is_tried_as_a_vent_once(tmp_path):
@@ -362,3 +357,34 @@ def test_a_grille_the_ceiling_swallowed_is_tried_as_a_vent_once(tmp_path):
     job.imap.owner[grille] = held
     job._surface_grilles()
     assert set(job.imap.owner[grille].tolist()) == {held}, "a patch is asked about once"
+
+
+def test_a_two_point_head_under_a_drop_is_named_by_the_drop_but_a_lone_pair_under_a_run_is_not(tmp_path):
+    from asbuilt.orchestrator.results import write_results
+
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(1.0, 3.0, 300)
+    a = rng.uniform(np.pi, 2 * np.pi, 300)
+    run = np.stack([x, np.full(300, 2.0) + 0.025 * np.cos(a), 2.3 + 0.025 * np.sin(a)], 1)
+    drop = np.array([[2.0, 2.0, z] for z in (2.25, 2.21, 2.17, 2.13)])
+    head = np.array([[2.0, 2.01, 2.07], [2.01, 1.99, 2.06]])
+    pair = np.array([[1.5, 2.0, 2.25], [1.51, 2.0, 2.24]])
+    floor = box[box[:, 2] < 1.5]
+    xyz = np.vstack([floor, run, drop, head, pair])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.doc["site"]["ceiling_z"] = 2.5
+    job.imap = InstanceMap(len(xyz))
+    n = len(floor)
+    job.imap.add_observation(np.arange(n, n + len(run) + len(drop)), Evidence(0, 0, 0.9, "pipe", 0.95, 304))
+    job.ports = _FixedAnswers([])
+    job._drop_columns()
+    (h,) = set(job.imap.owner[len(xyz) - 4: len(xyz) - 2].tolist())
+    assert job.imap.instances[h].label == "sprinkler" and not job.imap.instances[h].confident(0.7, 0.9)
+    assert set(job.imap.owner[len(xyz) - 2:].tolist()) == {-1}, "two points under a run with no drop above"
+    job.doc["stop"] = {"reason": "test", "coverage": 0.0}
+    job.doc["views"][0]["reason"] = "an initial look"
+    write_results(job)
+    seg = json.loads((tmp_path / "out" / "segments.json").read_text())
+    assert {e["id"]: e["label"] for e in seg["instances"]}[h] == "sprinkler"

@@ -780,7 +780,7 @@ def test_two_pieces_of_a_riser_join_across_the_stretch_an_unknown_held_but_not_a
     assert bridge_runs(near, pts, wall) == [], "a 10 cm gap is a joint's, not a stretch a mask took"
 
 
-def test_touching_pieces_pair_weak_pieces_with_what_they_touch_largest_first_and_never_a_surface():
+def test_touching_pieces_pair_a_weak_piece_with_the_named_fixture_it_touches_never_a_surface_or_another_piece():
     from asbuilt.orchestrator.recut import touching_pieces
 
     g = np.arange(0.0, 0.8, 0.05)
@@ -791,14 +791,15 @@ def test_touching_pieces_pair_weak_pieces_with_what_they_touch_largest_first_and
     imap = InstanceMap(len(xyz))
     half = len(plate) // 2
     a, _ = imap.add_observation(np.arange(half), Evidence(0, 0, 0.8, "unknown", 0.6, half))
-    b, _ = imap.add_observation(np.arange(half, len(plate)), Evidence(0, 1, 0.8, "door", 0.5, len(plate) - half))
-    w, _ = imap.add_observation(np.arange(len(plate), 2 * len(plate)) , Evidence(0, 2, 0.9, "wall", 0.95, len(plate)))
+    b, _ = imap.add_observation(np.arange(half, len(plate)), Evidence(0, 1, 0.8, "door", 0.9, len(plate) - half))
+    w, _ = imap.add_observation(np.arange(len(plate), 2 * len(plate)), Evidence(0, 2, 0.9, "wall", 0.95, len(plate)))
     f, _ = imap.add_observation(np.arange(2 * len(plate), len(xyz)), Evidence(0, 3, 0.8, "unknown", 0.6, 40))
-    assert touching_pieces(imap, xyz, {a, b, f}) == [(a, b)], "each weak pair once; the far piece touches nothing"
+    assert touching_pieces(imap, xyz, {a, f}) == [(a, b)], "the far piece touches nothing"
+    assert touching_pieces(imap, xyz, {a, b, f}) == [], "a weak door is no host"
     near_wall = xyz.copy()
     near_wall[len(plate):2 * len(plate), 1] = 0.06
-    assert touching_pieces(imap, near_wall, {a, f}) == [(a, b)], "a wall beside a piece is no partner"
-    assert touching_pieces(imap, xyz, {a}, min_points=half + 1) == []
+    assert touching_pieces(imap, near_wall, {a, f}) == [(a, b)], "a wall beside a piece is no host"
+    assert touching_pieces(imap, xyz, {a, f}, min_points=half + 1) == []
 
 
 def test_the_edge_of_a_side_seen_end_on_against_a_front_is_a_plate_of_its_own_but_a_short_or_wide_strip_is_not():

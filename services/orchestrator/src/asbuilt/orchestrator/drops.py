@@ -37,6 +37,12 @@ class DropSettings:
     """A column's lowest point ends free: no scan point within this under it (a riser runs on to the floor)."""
     head_m: float = 0.06
     """A pendent head's height: the points within this of a column's lowest point are its head."""
+    head_gap_m: float = 0.2
+    """A head the scan saw apart from its drop (the stretch between unseen) lies plumb under the drop's foot within
+    this: a few points (head_max_points) within beside_m of the foot seen from above, ending free themselves."""
+    head_max_points: int = 6
+    thin_drop_m: float = 0.05
+    """Shortest drop seen above a head too thin for the VLM (one or two points) for the drop to name it."""
     small_points: int = 25
     """Instances under this many points (a piece of a drop, a head, an unnamed scrap) give their points up."""
     min_points: int = 3
@@ -78,6 +84,7 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
         dz = p[:, 2] - axis_z
         o = owner[near]
         ok = (o < 0) | (o == run) | small[np.maximum(o, 0)] & (o >= 0)
+        ok_mask = (owner < 0) | (owner == run) | (small[np.maximum(owner, 0)] & (owner >= 0))
         sel = ((t >= t0 - s.beside_m) & (t <= t1 + s.beside_m) & (across <= radius + s.beside_m)
                & (dz < bottom - s.below_m) & (dz > -s.reach_m) & ok & ~taken[near])
         cand = near[sel]
@@ -94,14 +101,37 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
             if width > s.max_width_m:
                 continue
             lo = q[np.argmin(q[:, 2])]
+            plumb = float(np.ptp(q[:, 2])) >= max(width, s.below_m)
+            apart = _head_apart(xyz, tree, lo, ok_all=ok_mask, taken=taken, s=s) if plumb else col[:0]
+            if len(apart):
+                col = np.concatenate([col, apart])
+                q = xyz[col]
+                lo = q[np.argmin(q[:, 2])]
             under = np.asarray(tree.query_ball_point(lo - np.array([0, 0, s.free_below_m / 2]),
                                                      s.free_below_m / 2 + s.beside_m), int)
             if (xyz[under, 2] < lo[2] - 0.01).any():
                 continue
-            head = col[q[:, 2] < lo[2] + s.head_m]
+            head = apart if len(apart) else col[q[:, 2] < lo[2] + s.head_m]
             taken[col] = True
-            out.append({"run": run, "points": col, "drop": col[q[:, 2] >= lo[2] + s.head_m], "head": head})
+            out.append({"run": run, "points": col, "drop": np.setdiff1d(col, head), "head": head})
     return out
+
+
+def _head_apart(xyz: np.ndarray, tree, foot: np.ndarray, *, ok_all: np.ndarray, taken: np.ndarray,
+                s: DropSettings) -> np.ndarray:
+    """The few points of a head seen apart from its drop: those lying 1 cm to head_gap_m under the drop's foot
+    (3,) and within beside_m of it seen from above, that may be given up (ok_all (N,) bool, not taken), when
+    there are 1 to head_max_points of them, no other point lies among them and they fit in a head (head_m tall,
+    max_width_m across); else none. Index array into xyz."""
+    ball = np.asarray(tree.query_ball_point(foot - np.array([0, 0, s.head_gap_m / 2]),
+                                            float(np.hypot(s.head_gap_m / 2, s.beside_m))), int)
+    dz = foot[2] - xyz[ball, 2]
+    plan = np.linalg.norm(xyz[ball, :2] - foot[:2], axis=1)
+    below = ball[(dz > 0.01) & (dz <= s.head_gap_m) & (plan <= s.beside_m)]
+    if (not 1 <= len(below) <= s.head_max_points or not (ok_all[below] & ~taken[below]).all()
+            or float(np.ptp(xyz[below, 2])) > s.head_m or float(np.max(np.ptp(xyz[below, :2], axis=0))) > s.max_width_m):
+        return below[:0]
+    return below
 
 
 def _small_pieces(imap, loose: tuple[str, ...], s: DropSettings,

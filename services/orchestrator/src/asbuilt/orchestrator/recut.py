@@ -132,16 +132,16 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
     return out
 
 
-FIXTURE_LABELS = ("door", "window", "vent", "light", "urinal", "partition", "basin")
+COMPACT_HOSTS = ("door", "window", "vent", "light", "urinal", "basin")
+"""Fixtures a piece nobody named may be part of (a partition's pieces are re-cut and joined as plates instead)."""
 
 
-def touching_pieces(imap, xyz: np.ndarray, weak: set[int], *, labels: tuple[str, ...] = FIXTURE_LABELS,
+def touching_pieces(imap, xyz: np.ndarray, weak: set[int], *, labels: tuple[str, ...] = COMPACT_HOSTS,
                     touch_m: float = 0.08, min_points: int = 15) -> list[tuple[int, int]]:
-    """Pairs (piece, neighbour) of instances that touch: a piece is one of the `weak` instances (unknown, or named
-    too weakly to report), its neighbour another weak one or a fixture of `labels`, with a scan point within
-    touch_m (about one and a half scan spacings: two halves of a door leaf seen from two sides meet across a
-    line of points no mask took). Both hold min_points at least; largest unions first, each weak pair once.
-    xyz (N, 3) metres."""
+    """Pairs (piece, host) of instances that touch: a piece is one of the `weak` instances (unknown, or named too
+    weakly to report), its host a fixture of `labels` outside `weak`, with a scan point within touch_m of the
+    piece's (about one and a half scan spacings: a urinal's bowl and the lip a mask took apart meet across a line
+    of points no mask took). Both hold min_points at least; largest unions first. xyz (N, 3) metres."""
     from scipy.spatial import cKDTree
 
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
@@ -153,9 +153,7 @@ def touching_pieces(imap, xyz: np.ndarray, weak: set[int], *, labels: tuple[str,
     for i in pieces:
         near = np.unique(np.concatenate(tree.query_ball_point(xyz[imap.points_of(i)], touch_m)).astype(int))
         for o in np.unique(imap.owner[near]).tolist():
-            if o < 0 or o == i or counts[o] < min_points or (o in weak and o < i):
-                continue
-            if o in weak or imap.instances[o].label in labels:
+            if o >= 0 and o != i and o not in weak and counts[o] >= min_points and imap.instances[o].label in labels:
                 pairs.append((i, o, int(counts[i] + counts[o])))
     return [(i, o) for i, o, _ in sorted(pairs, key=lambda t: -t[2])]
 

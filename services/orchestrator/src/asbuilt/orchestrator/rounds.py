@@ -173,39 +173,34 @@ class GeometricSteps:
         self._join_weak_pieces()
 
     def _join_weak_pieces(self) -> None:
-        """Pieces nobody named, or named too weakly to report, are tried together with the instance they touch
+        """Pieces nobody named, or named too weakly to report, are tried together with the named fixture they touch
         (`recut.touching_pieces`, largest unions first, each instance in one union a round): the union is kept when
-        the VLM names it a fixture from report_min_probability (two weak pieces: the halves of a door leaf seen
-        from two sides) or, beside a named fixture, names it that fixture as surely as the fixture alone (less
-        0.05: a urinal's bowl and its unnamed lip); else both keep their points."""
+        the VLM names it that fixture as surely as the fixture alone (less 0.05: a urinal's bowl and its unnamed
+        lip), else both keep their points. Two weak pieces are not joined: a union of them named anything was a
+        patch of wall more often than a fixture."""
         from .recut import touching_pieces
         from .results import too_weak_to_report
-        from .surfaces import SURFACES
 
         assert self.imap is not None
         imap, L = self.imap, self.loop
         weak = {i for i, inst in imap.instances.items() if inst.label == "unknown" or too_weak_to_report(inst, L)}
-        others = set(SURFACES) | {"pipe", *DEVICES}
         used: set[int] = set()
         joined = []
         for a, b in touching_pieces(imap, self.scene.xyz, weak, min_points=L.min_instance_points):
             if used & {a, b} or a not in imap.instances or b not in imap.instances:
                 continue
             host = imap.instances[b]
-            if b in weak:
-                refused, floor = others, L.report_min_probability
-            else:
-                refused = set(self.inputs.vocabulary) - {host.label}
-                floor = max(L.report_min_probability, host.probability - 0.05)
+            refused = set(self.inputs.vocabulary) - {host.label}
+            floor = max(L.report_min_probability, host.probability - 0.05)
             group = np.concatenate([imap.points_of(a), imap.points_of(b)])
-            _, kept = self._candidates([group], "a piece nobody named with the instance it touches", refused,
+            _, kept = self._candidates([group], "a piece nobody named with the fixture it touches", refused,
                                        min_prob=floor)
             if kept:
                 used |= {a, b}
                 joined.append({"pieces": [a, b], "instance": kept[0], "label": imap.instances[kept[0]].label})
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} pieces nobody named (or named too weakly) to the "
-                       "instance they touch: the VLM named each union a fixture", joined=joined)
+                       "fixture they touch: the VLM named each union that fixture", joined=joined)
 
     def _surface_handover(self) -> None:
         """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
@@ -308,6 +303,8 @@ class GeometricSteps:
                 made[str(col["drop_id"])] = "drop"
         heads = [col for col in cols if len(col["head"]) >= s.min_points]
         kept, named = self._column_heads(heads, made)
+        named += self._thin_heads([col for col in cols if 0 < len(col["head"]) < s.min_points
+                                   and len(col["drop"]) >= 2 and np.ptp(xyz[col["drop"], 2]) >= s.thin_drop_m], made)
         risers = riser_columns(imap, xyz, s=s, fixed=frozenset(int(k) for k in made))
         for col in risers:
             made[str(imap.split_off(col["upper"], col["points"]))] = "riser"
@@ -361,6 +358,31 @@ class GeometricSteps:
             elif col["drop_id"] is not None:
                 imap.owner[head] = col["drop_id"]
         return kept, named
+
+    def _thin_heads(self, cols: list[dict], made: dict[str, str]) -> list[int]:
+        """Heads of one or two points at the feet of drop columns, too few for any shape descriptor (the VLM cannot
+        be asked about them), are named by the drop they end (one seen over thin_drop_m at least above them, not a
+        lone pair of points under a run): a sprinkler at drop_head_probability (flagged) with the evidence of the
+        run the drop hangs from (its best view and mask). Returns the ids made."""
+        from .lifting import Instance
+
+        assert self.imap is not None
+        imap, L = self.imap, self.loop
+        out = []
+        for col in cols:
+            run = imap.instances.get(col["run"])
+            if run is None or not run.evidence:
+                continue
+            seen = max(run.evidence, key=lambda e: (e.label == run.label, e.score))
+            new = imap.next_id
+            imap.next_id += 1
+            imap.instances[new] = Instance(new, [Evidence(view=seen.view, mask=seen.mask, score=run.best_score,
+                                                          label="sprinkler", probability=L.drop_head_probability,
+                                                          n_points=len(col["head"]), truncated=seen.truncated)])
+            imap.owner[col["head"]] = new
+            made[str(new)] = "head"
+            out.append(new)
+        return out
 
     def _inline_devices(self) -> None:
         """Bulges on pipe runs that no branch leaves (`pipes.inline_bulges`: an inline valve that masks gave to its
