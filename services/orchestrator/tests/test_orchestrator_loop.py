@@ -388,3 +388,24 @@ def test_a_two_point_head_under_a_drop_is_named_by_the_drop_but_a_lone_pair_unde
     write_results(job)
     seg = json.loads((tmp_path / "out" / "segments.json").read_text())
     assert {e["id"]: e["label"] for e in seg["instances"]}[h] == "sprinkler"
+
+
+@pytest.mark.parametrize("answer,taken", [(("partition", 0.97), True), (("door", 0.97), False),
+                                          (("partition", 0.7), False)])
+def test_a_label_too_weak_to_report_is_asked_again_and_taken_only_when_the_same_label_comes_back_sure(
+        tmp_path, answer, taken):
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    facing = cameras.look_at([2.0, 3.5, 1.2], [2.0, 0.0, 1.2], width=96, height=72, fov_deg=80)
+    job.doc["views"][0]["camera_cloud"] = camera_dict(facing)
+    idx = _near(box, [2.0, 1.0, 1.2], 0.6)
+    inst, _ = job.imap.add_observation(idx, Evidence(0, 0, 0.93, "partition", 0.58, len(idx)))
+    job.ports = _FixedAnswers([answer])
+    job._relabel_unknowns()
+    got = job.imap.instances[inst]
+    assert (got.label == "partition" and got.probability >= 0.9) == taken
+    if not taken:
+        assert len(got.evidence) == 1 and got.probability == pytest.approx(0.58)
+    job.ports = _RulesLabeller()
+    job._relabel_unknowns()
+    assert job.ports.asked == [], "asked once while its points stay"

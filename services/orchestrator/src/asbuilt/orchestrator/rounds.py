@@ -577,8 +577,12 @@ class GeometricSteps:
         """Instances nobody named (every answer 'unknown') are labelled again on their own points once the round's
         re-cuts have settled, measured against the pipes known by then (a sprinkler head seen before its drop
         was a pipe is 'unknown'); only a terminal device named with confidence is taken (other answers on such
-        leftovers, mostly pieces of a window or a lamp, are not), and an instance is asked again only when its
-        points changed by more than a fifth."""
+        leftovers, mostly pieces of a window or a lamp, are not). Instances other than pipes whose label is too
+        weak to report are asked again too, and the answer taken only when it names the same label with
+        confidence (a partition named with 0.58 from a mask over it and more, 0.97 on its own points). An instance
+        is asked again only when its points changed by more than a fifth."""
+        from .results import too_weak_to_report
+
         assert self.imap is not None
         L = self.loop
         asked = self.doc.setdefault("unknowns_relabelled", {})
@@ -586,7 +590,8 @@ class GeometricSteps:
         counts = np.bincount(self.imap.owner[self.imap.owner >= 0], minlength=self.imap.next_id)
         for inst in self.imap.instances.values():
             n = int(counts[inst.id])
-            if inst.label != "unknown" or n < L.min_instance_points:
+            weak = inst.label not in ("unknown", "pipe") and too_weak_to_report(inst, L)
+            if not (inst.label == "unknown" or weak) or n < L.min_instance_points:
                 continue
             before = asked.get(str(inst.id))
             if before is not None and abs(n - before) <= 0.2 * before:
@@ -596,12 +601,18 @@ class GeometricSteps:
         if not ask:
             return
         n_before = {i: len(self.imap.instances[i].evidence) for i in ask}
-        for g in self._relabel(ask, "instances nobody named, on their own points against the pipes known now"):
-            if not (g["label"] in DEVICES and g["probability"] >= L.label_prob_min):
+        was = {i: self.imap.instances[i].label for i in ask}
+        for g in self._relabel(ask, "instances nobody named or named too weakly, on their own points against the "
+                               "pipes known now"):
+            first = was[g["instance"]]
+            wanted = g["label"] in DEVICES if first == "unknown" else g["label"] == first
+            if not (wanted and g["probability"] >= L.label_prob_min):
                 inst = self.imap.instances[g["instance"]]
                 inst.evidence = inst.evidence[:n_before[inst.id]]
                 view = next(v for v in self.doc["views"] if v["id"] == g["view"])
-                view["masks"][g["mask"]]["decision"] = "answer not taken: only a device named with confidence is"
+                view["masks"][g["mask"]]["decision"] = (
+                    "answer not taken: only a device named with confidence is" if first == "unknown"
+                    else "answer not taken: only the same label named with confidence is")
 
     def _unknown_cores(self) -> None:
         """The part of an unknown instance standing off the walls, floor and ceiling (`recut.off_plane_core`: a
