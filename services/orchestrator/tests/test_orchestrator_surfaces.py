@@ -95,6 +95,10 @@ def test_a_patch_of_the_ceiling_named_light_goes_back_to_it_and_a_luminaire_prou
     rgb[light_a] = 235
     again = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
     assert dim_lights(again, flush, rgb) == {a_id: ceiling_id}, "in its plane and as bright: a patch of it"
+    sagging = flush.copy()
+    sagging[light_a, 2] -= 0.015
+    again = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
+    assert dim_lights(again, sagging, rgb) == {a_id: ceiling_id}, "1.5 cm under the ceiling around, as bright"
     rgb[light_a] = 252
     lit = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
     assert dim_lights(lit, flush, rgb) == {}, "a lit diffuser flush with the ceiling is a luminaire"

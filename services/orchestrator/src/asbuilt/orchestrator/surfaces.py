@@ -97,11 +97,12 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
 
 def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, float] = (0.05, 0.3),
                level_m: float = 0.05, min_ring: int = 20, darker: float = 0.5 / 255,
-               in_plane_m: float = 0.01) -> dict[int, int]:
+               in_plane_m: float = 0.02) -> dict[int, int]:
     """Luminaires lying in the ceiling's plane and no brighter than the ceiling around them are patches of it: a
     light instance whose median height lies within in_plane_m of that of the ceiling-owned points in the band
     ring_m outside its plan outline and within level_m of its height (at least min_ring of them; a luminaire
-    stands proud of the ceiling or is recessed into it), whose median brightness (max of R, G, B in 0..1) is no
+    stands proud of the ceiling or is recessed into it, 3-5 cm, while a patch of the ceiling named a light was seen
+    up to 1.5 cm under the ceiling points around it), whose median brightness (max of R, G, B in 0..1) is no
     more than `darker` above the band's and whose brightest tenth is no brighter than the band's either (a lit
     diffuser flush with the ceiling stays a luminaire), gives its points to the ceiling instance holding most of
     that band. xyz (N, 3) metres, rgb (N, 3) uint8; returns {light: ceiling}."""
