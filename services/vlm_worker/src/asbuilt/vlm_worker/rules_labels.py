@@ -142,9 +142,11 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     )
     # A grille is a panel, square or oblong, never a bar: a dark run 3 cm across under the ceiling is a pipe.
     grille = ramp(e2, 0.04, 0.07)
-    if slots is not None:
-        dark_or_grey = max(dark_or_grey, ramp(slots, 0.04, 0.1))
-    vent_ceiling = is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * dark_or_grey * grille
+    # Only a grille-sized patch under the ceiling reads its box's slots as its own (a wall patch's box may hold a
+    # dark door leaf, a large ceiling patch's a whole grille beside it).
+    slotted = ramp(slots, 0.04, 0.1) * low(e1, 0.6, 0.8) if slots is not None else 0.0
+    vent_ceiling = (is_h * low(ceil_gap, 0.12, 0.3) * trap(e1, 0.12, 0.2, 0.8, 1.2) * max(dark_or_grey, slotted)
+                    * grille)
     vent_wall = (is_v * flat * _wall_factor(f, 1.0, 0.2, 0.6) * trap(e1, 0.12, 0.2, 0.8, 1.2) * ramp(hf, 1.2, 1.8)
                  * dark_or_grey * grille)
     s["vent"] = max(vent_ceiling, vent_wall)
