@@ -256,10 +256,9 @@ def test_overlapping_candidate_groups_that_are_refused_give_every_point_back_to_
     assert set(job.imap.instances) == {held}
 
 
-@pytest.mark.parametrize("answer", [("unknown", 0.6), ("sprinkler", 0.7)])
-def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_reported(tmp_path, answer):
-    from asbuilt.orchestrator.results import write_results
-
+def _branch_with_drop(tmp_path, below):
+    """A job whose scan is the floor, a level branch at 2.3 m, a 4-point drop under it to 2.13 m (one pipe instance)
+    and the points `below` last: (job, events, xyz, pipe id)."""
     job, box, cam, events = _job(tmp_path, coverage=0.0)
     _view_png(job)
     rng = np.random.default_rng(3)
@@ -267,18 +266,26 @@ def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_repo
     a = rng.uniform(np.pi, 2 * np.pi, 300)
     run = np.stack([x, np.full(300, 2.0) + 0.025 * np.cos(a), 2.3 + 0.025 * np.sin(a)], 1)
     drop = np.array([[2.0, 2.0, z] for z in (2.25, 2.21, 2.17, 2.13)])
-    head = np.array([[2.0, 2.01, 2.10], [2.01, 1.99, 2.08], [1.99, 2.0, 2.07]])
     floor = box[box[:, 2] < 1.5]
-    xyz = np.vstack([floor, run, drop, head])
+    xyz = np.vstack([floor, run, drop, below])
     job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
     job.doc["site"]["ceiling_z"] = 2.5
     job.imap = InstanceMap(len(xyz))
     n = len(floor)
     pipe, _ = job.imap.add_observation(np.arange(n, n + len(run) + len(drop)), Evidence(0, 0, 0.9, "pipe", 0.95, 304))
+    return job, events, xyz, pipe
+
+
+@pytest.mark.parametrize("answer", [("unknown", 0.6), ("sprinkler", 0.7)])
+def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_reported(tmp_path, answer):
+    from asbuilt.orchestrator.results import write_results
+
+    head = np.array([[2.0, 2.01, 2.10], [2.01, 1.99, 2.08], [1.99, 2.0, 2.07]])
+    job, events, xyz, pipe = _branch_with_drop(tmp_path, head)
     job.ports = _FixedAnswers([answer])
     job._drop_columns()
-    head_ids = set(job.imap.owner[n + len(run) + len(drop):].tolist())
-    drop_ids = set(job.imap.owner[n + len(run): n + len(run) + len(drop)].tolist())
+    head_ids = set(job.imap.owner[len(xyz) - len(head):].tolist())
+    drop_ids = set(job.imap.owner[len(xyz) - len(head) - 4: len(xyz) - len(head)].tolist())
     assert len(head_ids) == 1 and len(drop_ids) == 1 and head_ids != drop_ids != {pipe}
     (h,), (d,) = head_ids, drop_ids
     assert job.imap.instances[h].label == "sprinkler" and not job.imap.instances[h].confident(0.7, 0.9)
@@ -307,12 +314,18 @@ def _leaf_halves(job, box):
     return xyz, left, right
 
 
-def test_two_unnamed_halves_stay_apart_whatever_the_vlm_would_name_them(tmp_path):
+def _piece_beside_a_door(tmp_path, door_probability):
+    """A job whose leaf is an unnamed half and a half named door: (job, events, left, right, piece id, door id)."""
     job, box, cam, events = _job(tmp_path, coverage=0.0)
     _view_png(job)
     xyz, left, right = _leaf_halves(job, box)
-    a, _ = job.imap.add_observation(left, Evidence(0, 0, 0.8, "unknown", 0.6, len(left)))
-    b, _ = job.imap.add_observation(right, Evidence(0, 1, 0.8, "door", 0.5, len(right)))
+    piece, _ = job.imap.add_observation(left, Evidence(0, 0, 0.8, "unknown", 0.6, len(left)))
+    door, _ = job.imap.add_observation(right, Evidence(0, 1, 0.8, "door", door_probability, len(right)))
+    return job, events, left, right, piece, door
+
+
+def test_two_unnamed_halves_stay_apart_whatever_the_vlm_would_name_them(tmp_path):
+    job, events, left, right, a, b = _piece_beside_a_door(tmp_path, 0.5)
     job.ports = _FixedAnswers([("door", 0.97)])
     job._join_weak_pieces()
     assert set(job.imap.owner[left].tolist()) == {a} and set(job.imap.owner[right].tolist()) == {b}
@@ -320,11 +333,7 @@ def test_two_unnamed_halves_stay_apart_whatever_the_vlm_would_name_them(tmp_path
 
 
 def test_an_unnamed_piece_joins_a_named_fixture_only_when_the_whole_is_named_that_fixture_as_surely(tmp_path):
-    job, box, cam, events = _job(tmp_path, coverage=0.0)
-    _view_png(job)
-    xyz, left, right = _leaf_halves(job, box)
-    piece, _ = job.imap.add_observation(left, Evidence(0, 0, 0.8, "unknown", 0.6, len(left)))
-    door, _ = job.imap.add_observation(right, Evidence(0, 1, 0.8, "door", 0.9, len(right)))
+    job, events, left, right, piece, door = _piece_beside_a_door(tmp_path, 0.9)
     job.ports = _FixedAnswers([("door", 0.8)])
     job._join_weak_pieces()
     assert set(job.imap.owner[left].tolist()) == {piece}, "named less surely than the door alone: apart"
@@ -362,22 +371,9 @@ def test_a_grille_the_ceiling_swallowed_is_tried_as_a_vent_once(tmp_path):
 def test_a_two_point_head_under_a_drop_is_named_by_the_drop_but_a_lone_pair_under_a_run_is_not(tmp_path):
     from asbuilt.orchestrator.results import write_results
 
-    job, box, cam, events = _job(tmp_path, coverage=0.0)
-    _view_png(job)
-    rng = np.random.default_rng(3)
-    x = rng.uniform(1.0, 3.0, 300)
-    a = rng.uniform(np.pi, 2 * np.pi, 300)
-    run = np.stack([x, np.full(300, 2.0) + 0.025 * np.cos(a), 2.3 + 0.025 * np.sin(a)], 1)
-    drop = np.array([[2.0, 2.0, z] for z in (2.25, 2.21, 2.17, 2.13)])
     head = np.array([[2.0, 2.01, 2.07], [2.01, 1.99, 2.06]])
     pair = np.array([[1.5, 2.0, 2.25], [1.51, 2.0, 2.24]])
-    floor = box[box[:, 2] < 1.5]
-    xyz = np.vstack([floor, run, drop, head, pair])
-    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
-    job.doc["site"]["ceiling_z"] = 2.5
-    job.imap = InstanceMap(len(xyz))
-    n = len(floor)
-    job.imap.add_observation(np.arange(n, n + len(run) + len(drop)), Evidence(0, 0, 0.9, "pipe", 0.95, 304))
+    job, events, xyz, _ = _branch_with_drop(tmp_path, np.vstack([head, pair]))
     job.ports = _FixedAnswers([])
     job._drop_columns()
     (h,) = set(job.imap.owner[len(xyz) - 4: len(xyz) - 2].tolist())
