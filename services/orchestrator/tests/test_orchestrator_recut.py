@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
@@ -379,13 +380,14 @@ def test_a_run_is_cut_where_a_thin_drop_leaves_it_its_head_is_found_and_a_hanger
     assert branch_stubs(topped, taken, planes) == [], "nor is one scanned sparsely whose top the ceiling's mask took"
 
 
-def test_a_pipe_lying_on_the_ceiling_plane_goes_back_to_the_ceiling_and_a_hanging_pipe_stays():
+@pytest.mark.parametrize("label", ["pipe", "valve"])
+def test_a_pipe_or_valve_lying_on_the_ceiling_plane_goes_back_to_the_ceiling_and_a_hanging_pipe_stays(label):
     ceiling = np.c_[RNG.uniform(0, 3, 3000), RNG.uniform(0, 3, 3000), 2.7 + RNG.normal(0, 0.003, 3000)]
     stripe = np.c_[RNG.uniform(0.5, 2.5, 200), RNG.uniform(1.0, 1.1, 200), 2.7 + RNG.normal(0, 0.003, 200)]
     hanging = _pipe([0.2, 2.0, 2.55], [2.8, 2.0, 2.55])
     pts = np.vstack([ceiling, stripe, hanging])
     imap = InstanceMap(len(pts))
-    for k, (lo, n, lab) in enumerate([(0, 3000, "ceiling"), (3000, 200, "pipe"), (3200, len(hanging), "pipe")]):
+    for k, (lo, n, lab) in enumerate([(0, 3000, "ceiling"), (3000, 200, label), (3200, len(hanging), "pipe")]):
         imap.add_observation(np.arange(lo, lo + n), Evidence(k, 0, 0.9, lab, 0.95, n))
     planes = np.array([[0.0, 0.0, 1.0, -2.7], [0.0, 0.0, 1.0, 0.0]])
     back = stripes_to_surfaces(imap, pts, planes)

@@ -653,9 +653,11 @@ def _standing_bar(p: np.ndarray, *, min_points: int, min_length_m: float, max_wi
 def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02,
                         labels: tuple[str, ...] = ("wall", "floor", "ceiling"), reach_m: float = 0.3,
                         standing_m: float = 0.03, bar_points: int = 10, bar_length_m: float = 0.2,
-                        bar_width: float = 0.2) -> list[tuple[int, int]]:
-    """Give pipe instances whose points lie on a site plane (P, 4) — median distance at most surface_m, a strip
-    of a wall or ceiling that a mask or a cut left as a pipe — to the surface instance on that plane whose
+                        bar_width: float = 0.2, kinds: tuple[str, ...] = ("pipe", "valve")) -> list[tuple[int, int]]:
+    """Give instances of `kinds` whose points lie on a site plane (P, 4) — median distance at most surface_m, a
+    strip of a wall or ceiling that a mask or a cut left as a pipe, or a patch of it that a re-cut pipe run named
+    a valve kept as it lost its pipe points (a valve stands off the wall and ceiling with its pipe) — to the
+    surface instance on that plane whose
     points come nearest (within reach_m). A straight bar of the instance's points standing more than standing_m
     off that plane (a riser clipped to the wall, masked with the wall behind it) stays the pipe; only the rest
     goes. xyz (N, 3) metres; returns (surface, stripe) pairs."""
@@ -669,7 +671,7 @@ def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
         return np.median(np.abs(xyz[idx] @ planes[:, :3].T + planes[:, 3]), axis=0)
 
     stripes = []
-    for i in [i for i, inst in imap.instances.items() if inst.label == "pipe"]:
+    for i in [i for i, inst in imap.instances.items() if inst.label in kinds]:
         idx = imap.points_of(i)
         if len(idx):
             d = median_distances(idx)

@@ -138,8 +138,8 @@ class GeometricSteps:
         self._stub_heads(stubs)
         back = stripes_to_surfaces(self.imap, self.scene.xyz, planes)
         if back:
-            self.trace("surfaces", f"gave {len(back)} 'pipes' lying on a wall, floor or ceiling plane back to "
-                       "that surface (a bar among them standing off it stays a pipe)",
+            self.trace("surfaces", f"gave {len(back)} 'pipes' and 'valves' lying on a wall, floor or ceiling plane "
+                       "back to that surface (a bar among them standing off it stays a pipe)",
                        pairs=[list(p) for p in back])
         self._relabel_unknowns()
         self._unknown_cores()
