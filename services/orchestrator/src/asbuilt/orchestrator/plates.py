@@ -275,7 +275,7 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
     s.min_points of them, else they are left out. context (M, 3), other scan points near the plates: those inside
     a piece's outline within s.seam_behind_m of its plane count as seen into a seam too (the side plate's end that
     a mask gave to the side). The edges of other plates seen end-on off a piece's face (`proud_edges`) that no
-    joint took are ends too. pieces index (N, 3) metre points; returns (plates, ends behind joints and edges)."""
+    joint took are ends too; ends within s.link_m of each other are one (the two scan columns of one plate's end). pieces index (N, 3) metre points; returns (plates, ends behind joints and edges)."""
     from scipy.spatial import cKDTree
 
     normals = [fit_plane(points[q])[1] if len(q) >= 3 else np.zeros(3) for q in pieces]
@@ -310,15 +310,31 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
                     ends.append(joint)
         for edge in proud_edges(p, d, off & ~taken[piece], s):
             edge = piece[edge[~taken[piece[edge]]]]
-            if len(edge) >= s.edge_min_points:
-                taken[edge] = True
-                ends.append(edge)
+            if len(edge) < s.edge_min_points:
+                continue
+            taken[edge] = True
+            ends.append(edge)
         if label.max() == 0:
             out.append((piece, True))
             continue
         out.extend((piece[(label == k) & ~off], False) for k in np.unique(label))
     kept = ((piece[~taken[piece]], whole) for piece, whole in out)
-    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))], ends
+    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))], _join_touching(points, ends, s)
+
+
+def _join_touching(points: np.ndarray, ends: list[np.ndarray], s: PlateSettings) -> list[np.ndarray]:
+    """Ends (index arrays into (N, 3) points) that come within s.link_m of each other joined into one: the two scan
+    columns of one plate's end seen in a joint, or an edge beside the part of it a joint took."""
+    from scipy.spatial import cKDTree
+
+    out: list[np.ndarray] = []
+    for e in ends:
+        near = [k for k, o in enumerate(out) if float(cKDTree(points[o]).query(points[e], k=1)[0].min()) <= s.link_m]
+        if near:
+            out[near[0]] = np.concatenate([out[near[0]], e])
+        else:
+            out.append(e)
+    return out
 
 
 def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings(), *,
