@@ -83,3 +83,15 @@ def test_degenerate_input_gets_clear_errors():
         fit_cylinder(np.full((20, 3), np.nan))
     with pytest.raises(InputError, match=r"\(M, 3\)"):
         fit_box(np.zeros((5, 2)))
+
+
+def test_a_plane_of_small_strewn_patches_keeps_all_its_inliers():
+    """Three clusters of four coplanar points far apart: every patch is under the main-patch minimum, so none is
+    a stray to drop (a site's sparse piece of a plate crashed the fit)."""
+    rng = np.random.default_rng(9)
+    k, per = int(rng.integers(2, 6)), int(rng.integers(2, 5))
+    centres = rng.uniform(0, 4, (k, 2))
+    pts = np.vstack([np.c_[c + rng.normal(0, 0.01, (per, 2)), np.zeros(per)] for c in centres])
+    plane = fit_plane(pts, inlier_m=0.02, iterations=50, max_points=4000, seed=0)
+    assert plane.n_points == len(pts) and np.isfinite(plane.center).all()
+    assert abs(plane.normal[2]) == pytest.approx(1.0, abs=1e-6)

@@ -275,7 +275,8 @@ def fit_plane(
     u0 = _unit(axes[0] - (axes[0] @ n) * n)
     v0 = np.cross(n, u0)
     keep = np.flatnonzero(inl)
-    keep = keep[_main_patches((pts[keep] - c) @ np.stack([u0, v0]).T)]
+    main = _main_patches((pts[keep] - c) @ np.stack([u0, v0]).T)
+    keep = keep[main] if main.any() else keep
     inl = np.zeros(len(pts), dtype=bool)
     inl[keep] = True
     inliers = pts[inl]
@@ -317,7 +318,7 @@ def _trimmed_range(uv: np.ndarray, trim: float = 0.0025) -> tuple[np.ndarray, np
 def _main_patches(uv: np.ndarray, per_cell: float = 3.0, share: float = 0.02, min_points: int = 5) -> np.ndarray:
     """Boolean (N,) mask of the in-plane points (N, 2) in 8-connected patches of occupied grid cells (grid sized
     for ~`per_cell` points a cell) holding at least `share` of the points: drops stray coplanar points, keeps
-    the parts of a surface split by an occluder."""
+    the parts of a surface split by an occluder. All false when every patch is that small (points strewn apart)."""
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     span = np.maximum(hi - lo, 1e-9)
     cell = float(np.sqrt(np.prod(span) * per_cell / max(len(uv), 1)))
