@@ -149,3 +149,16 @@ def test_label_roles_match_words_at_the_end():
     assert matches("Water Pipe", s.pipe_labels) and role_of("water pipe", s) == "pipe"
     assert role_of("concrete wall", s) == "surface" and role_of("sprinkler", s) == "terminal"
     assert role_of("light", s) == "device" and role_of("pipeline", s) == "other"
+
+
+def test_a_primitive_fit_that_fails_on_its_points_falls_back_to_a_box_and_says_so(rng, geo, monkeypatch):
+    import asbuilt.reasoner.graph as graph
+
+    def broken(*a, **k):
+        raise ValueError("zero-size array")
+
+    monkeypatch.setattr(graph, "fit_plane", broken)
+    door = geo.instance(11, "door", geo.rect(rng, [1.0, 2.03, 1.05], [1, 0, 0], [0, 0, 1], 0.44, 1.04, n=800))
+    res = reason([door])
+    (fit,) = [s for s in res.steps if s.check == "primitive_fit" and s.subject == "door 11"]
+    assert "fell back to an oriented box" in fit.reason and "zero-size array" in fit.reason

@@ -133,6 +133,9 @@ def build_elements(instances: list[InstanceInput], s: ReasonerSettings, steps: l
         except InputError as exc:
             prim = fit_box(pts)
             note = f"{exc.message}; fell back to an oriented box"
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            prim = fit_box(pts)
+            note = f"{role} fit failed on these points ({exc}); fell back to an oriented box"
         d = prim.to_dict()
         summary = {k: (v4(d[k]) if isinstance(d[k], list) else r4(d[k]) if isinstance(d[k], float) else d[k])
                    for k in ("kind", "radius", "length", "rmse", "normal", "half_extents", "coverage") if k in d}
