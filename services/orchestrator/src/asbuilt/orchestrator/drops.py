@@ -128,8 +128,9 @@ def _head_apart(xyz: np.ndarray, tree, foot: np.ndarray, *, ok_all: np.ndarray, 
     dz = foot[2] - xyz[ball, 2]
     plan = np.linalg.norm(xyz[ball, :2] - foot[:2], axis=1)
     below = ball[(dz > 0.01) & (dz <= s.head_gap_m) & (plan <= s.beside_m)]
-    if (not 1 <= len(below) <= s.head_max_points or not (ok_all[below] & ~taken[below]).all()
-            or float(np.ptp(xyz[below, 2])) > s.head_m or float(np.max(np.ptp(xyz[below, :2], axis=0))) > s.max_width_m):
+    if not 1 <= len(below) <= s.head_max_points or not (ok_all[below] & ~taken[below]).all():
+        return below[:0]
+    if float(np.ptp(xyz[below, 2])) > s.head_m or float(np.max(np.ptp(xyz[below, :2], axis=0))) > s.max_width_m:
         return below[:0]
     return below
 

@@ -275,7 +275,8 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
     s.min_points of them, else they are left out. context (M, 3), other scan points near the plates: those inside
     a piece's outline within s.seam_behind_m of its plane count as seen into a seam too (the side plate's end that
     a mask gave to the side). The edges of other plates seen end-on off a piece's face (`proud_edges`) that no
-    joint took are ends too; ends within s.link_m of each other are one (the two scan columns of one plate's end). pieces index (N, 3) metre points; returns (plates, ends behind joints and edges)."""
+    joint took are ends too; ends within s.link_m of each other are one (the two scan columns of one plate's end).
+    pieces index (N, 3) metre points; returns (plates, ends behind joints and edges)."""
     from scipy.spatial import cKDTree
 
     normals = [fit_plane(points[q])[1] if len(q) >= 3 else np.zeros(3) for q in pieces]
