@@ -60,6 +60,7 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
 
     owner = imap.owner
     small = _small_pieces(imap, loose, s)
+    given_up = (owner < 0) | (small[np.maximum(owner, 0)] & (owner >= 0))
     tree = cKDTree(xyz)
     taken = np.zeros(len(xyz), bool)
     out = []
@@ -82,9 +83,8 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
                                 * h[:2], axis=1)
         axis_z = c[2] + t * d[2]
         dz = p[:, 2] - axis_z
-        o = owner[near]
-        ok = (o < 0) | (o == run) | small[np.maximum(o, 0)] & (o >= 0)
-        ok_mask = (owner < 0) | (owner == run) | (small[np.maximum(owner, 0)] & (owner >= 0))
+        ok_mask = given_up | (owner == run)
+        ok = ok_mask[near]
         sel = ((t >= t0 - s.beside_m) & (t <= t1 + s.beside_m) & (across <= radius + s.beside_m)
                & (dz < bottom - s.below_m) & (dz > -s.reach_m) & ok & ~taken[near])
         cand = near[sel]
