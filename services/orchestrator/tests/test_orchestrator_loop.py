@@ -405,3 +405,17 @@ def test_a_label_too_weak_to_report_is_asked_again_and_taken_only_when_the_same_
     job.ports = _RulesLabeller()
     job._relabel_unknowns()
     assert job.ports.asked == [], "asked once while its points stay"
+
+
+def test_the_scene_finds_the_points_in_a_box_as_a_scan_over_all_of_them_does():
+    rng = np.random.default_rng(3)
+    xyz = rng.uniform([-2, -2, 0], [2, 2, 3], (5000, 3))
+    xyz[::97] = np.nan
+    xyz[5:60, 0] = 0.5
+    scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    for lo, hi in [([0.5, -1, 0], [0.5, 1, 3]), ([-0.3, -0.2, 1.0], [0.9, 1.4, 1.6]), ([3, 3, 3], [4, 4, 4]),
+                   ([-5, -5, -5], [5, 5, 5])]:
+        lo, hi = np.array(lo, float), np.array(hi, float)
+        with np.errstate(invalid="ignore"):
+            want = np.nonzero(np.all((xyz >= lo) & (xyz <= hi), axis=1))[0]
+        assert np.array_equal(scene.in_box(lo, hi), want)

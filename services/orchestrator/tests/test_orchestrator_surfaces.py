@@ -1,15 +1,16 @@
 """Off-surface hand-over on constructed scan points: a luminaire's rim goes from the ceiling to the luminaire, a
 luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
-scanned as lines far apart, is one free cluster; a "luminaire" in the ceiling's plane and no brighter than it is
-a patch of it."""
+scanned as lines far apart, is one free cluster, and so is a plate in strips with the unnamed piece between them;
+a sparsely scanned luminaire is a sheet under the ceiling; a "luminaire" in the ceiling's plane and no brighter
+than it is a patch of it."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.surfaces import (dim_lights, flat_doors, free_clusters, off_surface_candidates,
-                                           reclaim_off_surface, slotted_patches)
+from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_doors, free_clusters, free_with_pieces,
+                                           off_surface_candidates, reclaim_off_surface, slotted_patches)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -66,6 +67,19 @@ def test_a_luminaire_swallowed_by_the_ceiling_is_a_candidate_and_the_ceiling_is_
     assert reclaim_off_surface(flat, pts[ceiling], PLANES) == {}
 
 
+def test_a_sparsely_scanned_luminaire_the_ceiling_took_is_one_sheet_and_the_ceilings_noise_is_none():
+    ceiling = _grid(0, 3, 0, 3, CEILING_Z, step=0.05)
+    sparse = _grid(0.5, 1.2, 0.5, 1.2, CEILING_Z - 0.044, step=0.07, noise=0.002)
+    noise = _grid(2.0, 2.8, 2.0, 2.8, CEILING_Z - 0.022, step=0.06, noise=0.001)
+    pts = np.vstack([ceiling, sparse, noise])
+    imap = _map(len(pts), [(np.arange(len(pts)), "ceiling")])
+    assert off_surface_candidates(imap, pts, PLANES) == []
+    got = ceiling_sheets(imap, pts, PLANES)
+    assert len(got) == 1 and set(got[0]) == set(range(len(ceiling), len(ceiling) + len(sparse)))
+    wall = _map(len(pts), [(np.arange(len(pts)), "wall")])
+    assert ceiling_sheets(wall, pts, PLANES) == []
+
+
 def test_a_plate_no_mask_covered_is_one_free_cluster_and_free_ceiling_points_and_crumbs_are_none():
     pts, ceiling, light_a, light_b = _scene()
     lines = [np.c_[np.full(40, x), np.linspace(1.0, 2.0, 40), np.full(40, 1.2)] for x in np.arange(0.2, 0.8, 0.09)]
@@ -113,6 +127,21 @@ def _upright(x0, x1, z0, z1, y, step=0.03, noise=0.003):
     x, z = np.meshgrid(np.arange(x0, x1, step), np.arange(z0, z1, step))
     pts = np.stack([x.ravel(), np.full(x.size, y), z.ravel()], 1)
     return pts + RNG.normal(0, noise, pts.shape)
+
+
+def test_a_screen_seen_in_strips_is_its_free_strips_with_the_unnamed_piece_between_them():
+    left, piece, right = (_upright(x, x + 0.3, 0.5, 1.3, 1.5) for x in (0.5, 0.8, 1.1))
+    named, beside = _upright(2.0, 2.3, 0.5, 1.3, 1.5), _upright(2.35, 2.6, 0.5, 1.3, 1.5)
+    lone_piece, lone_free = _upright(0.5, 0.8, 0.5, 1.3, 0.2), _upright(2.0, 2.3, 0.5, 1.3, 0.2)
+    pts = np.vstack([left, piece, right, named, beside, lone_piece, lone_free])
+    cut = np.cumsum([0, len(left), len(piece), len(right), len(named), len(beside), len(lone_piece), len(lone_free)])
+    part = [np.arange(cut[k], cut[k + 1]) for k in range(7)]
+    imap = _map(len(pts), [(part[1], "unknown"), (part[3], "urinal"), (part[5], "unknown")])
+    pieces = [int(imap.owner[part[1][0]]), int(imap.owner[part[5][0]])]
+    got = free_with_pieces(imap, pts, PLANES, pieces)
+    assert len(got) == 1 and set(got[0]) == set(np.concatenate(part[:3]))
+    assert free_with_pieces(imap, pts, PLANES, pieces, min_points=len(got[0]) + 1) == []
+    assert free_with_pieces(imap, pts, PLANES, []) == []
 
 
 def test_a_door_lying_flat_in_the_wall_face_goes_back_to_the_wall_and_one_set_in_or_framed_stays():

@@ -189,6 +189,19 @@ def test_glazing_set_back_into_the_wall_is_a_window(backend):
     assert flush["on_wall_plane"] and _label(backend, flush)[0] != "window", "a patch of the wall face is no glazing"
 
 
+def test_a_pane_in_its_frame_with_a_sill_proud_of_the_wall_is_a_window_though_less_planar_than_a_leaf(backend):
+    rng = np.random.default_rng(19)
+    pane = plane(rng, [4.12, 0.5, 1.5], [0, 1, 0], [0, 0, 1], 1.1, 0.9, n=400)
+    frame = [plane(rng, [4.15, 0.5, z], [0, 1, 0], [0, 0, 1], 1.2, 0.05, n=60) for z in (1.03, 1.97)]
+    sill = [plane(rng, [3.94, 0.5, z], [0, 1, 0], [0, 0, 1], 1.3, 0.04, n=50) for z in (0.98, 1.02)]
+    f = _features(np.vstack([pane, *frame, *sill]), (128, 158, 178))
+    assert 0.5 < f["planarity"] < 0.85 and f["wall_setback_m"] > 0.05
+    label, p = _label(backend, f)
+    assert label == "window" and p >= 0.9
+    leaf = np.vstack([plane(rng, [4.12, 0.5, 1.05], [0, 1, 0], [0, 0, 1], 0.9, 2.1, n=500), *sill])
+    assert _label(backend, _features(leaf, (128, 158, 178)))[0] != "window", "a leaf to the floor is no window"
+
+
 def test_raised_plate_on_a_wall_line_is_a_partition_and_a_floor_to_ceiling_plate_a_wall(backend):
     rng = np.random.default_rng(10)
     plate = plane(rng, [1.0, 2.0, 0.18 + 0.95], [1, 0, 0], [0, 0, 1], 1.5, 1.9)

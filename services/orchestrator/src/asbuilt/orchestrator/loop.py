@@ -54,6 +54,21 @@ class SceneCache:
         self.rgb = self.cloud.rgb if self.cloud.rgb is not None else np.full((len(self.cloud), 3), 128, np.uint8)
         self._splat_xyz: np.ndarray | None = None
         self._sim: Similarity | None = None
+        self._by_x: np.ndarray | None = None
+        self._x_sorted: np.ndarray | None = None
+
+    def in_box(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Indices (ascending) of the scan points inside the axis-aligned box [lo, hi] (metres, cloud frame), found
+        in the slab of x the box spans through an index of the finite points sorted by x, built once."""
+        if self._by_x is None:
+            finite = np.nonzero(np.isfinite(self.xyz).all(axis=1))[0]
+            self._by_x = finite[np.argsort(self.xyz[finite, 0], kind="stable")]
+            self._x_sorted = self.xyz[self._by_x, 0]
+        a = int(np.searchsorted(self._x_sorted, lo[0], side="left"))
+        b = int(np.searchsorted(self._x_sorted, hi[0], side="right"))
+        cand = self._by_x[a:b]
+        q = self.xyz[cand]
+        return np.sort(cand[np.all((q >= lo) & (q <= hi), axis=1)])
 
     def splat_xyz(self, sim: Similarity) -> np.ndarray:
         """The scan's points in the splat frame (N, 3)."""
@@ -437,7 +452,7 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         box = None
         if len(q):
             lo, hi = q.min(axis=0) - BOX_GROW_M, q.max(axis=0) + BOX_GROW_M
-            box = self.scene.rgb[np.all((xyz >= lo) & (xyz <= hi), axis=1)]
+            box = self.scene.rgb[self.scene.in_box(lo, hi)]
         return _plain(segment_features(
             xyz[pts], self.scene.rgb[pts], floor_z=site["floor_z"], ceiling_z=site["ceiling_z"],
             walls=walls if len(walls) else None, pipes=pipes or None, mask_area_px=area_px, mask_bbox=bbox,

@@ -205,8 +205,10 @@ class GeometricSteps:
     def _surface_handover(self) -> None:
         """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
         over are tried as objects of their own (`_candidates`, kept from off_surface_prob_min: off the plane,
-        the surface is no likelier than a doubtful object), else they go back to the surface."""
-        from .surfaces import SURFACES, off_surface_candidates, reclaim_off_surface
+        the surface is no likelier than a doubtful object), else they go back to the surface; so are the level
+        sheets under the ceiling those clusters broke up (`surfaces.ceiling_sheets`: a sparsely scanned
+        luminaire)."""
+        from .surfaces import SURFACES, ceiling_sheets, off_surface_candidates, reclaim_off_surface
 
         assert self.imap is not None
         planes = self._site_planes()
@@ -221,6 +223,13 @@ class GeometricSteps:
             self.trace("surfaces", f"{len(tried)} clusters stood off the walls, floor and ceiling; kept {len(kept)} "
                        f"the VLM named an object with probability {self.loop.off_surface_prob_min} or more, the rest "
                        "went back to the surface", candidates=tried, kept=kept)
+        tried, kept = self._candidates(ceiling_sheets(self.imap, self.scene.xyz, planes),
+                                       "a level sheet hanging under the ceiling", set(SURFACES),
+                                       min_prob=self.loop.off_surface_prob_min)
+        if tried:
+            self.trace("surfaces", f"{len(tried)} level sheets hung under the ceiling, scanned sparsely; kept "
+                       f"{len(kept)} the VLM named an object with probability {self.loop.off_surface_prob_min} or "
+                       "more", candidates=tried, kept=kept)
 
     def _surface_grilles(self) -> None:
         """Dark-slotted patches of a wall or ceiling (`surfaces.slotted_patches`: a grille flush with the surface
@@ -245,14 +254,18 @@ class GeometricSteps:
                        f"{len(kept)} a grille", candidates=tried, kept=kept)
 
     def _hidden_runs(self) -> None:
-        """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody
-        holds (`pipes.hidden_runs`) are tried as pipes (`_candidates`): a riser on its clips that masks gave to
-        the wall behind it or cut into unnamed pieces."""
+        """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown, an
+        instance other than a pipe named too weakly to report, or nobody holds (`pipes.hidden_runs`) are tried as
+        pipes (`_candidates`): a riser on its clips that masks gave to the wall behind it, cut into unnamed pieces
+        or took with the wall beside it as a doubtful door."""
         from .pipes import hidden_runs
+        from .results import too_weak_to_report
 
         assert self.imap is not None
         refused = set(self.inputs.vocabulary) - {"pipe"}
-        tried, kept = self._candidates(hidden_runs(self.imap, self.scene.xyz, self._site_planes()),
+        weak = tuple(i for i, inst in self.imap.instances.items()
+                     if inst.label != "pipe" and too_weak_to_report(inst, self.loop))
+        tried, kept = self._candidates(hidden_runs(self.imap, self.scene.xyz, self._site_planes(), loose=weak),
                                        "a straight run standing alone off the surfaces", refused)
         if tried:
             self.trace("pipe_runs", f"{len(tried)} straight runs stood alone off the walls, floor and ceiling among "
@@ -412,9 +425,10 @@ class GeometricSteps:
 
     def _free_pieces(self) -> None:
         """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
-        (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, then small ones
-        touching a pipe (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a
-        terminal device; those still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
+        (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, smaller ones with
+        the doubtful pieces they touch (`_free_with_pieces`), then ones touching a pipe
+        (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a terminal device; those
+        still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
         from .pipes import free_drops, free_pieces_on_pipes
         from .surfaces import SURFACES, free_clusters
 
@@ -425,6 +439,7 @@ class GeometricSteps:
         if tried:
             self.trace("free_pieces", f"{len(tried)} large clusters of free scan points; the VLM named {len(kept)} "
                        "with confidence", candidates=tried, kept=kept)
+        self._free_with_pieces(planes)
         groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
         refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
         tried, kept = self._candidates(groups, "free scan points touching a pipe", refused)
@@ -435,6 +450,35 @@ class GeometricSteps:
         if drops:
             self.trace("free_pieces", f"{len(drops)} clusters of free scan points left hang plumb below a level pipe "
                        "run: drops of it, pipes with its evidence", drops=drops)
+
+    def _free_with_pieces(self, planes: np.ndarray) -> None:
+        """Clusters of free scan points with the pieces they touch that nobody named, or named too weakly, or named
+        a door or window without confidence (`surfaces.free_with_pieces`: a screen seen in strips, a door leaf in
+        pieces, a door whose glazed panel was named window) are tried as anything but a surface or a pipe, kept
+        from off_surface_prob_min (flagged below label_prob_min); a group is asked again only when its points
+        changed by more than a fifth."""
+        from .results import too_weak_to_report
+        from .surfaces import SURFACES, free_with_pieces
+
+        assert self.imap is not None
+        L = self.loop
+        weak = [i for i, inst in self.imap.instances.items() if inst.label not in SURFACES
+                and (inst.label == "unknown" or too_weak_to_report(inst, L)
+                     or (inst.label in ("door", "window") and not inst.confident(L.mask_score_min, L.label_prob_min)))]
+        asked = self.doc.setdefault("free_with_pieces", {})
+        groups = []
+        for idx in free_with_pieces(self.imap, self.scene.xyz, planes, weak):
+            owners = self.imap.owner[idx]
+            key = "+".join(map(str, sorted(set(owners[owners >= 0].tolist()))))
+            if key in asked and abs(len(idx) - asked[key]) <= 0.2 * asked[key]:
+                continue
+            asked[key] = len(idx)
+            groups.append(idx)
+        tried, kept = self._candidates(groups, "free scan points with the doubtful pieces they touch",
+                                       set(SURFACES) | {"pipe"}, min_prob=L.off_surface_prob_min)
+        if tried:
+            self.trace("free_pieces", f"{len(tried)} clusters of free scan points with the doubtful pieces they "
+                       f"touch; the VLM named {len(kept)} from {L.off_surface_prob_min}", candidates=tried, kept=kept)
 
     def _stub_heads(self, stubs: list[dict]) -> None:
         """The lower end of every thinly scanned drop (`pipes.stub_heads`) is tried as the terminal device it should

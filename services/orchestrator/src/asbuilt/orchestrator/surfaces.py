@@ -25,6 +25,11 @@ class SurfaceSettings:
     link_m: float = 0.05
     """Off-surface points left over and linked closer than this form one candidate object."""
     min_points: int = 30
+    sheet_link_m: float = 0.1
+    """Off-ceiling points linked closer than this form one level sheet (a luminaire the scan saw sparsely)."""
+    sheet_off_m: float = 0.03
+    """A sheet whose points lie this far off the ceiling's plane at the median is a candidate (the tail of the
+    range noise of the ceiling itself lies at 2-2.5 cm, a luminaire's diffuser at 3.5-5 cm)."""
 
 
 def _off_surface(imap, xyz: np.ndarray, planes: np.ndarray, s: SurfaceSettings) -> np.ndarray:
@@ -74,6 +79,26 @@ def off_surface_candidates(imap, xyz: np.ndarray, planes: np.ndarray,
     return [cand[comp == k] for k, c in zip(ids, counts) if c >= s.min_points]
 
 
+def ceiling_sheets(imap, xyz: np.ndarray, planes: np.ndarray,
+                   s: SurfaceSettings = SurfaceSettings()) -> list[np.ndarray]:
+    """Level sheets hanging under the ceiling that its masks took: clusters (index arrays of at least s.min_points,
+    linked closer than s.sheet_link_m) of the off-plane points ceiling instances own, lying s.sheet_off_m or more
+    off the site planes (P, 4) at the median. xyz (N, 3) metres."""
+    ceilings = [i for i, inst in imap.instances.items() if inst.label == "ceiling"]
+    cand = _off_surface(imap, xyz, planes, s)
+    cand = cand[np.isin(imap.owner[cand], ceilings)]
+    if len(cand) < s.min_points:
+        return []
+    comp = connected_parts(xyz[cand], s.sheet_link_m)
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    out = []
+    for k, c in zip(*np.unique(comp, return_counts=True)):
+        idx = cand[comp == k]
+        if c >= s.min_points and float(np.median(plane_distance(xyz[idx], planes))) >= s.sheet_off_m:
+            out.append(idx)
+    return out
+
+
 def free_off_plane(imap, xyz: np.ndarray, planes: np.ndarray, off_m: float) -> np.ndarray:
     """Indices of the scan points no instance owns that stand more than off_m off every site plane (P, 4)."""
     free = np.nonzero(imap.owner < 0)[0]
@@ -92,6 +117,47 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
     comp = connected_parts(xyz[free], link_m)
     ids, counts = np.unique(comp, return_counts=True)
     return [free[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+
+
+def free_with_pieces(imap, xyz: np.ndarray, planes: np.ndarray, pieces: list[int], *, min_free: int = 15,
+                     touch_m: float = 0.05, min_points: int = 60) -> list[np.ndarray]:
+    """Clusters of free scan points (`free_clusters` of min_free points and more) joined with the instances among
+    `pieces` (ids of doubtful pieces) whose points lie within touch_m of them, and with the other clusters those
+    instances touch: a urinal screen seen in strips, part free and part a piece a mask cut out of it. Only
+    groups holding at least one piece and min_points points in all are returned (free clusters alone are tried
+    as they are). xyz (N, 3) metres; index arrays, a piece's points whole."""
+    from scipy.spatial import cKDTree
+
+    clusters = free_clusters(imap, xyz, planes, min_points=min_free)
+    held = np.nonzero(np.isin(imap.owner, list(pieces)))[0] if pieces else np.zeros(0, int)
+    if not clusters or not len(held):
+        return []
+    tree = cKDTree(xyz[held])
+    parent = list(range(len(clusters)))
+    by_piece: dict[int, int] = {}
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for k, c in enumerate(clusters):
+        near = {int(imap.owner[held[j]]) for hits in tree.query_ball_point(xyz[c], touch_m) for j in hits}
+        for piece in near:
+            if piece in by_piece:
+                parent[root(k)] = root(by_piece[piece])
+            else:
+                by_piece[piece] = k
+    groups: dict[int, list[np.ndarray]] = {}
+    for piece, k in by_piece.items():
+        groups.setdefault(root(k), []).append(imap.points_of(piece))
+    out = []
+    for r, parts in groups.items():
+        idx = np.concatenate([*parts, *(c for k, c in enumerate(clusters) if root(k) == r)])
+        if len(idx) >= min_points:
+            out.append(idx)
+    return out
 
 
 
