@@ -146,15 +146,17 @@ def touching_pieces(imap, xyz: np.ndarray, weak: set[int], *, labels: tuple[str,
 
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
     pieces = sorted(i for i in weak if i in imap.instances and counts[i] >= min_points)
-    if not pieces:
+    hosts = [o for o, inst in imap.instances.items()
+             if o not in weak and inst.label in labels and o < len(counts) and counts[o] >= min_points]
+    if not pieces or not hosts:
         return []
-    tree = cKDTree(xyz)
+    held = np.nonzero(np.isin(imap.owner, hosts))[0]
+    tree = cKDTree(xyz[held])
     pairs = []
     for i in pieces:
         near = np.unique(np.concatenate(tree.query_ball_point(xyz[imap.points_of(i)], touch_m)).astype(int))
-        for o in np.unique(imap.owner[near]).tolist():
-            if o >= 0 and o != i and o not in weak and counts[o] >= min_points and imap.instances[o].label in labels:
-                pairs.append((i, o, int(counts[i] + counts[o])))
+        for o in np.unique(imap.owner[held[near]]).tolist():
+            pairs.append((i, o, int(counts[i] + counts[o])))
     return [(i, o) for i, o, _ in sorted(pairs, key=lambda t: -t[2])]
 
 
