@@ -216,20 +216,18 @@ class GeometricSteps:
         if gained:
             self.trace("surfaces", f"handed {sum(gained.values())} points standing off the walls, floor and ceiling to "
                        f"the {len(gained)} objects beside them", gained={str(k): v for k, v in gained.items()})
-        tried, kept = self._candidates(off_surface_candidates(self.imap, self.scene.xyz, planes),
-                                       "points standing off a wall, floor or ceiling", set(SURFACES),
-                                       min_prob=self.loop.off_surface_prob_min)
-        if tried:
-            self.trace("surfaces", f"{len(tried)} clusters stood off the walls, floor and ceiling; kept {len(kept)} "
-                       f"the VLM named an object with probability {self.loop.off_surface_prob_min} or more, the rest "
-                       "went back to the surface", candidates=tried, kept=kept)
-        tried, kept = self._candidates(ceiling_sheets(self.imap, self.scene.xyz, planes),
-                                       "a level sheet hanging under the ceiling", set(SURFACES),
-                                       min_prob=self.loop.off_surface_prob_min)
-        if tried:
-            self.trace("surfaces", f"{len(tried)} level sheets hung under the ceiling, scanned sparsely; kept "
-                       f"{len(kept)} the VLM named an object with probability {self.loop.off_surface_prob_min} or "
-                       "more", candidates=tried, kept=kept)
+        p_min = self.loop.off_surface_prob_min
+        for find, why, what in (
+                (off_surface_candidates, "points standing off a wall, floor or ceiling",
+                 "clusters stood off the walls, floor and ceiling"),
+                (ceiling_sheets, "a level sheet hanging under the ceiling",
+                 "level sheets hung under the ceiling, scanned sparsely")):
+            groups = find(self.imap, self.scene.xyz, planes)
+            tried, kept = self._candidates(groups, why, set(SURFACES), min_prob=p_min)
+            if tried:
+                self.trace("surfaces", f"{len(tried)} {what}; kept {len(kept)} the VLM named an object with "
+                           f"probability {p_min} or more, the rest went back to the surface", candidates=tried,
+                           kept=kept)
 
     def _surface_grilles(self) -> None:
         """Dark-slotted patches of a wall or ceiling (`surfaces.slotted_patches`: a grille flush with the surface
