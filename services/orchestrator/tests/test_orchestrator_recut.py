@@ -591,10 +591,7 @@ def test_a_riser_the_wall_holds_is_a_hidden_run_and_lines_across_a_plate_standin
     assert on_riser.all() and on_riser.sum() >= 0.75 * len(riser), "its bar (the axis growth takes the rest)"
     imap.owner[3000:n_r] = -1
     assert len(hidden_runs(imap, pts, planes)) == 1, "free points on the riser's axis are a hidden run too"
-    door = imap.add_observation(np.arange(3000, n_r), Evidence(2, 0, 0.6, "door", 0.5, len(riser)))[0]
-    assert hidden_runs(imap, pts, planes) == [], "a run a named instance holds is no hidden one"
-    assert len(hidden_runs(imap, pts, planes, loose=(door,))) == 1, "unless it was named too weakly to report"
-    imap.add_observation(np.arange(3000, n_r), Evidence(3, 0, 0.9, "pipe", 0.95, len(riser)))
+    imap.add_observation(np.arange(3000, n_r), Evidence(2, 0, 0.9, "pipe", 0.95, len(riser)))
     assert hidden_runs(imap, pts, planes) == [], "a run a pipe already holds is no hidden one"
 
 

@@ -364,20 +364,19 @@ def surface_points_back(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
     return out
 
 
-def hidden_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, loose: tuple[int, ...] = (), surface_m: float = 0.02,
-                tol_m: float = 0.025, min_points: int = 10, min_length_m: float = 0.4,
-                ring_m: tuple[float, float] = (0.03, 0.1), max_ring: float = 0.3) -> list[np.ndarray]:
+def hidden_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float = 0.02, tol_m: float = 0.025,
+                min_points: int = 10, min_length_m: float = 0.4, ring_m: tuple[float, float] = (0.03, 0.1),
+                max_ring: float = 0.3) -> list[np.ndarray]:
     """Straight runs (index arrays) among the scan points off the surfaces (`off_surfaces`) that a wall, floor or
-    ceiling, an unknown, one of the `loose` instances (named too weakly to report) or nobody holds: a copper riser
-    or supply on its clips a few centimetres off a wall that every mask gave to the wall or cut into unnamed
-    pieces, or that one mask took with the wall beside it as a doubtful door. A run has min_points within tol_m of its axis over
+    ceiling, an unknown or nobody holds: a copper riser or supply on its clips a few centimetres off a wall that
+    every mask gave to the wall or cut into unnamed pieces. A run has min_points within tol_m of its axis over
     at least min_length_m (gaps up to 30 cm) and stands alone: fewer than max_ring times its own points lie off
     the surfaces in the ring ring_m beyond its radius along it (a stripe of a plate or of a missed wall has its
     plate around it). xyz (N, 3) metres, planes (P, 4)."""
     from .surfaces import SURFACES
 
     off = off_surfaces(imap, xyz, np.asarray(planes, float).reshape(-1, 4), surface_m)
-    hosts = [i for i, inst in imap.instances.items() if inst.label in (*SURFACES, "unknown")] + list(loose)
+    hosts = [i for i, inst in imap.instances.items() if inst.label in (*SURFACES, "unknown")]
     pool = np.nonzero(off & ((imap.owner < 0) | np.isin(imap.owner, hosts)))[0]
     if len(pool) < min_points:
         return []

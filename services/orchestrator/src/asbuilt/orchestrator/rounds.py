@@ -252,18 +252,14 @@ class GeometricSteps:
                        f"{len(kept)} a grille", candidates=tried, kept=kept)
 
     def _hidden_runs(self) -> None:
-        """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown, an
-        instance other than a pipe named too weakly to report, or nobody holds (`pipes.hidden_runs`) are tried as
-        pipes (`_candidates`): a riser on its clips that masks gave to the wall behind it, cut into unnamed pieces
-        or took with the wall beside it as a doubtful door."""
+        """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody
+        holds (`pipes.hidden_runs`) are tried as pipes (`_candidates`): a riser on its clips that masks gave to
+        the wall behind it or cut into unnamed pieces."""
         from .pipes import hidden_runs
-        from .results import too_weak_to_report
 
         assert self.imap is not None
         refused = set(self.inputs.vocabulary) - {"pipe"}
-        weak = tuple(i for i, inst in self.imap.instances.items()
-                     if inst.label != "pipe" and too_weak_to_report(inst, self.loop))
-        tried, kept = self._candidates(hidden_runs(self.imap, self.scene.xyz, self._site_planes(), loose=weak),
+        tried, kept = self._candidates(hidden_runs(self.imap, self.scene.xyz, self._site_planes()),
                                        "a straight run standing alone off the surfaces", refused)
         if tried:
             self.trace("pipe_runs", f"{len(tried)} straight runs stood alone off the walls, floor and ceiling among "
