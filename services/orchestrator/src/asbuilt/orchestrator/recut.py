@@ -147,7 +147,7 @@ def touching_pieces(imap, xyz: np.ndarray, weak: set[int], *, labels: tuple[str,
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id + 1)
     pieces = sorted(i for i in weak if i in imap.instances and counts[i] >= min_points)
     hosts = [o for o, inst in imap.instances.items()
-             if o not in weak and inst.label in labels and o < len(counts) and counts[o] >= min_points]
+             if o not in weak and inst.label in labels and counts[o] >= min_points]
     if not pieces or not hosts:
         return []
     held = np.nonzero(np.isin(imap.owner, hosts))[0]

@@ -160,7 +160,6 @@ def free_with_pieces(imap, xyz: np.ndarray, planes: np.ndarray, pieces: list[int
     return out
 
 
-
 def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, float] = (0.05, 0.3),
                level_m: float = 0.05, min_ring: int = 20, darker: float = 0.5 / 255,
                in_plane_m: float = 0.02) -> dict[int, int]:
