@@ -657,10 +657,9 @@ def stripes_to_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
     """Give instances of `kinds` whose points lie on a site plane (P, 4) — median distance at most surface_m, a
     strip of a wall or ceiling that a mask or a cut left as a pipe, or a patch of it that a re-cut pipe run named
     a valve kept as it lost its pipe points (a valve stands off the wall and ceiling with its pipe) — to the
-    surface instance on that plane whose
-    points come nearest (within reach_m). A straight bar of the instance's points standing more than standing_m
-    off that plane (a riser clipped to the wall, masked with the wall behind it) stays the pipe; only the rest
-    goes. xyz (N, 3) metres; returns (surface, stripe) pairs."""
+    surface instance on that plane whose points come nearest (within reach_m). A straight bar of the instance's
+    points standing more than standing_m off that plane (a riser clipped to the wall, masked with the wall behind
+    it) stays the pipe; only the rest goes. xyz (N, 3) metres; returns (surface, stripe) pairs."""
     from scipy.spatial import cKDTree
 
     planes = np.asarray(planes, float).reshape(-1, 4)

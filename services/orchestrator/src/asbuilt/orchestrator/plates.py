@@ -330,7 +330,8 @@ def _join_touching(points: np.ndarray, ends: list[np.ndarray], s: PlateSettings)
 
     out: list[np.ndarray] = []
     for e in ends:
-        near = [k for k, o in enumerate(out) if float(cKDTree(points[o]).query(points[e], k=1)[0].min()) <= s.link_m]
+        tree = cKDTree(points[e])
+        near = [k for k, o in enumerate(out) if float(tree.query(points[o], k=1)[0].min()) <= s.link_m]
         if near:
             out[near[0]] = np.concatenate([out[near[0]], e])
         else:
