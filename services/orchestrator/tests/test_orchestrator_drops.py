@@ -122,3 +122,47 @@ def test_a_head_seen_apart_from_its_drop_is_the_drop_s_head_but_a_sparse_riser_b
     riser = _column(rng, 1.0, 2.31, 1.2, step=0.08)
     pts, imap = _scene([(run, "pipe"), (drop, None), (riser, None)])
     assert drop_columns(imap, pts, CEILING) == [], "points on down to the floor: a riser, not a drop"
+
+
+def test_a_drop_seen_in_two_stretches_a_scan_line_apart_is_one_column():
+    rng = np.random.default_rng(6)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    upper = _column(rng, 1.0, 2.55, 2.52, step=0.015, spread=0.004)
+    lower = _column(rng, 1.0, 2.46, 2.40, step=0.015, spread=0.004)
+    pts, imap = _scene([(np.vstack([run, upper, lower]), "pipe")])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert set(col["points"].tolist()) == set(range(len(run), len(pts)))
+    assert col["axis"][2] + 0.15 < col["t"] < col["axis"][3] - 0.15, "it leaves the run mid-way: a tee"
+
+
+def test_a_drop_ending_on_a_named_head_is_all_drop_and_a_riser_ending_on_a_run_below_has_no_head():
+    rng = np.random.default_rng(7)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    drop = _column(rng, 1.0, 2.55, 2.42)
+    head = _column(rng, 1.0, 2.40, 2.34, step=0.002, spread=0.012)
+    pts, imap = _scene([(run, "pipe"), (drop, None), (head, "sprinkler")])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert set(col["drop"].tolist()) == set(range(len(run), len(run) + len(drop))) and len(col["head"]) == 0
+    assert col["named"]
+    branch = _run_y(rng, 1.0, 3.0, 2.6)
+    riser = _column(rng, 1.0, 2.56, 2.32)
+    main_a, main_b = _run(rng, 0.0, 0.97, 2.3, r=0.04), _run(rng, 1.03, 2.0, 2.3, r=0.04)
+    piece = _run(rng, 0.975, 1.025, 2.3, r=0.04, n=6)
+    pts, imap = _scene([(branch, "pipe"), (riser, None), (main_a, "pipe"), (piece, "pipe"), (main_b, "pipe")])
+    (col,) = drop_columns(imap, pts, CEILING)
+    n = len(branch) + len(riser)
+    got, on_main = set(col["points"].tolist()), set(range(n + len(main_a), n + len(main_a) + 6))
+    assert set(range(len(branch), n)) <= got and len(got & on_main) >= 3 and got <= set(range(len(branch), n)) | on_main
+    assert len(col["head"]) == 0, "a riser from the main below (a piece of it at its foot), no head"
+
+
+def test_the_two_sides_of_a_drop_that_two_runs_meeting_over_it_hold_are_one_column():
+    rng = np.random.default_rng(8)
+    left, right = _run(rng, 0.0, 1.0, 2.6), _run(rng, 1.0, 2.0, 2.6)
+    drop = _column(rng, 1.0, 2.55, 2.40, step=0.02, spread=0.0)
+    half = np.arange(len(drop)) % 2 == 0
+    drop[:, 0] += np.where(half, -0.01, 0.01)
+    pts, imap = _scene([(np.vstack([left, drop[half]]), "pipe"), (np.vstack([right, drop[~half]]), "pipe")])
+    (col,) = drop_columns(imap, pts, CEILING)
+    n = len(left) + half.sum()
+    assert set(col["points"].tolist()) == set(range(len(left), n)) | set(range(n + len(right), len(pts)))

@@ -291,6 +291,11 @@ def test_a_drop_below_a_branch_is_cut_off_and_its_thin_head_named_by_it_and_repo
     assert job.imap.instances[h].label == "sprinkler" and not job.imap.instances[h].confident(0.7, 0.9)
     assert job.imap.instances[d].label == "pipe"
     assert job.doc["columns"] == {str(d): "drop", str(h): "head"}
+    n_floor = len(xyz) - len(head) - 4 - 300
+    run_x = xyz[n_floor: n_floor + 300, 0]
+    sides = [set(job.imap.owner[n_floor: n_floor + 300][m].tolist()) for m in (run_x < 1.95, run_x > 2.05)]
+    assert len(sides[0]) == len(sides[1]) == 1 and sides[0] != sides[1], "the drop leaves the run mid-way: a tee"
+    assert np.allclose(job.doc["tees"][-1][:2], [2.0, 2.0], atol=0.05)
     job.doc["stop"] = {"reason": "test", "coverage": 0.0}
     job.doc["views"][0]["reason"] = "an initial look"
     write_results(job)

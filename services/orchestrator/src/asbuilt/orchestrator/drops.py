@@ -30,11 +30,17 @@ class DropSettings:
     top_gap_m: float = 0.06
     """A column's top comes this close under the run's lowest surface (`below_m` on top): it hangs from it."""
     link_m: float = 0.05
-    """Points of one column link closer than this (a scan line's spacing on a thin pipe is 3-4 cm)."""
+    """Points of one column link closer than this across (a scan line's spacing on a thin pipe is 3-4 cm)..."""
+    plumb_link_m: float = 0.1
+    """...and closer than this one above the other (a drop seen edge-on from below leaves 5-7 cm between lines)."""
+    tee_margin_m: float = 0.15
+    """A drop leaving its run farther than this from both ends is a tee: the run is cut there."""
     max_width_m: float = 0.07
     """Widest column across (a head's deflector is 5 cm): a lamp or a plate below the run is no drop."""
     free_below_m: float = 0.1
-    """A column's lowest point ends free: no scan point within this under it (a riser runs on to the floor)."""
+    """A column's lowest point ends free: no scan point but a sprinkler instance's within this under it (a riser
+    runs on to the floor). One ending on a sprinkler instance is all drop, that instance its head; one whose foot
+    lies on another level run (within its radius + beside_m of its axis) is a riser from it, with no head."""
     head_m: float = 0.06
     """A pendent head's height: the points within this of a column's lowest point are its head."""
     head_gap_m: float = 0.2
@@ -52,23 +58,34 @@ class DropSettings:
 def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, ...] = ("unknown", "sprinkler", "pipe"),
                  s: DropSettings = DropSettings()) -> list[dict]:
     """Columns of scan points hanging plumb below the level pipe runs near the ceiling (height ceiling_z, metres):
-    points under a run (`DropSettings`) that nobody, the run itself or a small instance labelled one of `loose`
-    holds, linked into columns no wider than a head, hanging from the run and ending free. A column two runs
-    share goes to the first. Each is {run, points, drop, head} (index arrays): the head is what lies within head_m
-    of the lowest point, the drop the rest. xyz (N, 3) metres, z up."""
+    points under a run (`DropSettings`) that nobody or a small instance labelled one of `loose` holds, or that
+    hang below the bottom of a level run holding them (two runs meeting at a drop each hold its side next to
+    them), linked into columns no wider than a head, hanging from the run and ending free (or on a sprinkler
+    instance). A column two runs share goes to the first. Each is {run, points, drop, head} (index arrays; the
+    head is what lies within head_m of the lowest point, none where the column ends on a sprinkler instance or
+    another run, the drop the rest), with t, where its top meets the run along axis (`pipe_axis` of the run:
+    centre, unit direction, t_min, t_max, radius), and named (it ends on a sprinkler). xyz (N, 3) metres, z up."""
     from scipy.spatial import cKDTree
 
     owner = imap.owner
     small = _small_pieces(imap, loose, s)
-    given_up = (owner < 0) | (small[np.maximum(owner, 0)] & (owner >= 0))
+    runs = _level_runs(imap, xyz, s)
+    bottoms = {}
+    hanging = np.zeros(len(xyz), bool)
+    for run, (c, d, _, _, _) in runs:
+        idx = imap.points_of(run)
+        dz = xyz[idx, 2] - (c[2] + ((xyz[idx] - c) @ d) * d[2])
+        bottoms[run] = float(np.percentile(dz, 5))
+        hanging[idx[dz < bottoms[run] - s.below_m]] = True
+    ok_mask = (owner < 0) | (small[np.maximum(owner, 0)] & (owner >= 0)) | hanging
     tree = cKDTree(xyz)
     taken = np.zeros(len(xyz), bool)
+    heads = [i for i, inst in imap.instances.items() if inst.label == "sprinkler"]
     out = []
-    for run, (c, d, t0, t1, radius) in _level_runs(imap, xyz, s):
+    for run, (c, d, t0, t1, radius) in runs:
         if float(c[2]) < ceiling_z - s.service_m:
             continue
-        idx = imap.points_of(run)
-        bottom = float(np.percentile(xyz[idx, 2] - (c[2] + ((xyz[idx] - c) @ d) * d[2]), 5))
+        bottom = bottoms[run]
         h = np.array([d[0], d[1], 0.0])
         h /= max(np.linalg.norm(h), 1e-9)
         mid = c + 0.5 * (t0 + t1) * d
@@ -83,14 +100,12 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
                                 * h[:2], axis=1)
         axis_z = c[2] + t * d[2]
         dz = p[:, 2] - axis_z
-        ok_mask = given_up | (owner == run)
-        ok = ok_mask[near]
         sel = ((t >= t0 - s.beside_m) & (t <= t1 + s.beside_m) & (across <= radius + s.beside_m)
-               & (dz < bottom - s.below_m) & (dz > -s.reach_m) & ok & ~taken[near])
+               & (dz < bottom - s.below_m) & (dz > -s.reach_m) & ok_mask[near] & ~taken[near])
         cand = near[sel]
         if len(cand) < 2:
             continue
-        comp = connected_parts(xyz[cand], s.link_m)
+        comp = connected_parts(xyz[cand] * np.array([1.0, 1.0, s.link_m / s.plumb_link_m]), s.link_m)
         for k in np.unique(comp):
             col = cand[comp == k]
             q = xyz[col]
@@ -109,12 +124,23 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
                 lo = q[np.argmin(q[:, 2])]
             under = np.asarray(tree.query_ball_point(lo - np.array([0, 0, s.free_below_m / 2]),
                                                      s.free_below_m / 2 + s.beside_m), int)
-            if (xyz[under, 2] < lo[2] - 0.01).any():
+            named = np.isin(owner[under[xyz[under, 2] < lo[2] - 0.01]], heads)
+            if not named.all():
                 continue
-            head = apart if len(apart) else col[q[:, 2] < lo[2] + s.head_m]
+            on_run = any(_on_axis(lo, axis, s.beside_m) for other, axis in runs if other != run)
+            head = col[:0] if named.any() or on_run else apart if len(apart) else col[q[:, 2] < lo[2] + s.head_m]
             taken[col] = True
-            out.append({"run": run, "points": col, "drop": np.setdiff1d(col, head), "head": head})
+            top = q[np.argmax(q[:, 2])]
+            out.append({"run": run, "points": col, "drop": np.setdiff1d(col, head), "head": head,
+                        "t": float((top - c) @ d), "axis": (c, d, t0, t1, radius), "named": bool(named.any())})
     return out
+
+
+def _on_axis(p: np.ndarray, axis: tuple, within_m: float) -> bool:
+    """Whether the point p (3,) lies within a run's radius + within_m of its axis span (a `pipe_axis` tuple)."""
+    c, d, t0, t1, radius = axis
+    t = float(np.clip((p - c) @ d, t0, t1))
+    return float(np.linalg.norm(p - c - t * d)) <= radius + within_m
 
 
 def _head_apart(xyz: np.ndarray, tree, foot: np.ndarray, *, ok_all: np.ndarray, taken: np.ndarray,

@@ -292,11 +292,12 @@ class GeometricSteps:
 
     def _drop_columns(self) -> None:
         """Plumb columns of points at the runs (`drops`): each drop hanging below a level run under the ceiling
-        becomes a pipe of its own with its run's evidence and the head at its free lower end is tried as its
-        terminal device (`_column_heads`); then each riser between a run and the one above it becomes a pipe
-        with the upper run's evidence. The ids made go to doc["columns"], reported down to the columns'
-        min_points."""
+        becomes a pipe of its own with its run's evidence, its run is cut where it leaves it mid-way (a tee,
+        recorded in doc["tees"]) and the head at its free lower end is tried as its terminal device
+        (`_column_heads`); then each riser between a run and the one above it becomes a pipe with the upper run's
+        evidence. The ids made go to doc["columns"], reported down to the columns' min_points."""
         from .drops import DropSettings, drop_columns, riser_columns
+        from .pipes import cut_at_branches
 
         assert self.imap is not None
         imap, xyz = self.imap, self.scene.xyz
@@ -308,6 +309,13 @@ class GeometricSteps:
             if len(col["drop"]) >= s.min_points:
                 col["drop_id"] = imap.split_off(col["run"], col["drop"])
                 made[str(col["drop_id"])] = "drop"
+        tees = [{"instance": col["run"], "t": col["t"], "axis": (col["axis"][0], col["axis"][1], col["axis"][4])}
+                for col in cols if col["drop_id"] is not None
+                and col["axis"][2] + s.tee_margin_m < col["t"] < col["axis"][3] - s.tee_margin_m]
+        cut = cut_at_branches(imap, xyz, tees)
+        self.doc.setdefault("tees", []).extend(c["cut_at"] for c in cut)
+        if cut:
+            self.trace("split_pipes", f"cut {len(cut)} runs where a drop leaves them mid-way (a tee)", cuts=cut)
         heads = [col for col in cols if len(col["head"]) >= s.min_points]
         kept, named = self._column_heads(heads, made)
         named += self._thin_heads([col for col in cols if 0 < len(col["head"]) < s.min_points
