@@ -424,3 +424,45 @@ def test_the_scene_finds_the_points_in_a_box_as_a_scan_over_all_of_them_does():
         with np.errstate(invalid="ignore"):
             want = np.nonzero(np.all((xyz >= lo) & (xyz <= hi), axis=1))[0]
         assert np.array_equal(scene.in_box(lo, hi), want)
+
+
+def _riser_with_wall(tmp_path, label, probability):
+    """A job whose scan is the floor, a riser 8 cm off a wall at x = 3 and the wall patch behind it, the riser
+    and the patch one instance named `label` at `probability`: (job, xyz, instance id, riser indices)."""
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    z = np.arange(0.6, 1.8, 0.02)
+    a = np.linspace(np.pi / 2, 3 * np.pi / 2, 7)
+    riser = np.array([[2.92 + 0.02 * np.cos(t), 2.0 + 0.02 * np.sin(t), h] for h in z for t in a])
+    wall = np.array([[3.0, y, h] for y in np.arange(1.7, 2.3, 0.02) for h in np.arange(0.6, 1.8, 0.04)])
+    floor = box[box[:, 2] < 0.3]
+    xyz = np.vstack([floor, riser, wall])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.doc["site"]["walls"] = [[1.0, 0.0, 0.0, -3.0]]
+    job.imap = InstanceMap(len(xyz))
+    n = len(floor)
+    held, _ = job.imap.add_observation(np.arange(n, len(xyz)), Evidence(0, 0, 0.9, label, probability, len(xyz) - n))
+    return job, xyz, held, np.arange(n, n + len(riser))
+
+
+def test_a_riser_a_mask_took_with_its_wall_as_a_doubtful_door_is_tried_as_a_pipe_and_asked_about_once(tmp_path):
+    job, xyz, door, riser = _riser_with_wall(tmp_path, "door", 0.5)
+    job.ports = _FixedAnswers([("pipe", 0.95)])
+    job._weak_runs(job._site_planes())
+    (pipe,) = set(job.imap.owner[riser].tolist())
+    assert pipe != door and job.imap.instances[pipe].label == "pipe"
+    assert set(job.imap.owner[riser[-1] + 1:].tolist()) == {door}, "the wall patch stays with the door"
+    job, xyz, door, riser = _riser_with_wall(tmp_path / "b", "door", 0.5)
+    job.ports = _FixedAnswers([("door", 0.95)])
+    job._weak_runs(job._site_planes())
+    assert set(job.imap.owner[riser].tolist()) == {door}, "named a door again: it keeps its points"
+    job.ports = _FixedAnswers([])
+    job._weak_runs(job._site_planes())
+    assert job.doc["weak_runs"] == {str(door): len(job.imap.points_of(door))}
+
+
+def test_the_runs_of_a_door_named_surely_are_not_asked_about(tmp_path):
+    job, xyz, door, riser = _riser_with_wall(tmp_path, "door", 0.95)
+    job.ports = _FixedAnswers([("pipe", 0.95)])
+    job._weak_runs(job._site_planes())
+    assert set(job.imap.owner[riser].tolist()) == {door} and job.doc.get("weak_runs") == {}

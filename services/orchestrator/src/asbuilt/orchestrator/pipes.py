@@ -717,14 +717,22 @@ def split_off_runs(imap, inst_id: int, xyz: np.ndarray, planes: np.ndarray, s: R
     close by, or to nobody; the runs keep the instance's evidence until they are labelled again. xyz (N, 3)
     metres; returns the records of `recut_instances`, [] when the instance is not such a run."""
     idx = imap.points_of(inst_id)
-    off = np.nonzero(plane_distance(xyz[idx], np.asarray(planes, float).reshape(-1, 4)) > s.surface_m)[0]
-    if len(off) < 2 * s.min_points or len(off) > (1.0 - min_surface) * len(idx):
-        return []
-    found = straight_runs(xyz[idx[off]], replace(s, max_runs=max_runs))
-    runs = [off[r] for r in cut_at_tees(xyz[idx[off]], found, s) if len(r) >= s.min_points]
-    if sum(len(r) for r in runs) < explained * len(off):
+    runs = run_pieces(xyz[idx], planes, s, explained=explained, max_runs=max_runs, min_surface=min_surface)
+    if not runs:
         return []
     return recut_instances(imap, [inst_id], idx, runs, xyz, attach_m=s.tol_m)
+
+
+def run_pieces(points: np.ndarray, planes: np.ndarray, s: RunSettings = RunSettings(), *, explained: float = 0.8,
+               max_runs: int = 4, min_surface: float = 0.35) -> list[np.ndarray]:
+    """The straight runs (index arrays into the (N, 3) metre points) when the points are a pipe run and a patch
+    of a site plane (P, 4) behind it as `split_off_runs` asks, else []."""
+    off = np.nonzero(plane_distance(points, np.asarray(planes, float).reshape(-1, 4)) > s.surface_m)[0]
+    if len(off) < 2 * s.min_points or len(off) > (1.0 - min_surface) * len(points):
+        return []
+    found = straight_runs(points[off], replace(s, max_runs=max_runs))
+    runs = [off[r] for r in cut_at_tees(points[off], found, s) if len(r) >= s.min_points]
+    return runs if sum(len(r) for r in runs) >= explained * len(off) else []
 
 
 def pipe_points(imap) -> np.ndarray:

@@ -542,7 +542,7 @@ class GeometricSteps:
     def _recut_runs(self) -> None:
         """Pipe instances re-cut into straight joint-to-joint runs; unknown instances that are a pipe run plus the
         surface behind it, or straight runs touching a pipe (a junction's stub, drop and head seen apart from the
-        run), cut to their runs and labelled again."""
+        run), cut to their runs and labelled again; the runs in weakly named ones tried as pipes (`_weak_runs`)."""
         from .pipes import resegment_pipes, split_off_runs, touching_pipes
         from .recut import split_off_fixtures
 
@@ -567,11 +567,39 @@ class GeometricSteps:
             self.trace("fixtures", f"cut {len(parts)} separate fixtures out of unknown instances that held several and "
                        "the surface between them", instances=parts)
             self._relabel(parts, "fixtures cut out of an unknown instance")
+        self._weak_runs(planes)
         runs = resegment_pipes(self.imap, self.scene.xyz, planes)
         if runs:
             self.trace("pipe_runs", f"re-cut the pipe instances' points into {len(runs)} straight runs from joint "
                        "to joint", runs=runs)
             self._relabel_doubtful_runs(runs)
+
+    def _weak_runs(self, planes: np.ndarray) -> None:
+        """Instances named too weakly to report that are a pipe run and the wall behind it (`pipes.run_pieces`: a
+        riser a mask took with the wall as a doubtful door or partition) have their runs tried as pipes on their
+        own points (`_candidates`, from label_prob_min); the rest stays with the instance. An instance is asked
+        about again only when its points changed (doc["weak_runs"])."""
+        from .pipes import run_pieces
+        from .results import too_weak_to_report
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        L = self.loop
+        asked = self.doc.setdefault("weak_runs", {})
+        groups = []
+        for inst_id, inst in list(self.imap.instances.items()):
+            if inst.label in (*SURFACES, "unknown", "pipe") or not too_weak_to_report(inst, L):
+                continue
+            idx = self.imap.points_of(inst_id)
+            if asked.get(str(inst_id)) == len(idx):
+                continue
+            asked[str(inst_id)] = len(idx)
+            groups.extend(idx[r] for r in run_pieces(self.scene.xyz[idx], planes) if len(r) >= L.min_instance_points)
+        tried, kept = self._candidates(groups, "straight runs in an instance named too weakly to report",
+                                       set(self.inputs.vocabulary) - {"pipe"})
+        if tried:
+            self.trace("pipe_runs", f"{len(tried)} straight runs in instances named too weakly to report, with the "
+                       f"wall behind them; the VLM named {len(kept)} a pipe", candidates=tried, kept=kept)
 
     def _split_fixture_rows(self) -> None:
         """Basin and urinal instances too large for one fixture are cut into the fixtures they hold
