@@ -138,10 +138,11 @@ def test_a_screen_seen_in_strips_is_its_free_strips_with_the_unnamed_piece_betwe
     part = [np.arange(cut[k], cut[k + 1]) for k in range(7)]
     imap = _map(len(pts), [(part[1], "unknown"), (part[3], "urinal"), (part[5], "unknown")])
     pieces = [int(imap.owner[part[1][0]]), int(imap.owner[part[5][0]])]
-    got = free_with_pieces(imap, pts, PLANES, pieces)
+    clusters = free_clusters(imap, pts, PLANES, min_points=15)
+    got = free_with_pieces(imap, pts, clusters, pieces)
     assert len(got) == 1 and set(got[0]) == set(np.concatenate(part[:3]))
-    assert free_with_pieces(imap, pts, PLANES, pieces, min_points=len(got[0]) + 1) == []
-    assert free_with_pieces(imap, pts, PLANES, []) == []
+    assert free_with_pieces(imap, pts, clusters, pieces, min_points=len(got[0]) + 1) == []
+    assert free_with_pieces(imap, pts, clusters, []) == []
 
 
 def test_a_door_lying_flat_in_the_wall_face_goes_back_to_the_wall_and_one_set_in_or_framed_stays():

@@ -432,16 +432,17 @@ class GeometricSteps:
         (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a terminal device; those
         still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
         from .pipes import free_drops, free_pieces_on_pipes
-        from .surfaces import SURFACES, free_clusters
+        from .surfaces import FREE_ALONE_MIN, FREE_WITH_PIECES_MIN, SURFACES, free_clusters
 
         assert self.imap is not None
         planes = self._site_planes()
-        tried, kept = self._candidates(free_clusters(self.imap, self.scene.xyz, planes), "free scan points",
+        clusters = free_clusters(self.imap, self.scene.xyz, planes, min_points=FREE_WITH_PIECES_MIN)
+        tried, kept = self._candidates([c for c in clusters if len(c) >= FREE_ALONE_MIN], "free scan points",
                                        set(SURFACES) | {"pipe"})
         if tried:
             self.trace("free_pieces", f"{len(tried)} large clusters of free scan points; the VLM named {len(kept)} "
                        "with confidence", candidates=tried, kept=kept)
-        self._free_with_pieces(planes)
+        self._free_with_pieces([c for c in clusters if (self.imap.owner[c] < 0).all()])
         groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
         refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
         tried, kept = self._candidates(groups, "free scan points touching a pipe", refused)
@@ -453,12 +454,12 @@ class GeometricSteps:
             self.trace("free_pieces", f"{len(drops)} clusters of free scan points left hang plumb below a level pipe "
                        "run: drops of it, pipes with its evidence", drops=drops)
 
-    def _free_with_pieces(self, planes: np.ndarray) -> None:
-        """Clusters of free scan points with the pieces they touch that nobody named, or named too weakly, or named
-        a door or window without confidence (`surfaces.free_with_pieces`: a screen seen in strips, a door leaf in
-        pieces, a door whose glazed panel was named window) are tried as anything but a surface or a pipe, kept
-        from off_surface_prob_min (flagged below label_prob_min); a group is asked again only when its points
-        changed by more than a fifth."""
+    def _free_with_pieces(self, clusters: list[np.ndarray]) -> None:
+        """Clusters of free scan points (index arrays, those no candidate took) with the pieces they touch that
+        nobody named, or named too weakly, or named a door or window without confidence (`surfaces.free_with_pieces`:
+        a screen seen in strips, a door leaf in pieces, a door whose glazed panel was named window) are tried as
+        anything but a surface or a pipe, kept from off_surface_prob_min (flagged below label_prob_min); a group is
+        asked again only when its points changed by more than a fifth."""
         from .results import too_weak_to_report
         from .surfaces import SURFACES, free_with_pieces
 
@@ -469,7 +470,7 @@ class GeometricSteps:
                      or (inst.label in ("door", "window") and not inst.confident(L.mask_score_min, L.label_prob_min)))]
         asked = self.doc.setdefault("free_with_pieces", {})
         groups = []
-        for idx in free_with_pieces(self.imap, self.scene.xyz, planes, weak):
+        for idx in free_with_pieces(self.imap, self.scene.xyz, clusters, weak):
             owners = self.imap.owner[idx]
             key = "+".join(map(str, sorted(set(owners[owners >= 0].tolist()))))
             if key in asked and abs(len(idx) - asked[key]) <= 0.2 * asked[key]:

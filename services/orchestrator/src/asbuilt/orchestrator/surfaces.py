@@ -106,8 +106,14 @@ def free_off_plane(imap, xyz: np.ndarray, planes: np.ndarray, off_m: float) -> n
     return free[plane_distance(xyz[free], planes) > off_m] if len(planes) else free
 
 
+FREE_ALONE_MIN = 60
+"""Fewest points of a cluster of free scan points tried as an object on its own (a plate no mask covered)."""
+FREE_WITH_PIECES_MIN = 15
+"""Fewest points of a cluster of free scan points tried with the doubtful pieces it touches."""
+
+
 def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, link_m: float = 0.12,
-                  min_points: int = 60) -> list[np.ndarray]:
+                  min_points: int = FREE_ALONE_MIN) -> list[np.ndarray]:
     """Clusters (index arrays of at least min_points) of the scan points no instance owns, standing more than off_m
     off every site plane (P, 4), linked closer than link_m (a plate seen at a grazing angle scans as lines far
     apart): objects no mask covered, such as a cubicle side seen edge-on. xyz (N, 3) metres."""
@@ -119,16 +125,15 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
     return [free[comp == k] for k, c in zip(ids, counts) if c >= min_points]
 
 
-def free_with_pieces(imap, xyz: np.ndarray, planes: np.ndarray, pieces: list[int], *, min_free: int = 15,
-                     touch_m: float = 0.05, min_points: int = 60) -> list[np.ndarray]:
-    """Clusters of free scan points (`free_clusters` of min_free points and more) joined with the instances among
-    `pieces` (ids of doubtful pieces) whose points lie within touch_m of them, and with the other clusters those
-    instances touch: a urinal screen seen in strips, part free and part a piece a mask cut out of it. Only
-    groups holding at least one piece and min_points points in all are returned (free clusters alone are tried
-    as they are). xyz (N, 3) metres; index arrays, a piece's points whole."""
+def free_with_pieces(imap, xyz: np.ndarray, clusters: list[np.ndarray], pieces: list[int], *, touch_m: float = 0.05,
+                     min_points: int = 60) -> list[np.ndarray]:
+    """Clusters of free scan points (`free_clusters`, index arrays) joined with the instances among `pieces` (ids of
+    doubtful pieces) whose points lie within touch_m of them, and with the other clusters those instances touch:
+    a urinal screen seen in strips, part free and part a piece a mask cut out of it. Only groups holding at least
+    one piece and min_points points in all are returned (free clusters alone are tried as they are). xyz (N, 3)
+    metres; index arrays, a piece's points whole."""
     from scipy.spatial import cKDTree
 
-    clusters = free_clusters(imap, xyz, planes, min_points=min_free)
     held = np.nonzero(np.isin(imap.owner, list(pieces)))[0] if pieces else np.zeros(0, int)
     if not clusters or not len(held):
         return []
