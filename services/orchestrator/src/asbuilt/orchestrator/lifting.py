@@ -550,12 +550,13 @@ def junction_points(imap: InstanceMap, xyz: np.ndarray, *, min_points: int = 10,
     return out
 
 
-def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints, skip: set[int], *,
-               reach_m: float, collinear_cos: float = 0.5, aim_m: float = AIM_M,
-               device_reach_m: float = DEVICE_REACH_M) -> list[float]:
-    """Axis parameters t of the joints (from `junction_points`) that sit beside a pipe axis: a pipe end within
-    radius + reach_m of it, from an instance not in `skip` whose own axis crosses this one, passing within
-    radius + aim_m of it (`aims_at`); a device's centre within radius + min(reach_m, device_reach_m)."""
+def _joint_hits(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints, skip: set[int], *,
+                reach_m: float, collinear_cos: float = 0.5, aim_m: float = AIM_M,
+                device_reach_m: float = DEVICE_REACH_M) -> list[tuple[float, bool]]:
+    """(axis parameter t, whether it is a device) of the joints (from `junction_points`) that sit beside a pipe
+    axis: a pipe end within radius + reach_m of it, from an instance not in `skip` whose own axis crosses this
+    one, passing within radius + aim_m of it (`aims_at`); a device's centre within radius + min(reach_m,
+    device_reach_m) (a known tee, instance -1, counts as a joint but no device)."""
     c, d, _, _, r = axis
     out = []
     for inst_id, q, qd in joints:
@@ -564,9 +565,9 @@ def _joints_on(axis: tuple[np.ndarray, np.ndarray, float, float, float], joints,
         s = float((q - c) @ d)
         off = float(np.linalg.norm((q - c) - s * d))
         if qd is None and off <= r + min(reach_m, device_reach_m):
-            out.append(s)
+            out.append((s, inst_id >= 0))
         elif qd is not None and off <= r + reach_m and aims_at(q, qd, c, d, r + aim_m):
-            out.append(s)
+            out.append((s, False))
     return out
 
 
@@ -582,7 +583,6 @@ def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: flo
     before (`junction_points`). xyz (N, 3) metres. Returns (cut id, new id) pairs; the piece with most points
     keeps the old id, the others share its evidence."""
     joints = junction_points(imap, xyz, min_points=joint_points, known=known_joints)
-    devices = [j for j in joints if j[2] is None and j[0] >= 0]
     made: list[tuple[int, int]] = []
     for inst in list(imap.instances.values()):
         if inst.label != "pipe":
@@ -593,11 +593,11 @@ def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: flo
         p = xyz[idx]
         axis = pipe_axis(p)
         c, d, t0, t1, _ = axis
-        cuts = sorted(s for s in _joints_on(axis, joints, {inst.id}, reach_m=reach_m)
-                      if t0 + end_margin_m < s < t1 - end_margin_m)
+        hits = _joint_hits(axis, joints, {inst.id}, reach_m=reach_m)
+        cuts = sorted(s for s, _ in hits if t0 + end_margin_m < s < t1 - end_margin_m)
         if not cuts:
             continue
-        at_device = set(_joints_on(axis, devices, {inst.id}, reach_m=reach_m))
+        at_device = {s for s, device in hits if device}
         t = (p - c) @ d
         piece = np.searchsorted(np.asarray(cuts), t)
         counts = np.bincount(piece, minlength=len(cuts) + 1)
@@ -622,7 +622,7 @@ def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach
     lo, hi = sorted((float(ta.max()), float(tb.min())))
     mid_a, mid_b = 0.5 * float(ta.min() + ta.max()), 0.5 * float(tb.min() + tb.max())
     return any(max(lo - slack_m, mid_a) < s < min(hi + slack_m, mid_b)
-               for s in _joints_on(axis, joints, skip, reach_m=reach_m))
+               for s, _ in _joint_hits(axis, joints, skip, reach_m=reach_m))
 
 
 
