@@ -139,7 +139,7 @@ def test_a_drop_ending_on_a_named_head_is_all_drop_and_a_riser_ending_on_a_run_b
     rng = np.random.default_rng(7)
     run = _run(rng, 0.0, 2.0, 2.6)
     drop = _column(rng, 1.0, 2.55, 2.42)
-    head = _column(rng, 1.0, 2.40, 2.34, step=0.002, spread=0.012)
+    head = _column(rng, 1.0, 2.40, 2.34, step=0.001, spread=0.012)
     pts, imap = _scene([(run, "pipe"), (drop, None), (head, "sprinkler")])
     (col,) = drop_columns(imap, pts, CEILING)
     assert set(col["drop"].tolist()) == set(range(len(run), len(run) + len(drop))) and len(col["head"]) == 0
@@ -166,3 +166,16 @@ def test_the_two_sides_of_a_drop_that_two_runs_meeting_over_it_hold_are_one_colu
     (col,) = drop_columns(imap, pts, CEILING)
     n = len(left) + half.sum()
     assert set(col["points"].tolist()) == set(range(len(left), n)) | set(range(n + len(right), len(pts)))
+
+
+def test_a_drop_one_mask_took_as_an_unknown_piece_gives_its_points_up_but_a_large_piece_keeps_them():
+    rng = np.random.default_rng(9)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    drop = _column(rng, 1.0, 2.55, 2.42, step=0.005, spread=0.004)
+    scrap = rng.uniform([1.2, 1.1, 2.5], [1.4, 1.2, 2.55], (10, 3))
+    pts, imap = _scene([(run, "pipe"), (np.vstack([drop, scrap]), "unknown")])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert set(col["points"].tolist()) == set(range(len(run), len(run) + len(drop)))
+    lump = rng.uniform([1.2, 1.1, 2.5], [1.4, 1.2, 2.55], (40, 3))
+    pts, imap = _scene([(run, "pipe"), (np.vstack([drop, lump]), "unknown")])
+    assert drop_columns(imap, pts, CEILING) == []

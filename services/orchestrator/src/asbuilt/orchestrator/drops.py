@@ -49,8 +49,9 @@ class DropSettings:
     head_max_points: int = 6
     thin_drop_m: float = 0.05
     """Shortest drop seen above a head too thin for the VLM (one or two points) for the drop to name it."""
-    small_points: int = 25
-    """Instances under this many points (a piece of a drop, a head, an unnamed scrap) give their points up."""
+    small_points: int = 40
+    """Instances under this many points (a piece of a drop, a head, an unnamed scrap, a drop that one mask took with
+    the end of its branch and its head) give their points up."""
     min_points: int = 3
     """Fewest points of a drop or head made an instance of its own (the shape descriptors' minimum)."""
 
