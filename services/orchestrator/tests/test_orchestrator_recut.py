@@ -10,7 +10,7 @@ from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_
                                        free_drops, free_pieces_on_pipes, grow_along_axes, hanging_bars, hidden_runs,
                                        join_strips, resegment_pipes, split_off_runs, straight_runs,
                                        stripes_to_surfaces, stub_heads, surface_points_back, touching_pipes)
-from asbuilt.orchestrator.plates import resegment_plates, seam_between
+from asbuilt.orchestrator.plates import resegment_plates, seam_between, two_faces
 from asbuilt.orchestrator.recut import grow_fixtures, off_plane_core, split_fixture_rows, split_off_fixtures
 
 RNG = np.random.default_rng(3)
@@ -834,3 +834,16 @@ def test_an_edge_spread_wider_than_the_reach_of_its_line_keeps_its_own_points():
     d = np.full(len(p), 0.02)
     (edge,) = proud_edges(p, d, np.ones(len(p), bool), PlateSettings())
     assert len(edge) == len(p), "both columns, 1.5 cm either side of the line, are the edge"
+
+
+def test_the_two_faces_of_a_screen_seen_each_from_its_side_are_one_plate_but_fronts_in_a_row_and_a_side_end_are_not():
+    near_face = _plate([2.0, 4.8, 0.45], [0, 0.16, 0], [0, 0, 0.9])
+    far_face = _plate([2.025, 4.96, 0.45], [0, 0.29, 0], [0, 0, 0.9])
+    assert two_faces(near_face, far_face)
+    assert seam_between(near_face, far_face), "each face reads as seen into a seam of the other"
+    fronts = [_plate([x0, 1.52, 0.1], [x1 - x0, 0, 0], [0, 0, 1.8]) for x0, x1 in ((0.0, 0.885), (0.915, 1.8))]
+    assert not two_faces(*fronts), "coplanar: two plates of a row"
+    side_end = _plate([0.89, 1.545, 0.1], [0.02, 0, 0], [0, 0, 1.8], step=0.01)
+    assert not two_faces(fronts[0], side_end), "a plate's end behind a joint is narrow"
+    upper = _plate([2.025, 4.96, 1.2], [0, 0.29, 0], [0, 0, 0.3])
+    assert not two_faces(near_face, upper), "they overlap over little of their height"

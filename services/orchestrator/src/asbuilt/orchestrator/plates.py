@@ -414,3 +414,26 @@ def resegment_plates(imap, xyz: np.ndarray, label: str = "partition", s: PlateSe
     for points, anchor in handed:
         imap.owner[points] = imap.owner[anchor]
     return out
+
+
+def two_faces(a: np.ndarray, b: np.ndarray, *, thick_m: tuple[float, float] = (0.01, 0.04), angle_deg: float = 10.0,
+              min_width_m: float = 0.1, share: float = 0.8) -> bool:
+    """Whether two pieces' (N, 3) and (M, 3) metre points are the two faces of one plate, each seen from its own
+    side over part of it (a urinal screen between two bowls): parallel planes thick_m apart, each piece at least
+    min_width_m wide along the plate, their heights overlapping over `share` of the lower one's, and no gap along
+    the plate between them wider than min_width_m. The end of a plate behind a joint is narrower; two plates of a
+    row are coplanar."""
+    ca, na = fit_plane(a)
+    cb, nb = fit_plane(b)
+    if abs(float(na @ nb)) < np.cos(np.deg2rad(angle_deg)) or abs(float(na[2])) > 0.3:
+        return False
+    if not thick_m[0] <= abs(float((cb - ca) @ na)) <= thick_m[1]:
+        return False
+    u = np.cross([0.0, 0.0, 1.0], na)
+    u /= np.linalg.norm(u)
+    ua, ub = (a - ca) @ u, (b - ca) @ u
+    (a0, a1), (b0, b1) = np.percentile(ua, [2, 98]), np.percentile(ub, [2, 98])
+    if min(a1 - a0, b1 - b0) < min_width_m or max(a0, b0) - min(a1, b1) > min_width_m:
+        return False
+    (za0, za1), (zb0, zb1) = np.percentile(a[:, 2], [2, 98]), np.percentile(b[:, 2], [2, 98])
+    return min(za1, zb1) - max(za0, zb0) >= share * min(za1 - za0, zb1 - zb0)

@@ -519,8 +519,9 @@ class GeometricSteps:
     def _seam_apart(self, a: int, b: int) -> bool:
         """Two partition instances with a seam between them, or a plate abutting both, stay two plates; the scan
         points of other instances near them count as seen into a seam, the other partitions near them as plates
-        that may abut. Two pipes on the two sides of a wall they pass through stay two pipes."""
-        from .plates import PlateSettings, near_box, seam_between
+        that may abut; two faces of one plate (`plates.two_faces`: each face's points read as seen into a seam of
+        the other) are one. Two pipes on the two sides of a wall they pass through stay two pipes."""
+        from .plates import PlateSettings, near_box, seam_between, two_faces
         from .walls import wall_sides
 
         assert self.imap is not None
@@ -533,6 +534,8 @@ class GeometricSteps:
             side = wall_sides(xyz, xyz[np.r_[ia, ib]], self._site_walls())[0]
             return bool(np.bincount(side[:len(ia)]).argmax() != np.bincount(side[len(ia):]).argmax())
         pa, pb = xyz[self.imap.points_of(a)], xyz[self.imap.points_of(b)]
+        if two_faces(pa, pb):
+            return False
         rest = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m) & (owner != a) & (owner != b)
         others = np.unique(owner[rest & (owner >= 0)])
         cutters = [xyz[self.imap.points_of(int(i))] for i in others if self.imap.instances[int(i)].label == "partition"]
