@@ -466,3 +466,39 @@ def test_the_runs_of_a_door_named_surely_are_not_asked_about(tmp_path):
     job.ports = _FixedAnswers([("pipe", 0.95)])
     job._weak_runs(job._site_planes())
     assert set(job.imap.owner[riser].tolist()) == {door} and job.doc.get("weak_runs") == {}
+
+
+def _grille_with_ceiling(tmp_path, probability):
+    """A job whose scan is the floor and a ceiling patch at 2.5 m with a grille hanging 3 cm under it, the grille
+    and the patch one instance named vent at `probability`: (job, instance id, grille indices, patch indices)."""
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    g = np.arange(1.2, 2.8, 0.03)
+    patch = np.array([[x, y, 2.5] for x in g for y in g if not (1.8 <= x <= 2.2 and 1.8 <= y <= 2.2)])
+    grille = np.array([[x, y, 2.47] for x in np.arange(1.8, 2.2, 0.02) for y in np.arange(1.8, 2.2, 0.02)])
+    floor = box[box[:, 2] < 0.3]
+    xyz = np.vstack([floor, grille, patch])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.imap = InstanceMap(len(xyz))
+    n = len(floor)
+    held, _ = job.imap.add_observation(np.arange(n, len(xyz)), Evidence(0, 0, 0.9, "vent", probability, len(xyz) - n))
+    return job, held, np.arange(n, n + len(grille)), np.arange(n + len(grille), len(xyz))
+
+
+def test_a_weakly_named_grille_with_the_ceiling_around_it_is_cropped_to_its_part_off_the_ceiling(tmp_path):
+    job, vent, grille, patch = _grille_with_ceiling(tmp_path, 0.55)
+    job.ports = _FixedAnswers([("vent", 0.95)])
+    job._crop_weak_fixtures()
+    (cropped,) = set(job.imap.owner[grille].tolist())
+    assert cropped != vent and job.imap.instances[cropped].label == "vent"
+    assert (job.imap.owner[patch] == vent).mean() > 0.9, "the ceiling around it stays behind"
+    job.ports = _FixedAnswers([])
+    job._crop_weak_fixtures()
+    job, vent, grille, patch = _grille_with_ceiling(tmp_path / "b", 0.55)
+    job.ports = _FixedAnswers([("light", 0.95)])
+    job._crop_weak_fixtures()
+    assert set(job.imap.owner[grille].tolist()) == {vent}, "named something else: the crop gives its points back"
+    job, vent, grille, patch = _grille_with_ceiling(tmp_path / "c", 0.95)
+    job.ports = _FixedAnswers([("vent", 0.95)])
+    job._crop_weak_fixtures()
+    assert set(job.imap.owner[grille].tolist()) == {vent} and job.doc.get("crops_asked") == {}

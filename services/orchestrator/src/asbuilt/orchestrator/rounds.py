@@ -55,6 +55,7 @@ class GeometricSteps:
                        "plates the splat holds and the scan did not see among the cutters)", plates=cut)
         self._surface_handover()
         self._surface_grilles()
+        self._crop_weak_fixtures()
         self._hidden_runs()
         self._free_pieces()
         self._drop_ends()
@@ -250,6 +251,35 @@ class GeometricSteps:
         if tried:
             self.trace("surfaces", f"{len(tried)} patches of the walls and ceiling hold dark slots; the VLM named "
                        f"{len(kept)} a grille", candidates=tried, kept=kept)
+
+    def _crop_weak_fixtures(self) -> None:
+        """Fixtures named too weakly to report whose mask leaked over the wall or ceiling they are mounted on are
+        cropped to the box of their points off the surface (`surfaces.off_plane_crop`) and the crop asked again
+        (`_candidates`, kept only as the same label from label_prob_min); the rest stays with the instance. An
+        instance is asked about again only when its points changed (doc["crops_asked"])."""
+        from .results import too_weak_to_report
+        from .surfaces import SURFACES, off_plane_crop
+
+        assert self.imap is not None
+        L = self.loop
+        planes = self._site_planes()
+        asked = self.doc.setdefault("crops_asked", {})
+        for inst_id, inst in list(self.imap.instances.items()):
+            if inst.label in (*SURFACES, "pipe", "unknown") or not too_weak_to_report(inst, L):
+                continue
+            idx = self.imap.points_of(inst_id)
+            if asked.get(str(inst_id)) == len(idx):
+                continue
+            asked[str(inst_id)] = len(idx)
+            inside = off_plane_crop(self.scene.xyz[idx], planes)
+            if inside is None:
+                continue
+            refused = set(self.inputs.vocabulary) - {inst.label}
+            tried, kept = self._candidates([idx[inside]], f"a weakly named {inst.label} cropped to its part off "
+                                           "the surface it is mounted on", refused)
+            self.trace("surfaces", f"cropped a weakly named {inst.label} to its part off the surface; the VLM "
+                       f"{'named it so with confidence' if kept else 'did not confirm it'}", instance=inst_id,
+                       candidates=tried, kept=kept)
 
     def _hidden_runs(self) -> None:
         """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody

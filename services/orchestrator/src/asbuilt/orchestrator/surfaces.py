@@ -99,6 +99,20 @@ def ceiling_sheets(imap, xyz: np.ndarray, planes: np.ndarray,
     return out
 
 
+def off_plane_crop(points: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, min_off: int = 15,
+                   max_share: float = 0.7, margin_m: float = 0.03) -> np.ndarray | None:
+    """(N,) bool: the points of a fixture that leaked over its mounting surface which lie within the box of its
+    points off every site plane (P, 4) (more than off_m off, at least min_off of them, at most max_share of all)
+    grown by margin_m: the grille with the slots between its bars, without the ceiling around it. None when the
+    (N, 3) metre points hold no such part."""
+    off = plane_distance(points, np.asarray(planes, float).reshape(-1, 4)) > off_m
+    if off.sum() < min_off or off.mean() > max_share:
+        return None
+    lo, hi = points[off].min(axis=0) - margin_m, points[off].max(axis=0) + margin_m
+    inside = ((points >= lo) & (points <= hi)).all(axis=1)
+    return inside if not inside.all() else None
+
+
 def free_off_plane(imap, xyz: np.ndarray, planes: np.ndarray, off_m: float) -> np.ndarray:
     """Indices of the scan points no instance owns that stand more than off_m off every site plane (P, 4)."""
     free = np.nonzero(imap.owner < 0)[0]
