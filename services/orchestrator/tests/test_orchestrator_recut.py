@@ -847,3 +847,20 @@ def test_the_two_faces_of_a_screen_seen_each_from_its_side_are_one_plate_but_fro
     assert not two_faces(fronts[0], side_end), "a plate's end behind a joint is narrow"
     upper = _plate([2.025, 4.96, 1.2], [0, 0.29, 0], [0, 0, 0.3])
     assert not two_faces(near_face, upper), "they overlap over little of their height"
+
+
+def test_a_screen_strip_named_pipe_in_the_screen_s_plane_goes_to_the_screen_but_a_riser_beside_it_stays():
+    from asbuilt.orchestrator.plates import bars_in_plates
+
+    screen = _plate([2.0, 4.8, 0.45], [0, 0.3, 0], [0, 0, 0.9])
+    strip = _plate([2.0, 5.13, 0.47], [0, 0.12, 0], [0, 0, 0.85], step=0.03)
+    riser = np.array([[2.06 + 0.015 * np.cos(t), 4.9 + 0.015 * np.sin(t), z] for z in np.arange(0.3, 1.4, 0.03)
+                      for t in np.linspace(np.pi / 2, 3 * np.pi / 2, 5)])
+    parts = [screen, strip, riser]
+    pts = np.vstack(parts)
+    truth = _truth(parts)
+    imap = InstanceMap(len(pts))
+    ids = [imap.add_observation(np.nonzero(truth == k)[0], Evidence(k, 0, 0.8, lab, 0.9, int((truth == k).sum())))[0]
+           for k, lab in enumerate(["partition", "pipe", "pipe"])]
+    assert bars_in_plates(imap, pts) == [(ids[0], ids[1])]
+    assert set(imap.owner[truth == 1].tolist()) == {ids[0]} and set(imap.owner[truth == 2].tolist()) == {ids[2]}

@@ -437,3 +437,33 @@ def two_faces(a: np.ndarray, b: np.ndarray, *, thick_m: tuple[float, float] = (0
         return False
     (za0, za1), (zb0, zb1) = np.percentile(a[:, 2], [2, 98]), np.percentile(b[:, 2], [2, 98])
     return min(za1, zb1) - max(za0, zb0) >= share * min(za1 - za0, zb1 - zb0)
+
+
+def bars_in_plates(imap, xyz: np.ndarray, *, label: str = "pipe", plate: str = "partition", in_plane_m: float = 0.03,
+                   touch_m: float = 0.06, share: float = 0.9, min_points: int = 30) -> list[tuple[int, int]]:
+    """`label` instances lying in the plane of a `plate` instance and touching it go to that plate: a strip of a
+    urinal screen seen at a grazing angle scans as an upright bar, which a mask names a pipe. A bar is in the
+    plane when `share` of its points lie within in_plane_m of the plate's (upright, min_points or more) plane, and
+    touches it within touch_m. xyz (N, 3) metres; returns (plate id, bar id) pairs, the bar absorbed."""
+    from scipy.spatial import cKDTree
+
+    hosts = []
+    for i, inst in imap.instances.items():
+        idx = imap.points_of(i)
+        if inst.label == plate and len(idx) >= min_points:
+            c, n = fit_plane(xyz[idx])
+            if abs(float(n[2])) < 0.3:
+                hosts.append((i, c, n, cKDTree(xyz[idx])))
+    out = []
+    for i, inst in list(imap.instances.items()):
+        idx = imap.points_of(i)
+        if inst.label != label or not len(idx):
+            continue
+        for j, c, n, tree in hosts:
+            if (np.abs((xyz[idx] - c) @ n) <= in_plane_m).mean() >= share and tree.query(xyz[idx], k=1)[0].min() <= touch_m:
+                imap.owner[idx] = j
+                imap.instances[j].evidence.extend(inst.evidence)
+                del imap.instances[i]
+                out.append((j, i))
+                break
+    return out

@@ -63,14 +63,21 @@ class GeometricSteps:
         self._grow_runs()
 
     def _join_fragments(self) -> None:
-        """Fragments of one object seen apart joined: coplanar touching pieces of one label, touching pieces of one
-        compact fixture, a urinal's rim named a basin."""
+        """Fragments of one object seen apart joined: coplanar touching pieces of one label, 'pipes' lying in a
+        partition's plane (`plates.bars_in_plates`), touching pieces of one compact fixture, a urinal's rim named a
+        basin."""
+        from .plates import bars_in_plates
+
         assert self.imap is not None
         tees = self.doc.setdefault("tees", [])
         joined = merge_coplanar_fragments(self.imap, self.scene.xyz, apart=self._seam_apart, known_joints=tees)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} coplanar touching fragments of the same label",
                        pairs=[list(p) for p in joined])
+        joined = bars_in_plates(self.imap, self.scene.xyz)
+        if joined:
+            self.trace("merge_fragments", f"gave {len(joined)} 'pipes' lying in a partition's plane and touching it to "
+                       "that plate (a strip of a screen seen at a grazing angle)", pairs=[list(p) for p in joined])
         joined = merge_compact_fragments(self.imap, self.scene.xyz)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
