@@ -179,3 +179,13 @@ def test_a_drop_one_mask_took_as_an_unknown_piece_gives_its_points_up_but_a_larg
     lump = rng.uniform([1.2, 1.1, 2.5], [1.4, 1.2, 2.55], (40, 3))
     pts, imap = _scene([(run, "pipe"), (np.vstack([drop, lump]), "unknown")])
     assert drop_columns(imap, pts, CEILING) == []
+
+
+def test_a_drop_where_two_runs_meet_is_one_column_though_each_run_looks_only_past_its_own_end():
+    rng = np.random.default_rng(10)
+    left, right = _run(rng, 0.0, 0.97, 2.6), _run(rng, 1.02, 2.0, 2.6)
+    line = _column(rng, 1.0, 2.55, 2.40, step=0.02, spread=0.0)
+    drop = np.vstack([line - [0.015, 0, 0], line + [0.015, 0, 0]])
+    pts, imap = _scene([(left, "pipe"), (right, "pipe"), (drop, None)])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert set(col["points"].tolist()) == set(range(len(left) + len(right), len(pts)))

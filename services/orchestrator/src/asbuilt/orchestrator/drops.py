@@ -134,6 +134,23 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
             top = q[np.argmax(q[:, 2])]
             out.append({"run": run, "points": col, "drop": np.setdiff1d(col, head), "head": head,
                         "t": float((top - c) @ d), "axis": (c, d, t0, t1, radius), "named": bool(named.any())})
+    return _one_column_a_drop(out, xyz, s)
+
+
+def _one_column_a_drop(cols: list[dict], xyz: np.ndarray, s: DropSettings) -> list[dict]:
+    """Columns that two runs meeting at a drop each found on their side of it (each run looks only as far as
+    beside_m past its end) joined into the first's: their centres within beside_m seen from above; the head is both
+    heads. xyz (N, 3) metres."""
+    out: list[dict] = []
+    for col in cols:
+        plan = xyz[col["points"], :2].mean(axis=0)
+        host = next((o for o in out if np.linalg.norm(xyz[o["points"], :2].mean(axis=0) - plan) <= s.beside_m), None)
+        if host is None:
+            out.append(col)
+            continue
+        pts = np.concatenate([host["points"], col["points"]])
+        head = np.concatenate([host["head"], col["head"]])
+        host.update(points=pts, drop=np.setdiff1d(pts, head), head=head, named=host["named"] and col["named"])
     return out
 
 
