@@ -460,7 +460,8 @@ def bars_in_plates(imap, xyz: np.ndarray, *, label: str = "pipe", plate: str = "
         if inst.label != label or not len(idx):
             continue
         for j, c, n, tree in hosts:
-            if (np.abs((xyz[idx] - c) @ n) <= in_plane_m).mean() >= share and tree.query(xyz[idx], k=1)[0].min() <= touch_m:
+            in_plane = (np.abs((xyz[idx] - c) @ n) <= in_plane_m).mean() >= share
+            if in_plane and tree.query(xyz[idx], k=1)[0].min() <= touch_m:
                 imap.owner[idx] = j
                 imap.instances[j].evidence.extend(inst.evidence)
                 del imap.instances[i]
