@@ -259,25 +259,31 @@ class GeometricSteps:
             self.trace("surfaces", f"{len(tried)} patches of the walls and ceiling hold dark slots; the VLM named "
                        f"{len(kept)} a grille", candidates=tried, kept=kept)
 
+    def _weak_fixtures_to_ask(self, memo: str):
+        """(id, instance, point indices) of the instances named too weakly to report (not a surface, pipe or
+        unknown) whose points changed since a step last asked about them, recorded per step in doc[memo]."""
+        from .results import too_weak_to_report
+        from .surfaces import SURFACES
+
+        assert self.imap is not None
+        asked = self.doc.setdefault(memo, {})
+        for inst_id, inst in list(self.imap.instances.items()):
+            if inst.label in (*SURFACES, "pipe", "unknown") or not too_weak_to_report(inst, self.loop):
+                continue
+            idx = self.imap.points_of(inst_id)
+            if asked.get(str(inst_id)) != len(idx):
+                asked[str(inst_id)] = len(idx)
+                yield inst_id, inst, idx
+
     def _crop_weak_fixtures(self) -> None:
         """Fixtures named too weakly to report whose mask leaked over the wall or ceiling they are mounted on are
         cropped to the box of their points off the surface (`surfaces.off_plane_crop`) and the crop asked again
         (`_candidates`, kept only as the same label from label_prob_min); the rest stays with the instance. An
         instance is asked about again only when its points changed (doc["crops_asked"])."""
-        from .results import too_weak_to_report
-        from .surfaces import SURFACES, off_plane_crop
+        from .surfaces import off_plane_crop
 
-        assert self.imap is not None
-        L = self.loop
         planes = self._site_planes()
-        asked = self.doc.setdefault("crops_asked", {})
-        for inst_id, inst in list(self.imap.instances.items()):
-            if inst.label in (*SURFACES, "pipe", "unknown") or not too_weak_to_report(inst, L):
-                continue
-            idx = self.imap.points_of(inst_id)
-            if asked.get(str(inst_id)) == len(idx):
-                continue
-            asked[str(inst_id)] = len(idx)
+        for inst_id, inst, idx in self._weak_fixtures_to_ask("crops_asked"):
             inside = off_plane_crop(self.scene.xyz[idx], planes)
             if inside is None:
                 continue
@@ -621,21 +627,11 @@ class GeometricSteps:
         own points (`_candidates`, from label_prob_min); the rest stays with the instance. An instance is asked
         about again only when its points changed (doc["weak_runs"])."""
         from .pipes import run_pieces
-        from .results import too_weak_to_report
-        from .surfaces import SURFACES
 
-        assert self.imap is not None
-        L = self.loop
-        asked = self.doc.setdefault("weak_runs", {})
         groups = []
-        for inst_id, inst in list(self.imap.instances.items()):
-            if inst.label in (*SURFACES, "unknown", "pipe") or not too_weak_to_report(inst, L):
-                continue
-            idx = self.imap.points_of(inst_id)
-            if asked.get(str(inst_id)) == len(idx):
-                continue
-            asked[str(inst_id)] = len(idx)
-            groups.extend(idx[r] for r in run_pieces(self.scene.xyz[idx], planes) if len(r) >= L.min_instance_points)
+        for _, _, idx in self._weak_fixtures_to_ask("weak_runs"):
+            groups.extend(idx[r] for r in run_pieces(self.scene.xyz[idx], planes)
+                          if len(r) >= self.loop.min_instance_points)
         tried, kept = self._candidates(groups, "straight runs in an instance named too weakly to report",
                                        set(self.inputs.vocabulary) - {"pipe"})
         if tried:
