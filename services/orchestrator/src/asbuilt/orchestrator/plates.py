@@ -448,16 +448,16 @@ def bars_in_plates(imap, xyz: np.ndarray, *, label: str = "pipe", plate: str = "
     from scipy.spatial import cKDTree
 
     hosts = []
-    for i, inst in imap.instances.items():
+    for i in [i for i, inst in imap.instances.items() if inst.label == plate]:
         idx = imap.points_of(i)
-        if inst.label == plate and len(idx) >= min_points:
+        if len(idx) >= min_points:
             c, n = fit_plane(xyz[idx])
             if abs(float(n[2])) < 0.3:
                 hosts.append((i, c, n, cKDTree(xyz[idx])))
     out = []
-    for i, inst in list(imap.instances.items()):
+    for i, inst in [(i, inst) for i, inst in imap.instances.items() if inst.label == label]:
         idx = imap.points_of(i)
-        if inst.label != label or not len(idx):
+        if not len(idx):
             continue
         for j, c, n, tree in hosts:
             in_plane = (np.abs((xyz[idx] - c) @ n) <= in_plane_m).mean() >= share
