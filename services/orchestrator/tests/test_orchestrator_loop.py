@@ -502,3 +502,24 @@ def test_a_weakly_named_grille_with_the_ceiling_around_it_is_cropped_to_its_part
     job.ports = _FixedAnswers([("vent", 0.95)])
     job._crop_weak_fixtures()
     assert set(job.imap.owner[grille].tolist()) == {vent} and job.doc.get("crops_asked") == {}
+
+
+def test_a_riser_an_unknown_mask_took_with_its_wall_is_tried_as_an_object_and_asked_about_once(tmp_path):
+    job, xyz, unknown, riser = _riser_with_wall(tmp_path, "unknown", 0.6)
+    job.ports = _FixedAnswers([("pipe", 0.95)])
+    job._unknown_parts()
+    (pipe,) = set(job.imap.owner[riser].tolist())
+    assert pipe != unknown and job.imap.instances[pipe].label == "pipe"
+    assert set(job.imap.owner[riser[-1] + 1:].tolist()) == {unknown}, "the wall patch stays unknown"
+    job, xyz, unknown, riser = _riser_with_wall(tmp_path / "b", "unknown", 0.6)
+    job.ports = _FixedAnswers([("wall", 0.95)])
+    job._unknown_parts()
+    assert set(job.imap.owner[riser].tolist()) == {unknown}, "named a surface: it gives its points back"
+    job.ports = _FixedAnswers([])
+    job._unknown_parts()
+    assert job.doc["unknown_parts"] == {str(unknown): len(job.imap.points_of(unknown))}
+    job, xyz, door, riser = _riser_with_wall(tmp_path / "c", "door", 0.5)
+    job.ports = _FixedAnswers([("pipe", 0.95)])
+    job._unknown_parts()
+    assert set(job.imap.owner[riser].tolist()) == {door}, "a named instance is not an unknown's part"
+

@@ -2,7 +2,7 @@
 luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
 scanned as lines far apart, is one free cluster, and so is a plate in strips with the unnamed piece between them;
 a sparsely scanned luminaire is a sheet under the ceiling; a "luminaire" in the ceiling's plane and no brighter
-than it is a patch of it."""
+than it is a patch of it; the parts of a mask off the ceiling around them are its fixtures."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_doors, free_clusters, free_with_pieces,
-                                           off_surface_candidates, reclaim_off_surface, slotted_patches)
+                                           off_surface_candidates, off_surface_parts, reclaim_off_surface,
+                                           slotted_patches)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -181,3 +182,12 @@ def test_a_grille_flush_with_the_ceiling_is_found_by_its_dark_slots_but_a_dark_s
     dark[leaf] = 25
     dark[grille] = 235
     assert slotted_patches(imap, ceiling, dark) == [], "a dark leaf 2 m long is no grille"
+
+
+def test_the_parts_of_a_mask_off_the_ceiling_around_them_are_its_separate_fixtures_and_crumbs_are_none():
+    pts, ceiling, a, b = _scene()
+    crumb = np.array([[1.5, 0.3, CEILING_Z - 0.05], [1.52, 0.3, CEILING_Z - 0.05]])
+    pts = np.vstack([pts, crumb])
+    parts = off_surface_parts(pts, PLANES)
+    assert sorted(set(p.tolist()) for p in parts) == sorted([set(a.tolist()), set(b.tolist())])
+    assert off_surface_parts(pts[a], PLANES) == [], "nothing of it on a plane: no part stands off a surface"

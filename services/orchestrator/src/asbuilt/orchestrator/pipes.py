@@ -740,9 +740,10 @@ def pipe_points(imap) -> np.ndarray:
     return np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "pipe"]))[0]
 
 
-def touching_pipes(imap, xyz: np.ndarray, ids: list[int], *, reach_m: float = 0.03) -> set[int]:
+def touching_pipes(imap, xyz: np.ndarray, ids: list[int], *, reach_m: float = 0.06) -> set[int]:
     """The instances of `ids` with a scan point within reach_m of a pipe instance's point (a junction's drop, head
-    or stub that a mask saw apart from its run). xyz (N, 3) metres."""
+    or stub that a mask saw apart from its run; a run's scan lines lie up to 5 cm apart, so the piece's nearest
+    point can be that far from the run's). xyz (N, 3) metres."""
     from scipy.spatial import cKDTree
 
     on_pipes = pipe_points(imap)

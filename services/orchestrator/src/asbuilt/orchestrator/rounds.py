@@ -56,6 +56,7 @@ class GeometricSteps:
         self._surface_handover()
         self._surface_grilles()
         self._crop_weak_fixtures()
+        self._unknown_parts()
         self._hidden_runs()
         self._free_pieces()
         self._drop_ends()
@@ -259,16 +260,20 @@ class GeometricSteps:
             self.trace("surfaces", f"{len(tried)} patches of the walls and ceiling hold dark slots; the VLM named "
                        f"{len(kept)} a grille", candidates=tried, kept=kept)
 
-    def _weak_fixtures_to_ask(self, memo: str):
+    def _doubtful_to_ask(self, memo: str, *, unknown: bool = False):
         """(id, instance, point indices) of the instances named too weakly to report (not a surface, pipe or
-        unknown) whose points changed since a step last asked about them, recorded per step in doc[memo]."""
+        unknown), or with `unknown` of the unknown instances, whose points changed since a step last asked about
+        them, recorded per step in doc[memo]."""
         from .results import too_weak_to_report
         from .surfaces import SURFACES
 
         assert self.imap is not None
         asked = self.doc.setdefault(memo, {})
         for inst_id, inst in list(self.imap.instances.items()):
-            if inst.label in (*SURFACES, "pipe", "unknown") or not too_weak_to_report(inst, self.loop):
+            if unknown:
+                if inst.label != "unknown":
+                    continue
+            elif inst.label in (*SURFACES, "pipe", "unknown") or not too_weak_to_report(inst, self.loop):
                 continue
             idx = self.imap.points_of(inst_id)
             if asked.get(str(inst_id)) != len(idx):
@@ -283,7 +288,7 @@ class GeometricSteps:
         from .surfaces import off_plane_crop
 
         planes = self._site_planes()
-        for inst_id, inst, idx in self._weak_fixtures_to_ask("crops_asked"):
+        for inst_id, inst, idx in self._doubtful_to_ask("crops_asked"):
             inside = off_plane_crop(self.scene.xyz[idx], planes)
             if inside is None:
                 continue
@@ -293,6 +298,23 @@ class GeometricSteps:
             self.trace("surfaces", f"cropped a weakly named {inst.label} to its part off the surface; the VLM "
                        f"{'named it so with confidence' if kept else 'did not confirm it'}", instance=inst_id,
                        candidates=tried, kept=kept)
+
+    def _unknown_parts(self) -> None:
+        """The parts of an unknown instance standing off the site's surfaces (`surfaces.off_surface_parts`: a pipe
+        or a fixture a mask took with the wall or ceiling around it) tried as objects of their own (`_candidates`,
+        not as a surface); the rest stays unknown. An instance is asked about again only when its points changed
+        (doc["unknown_parts"])."""
+        from .surfaces import SURFACES, off_surface_parts
+
+        planes = self._site_planes()
+        groups = []
+        for _, _, idx in self._doubtful_to_ask("unknown_parts", unknown=True):
+            groups.extend(idx[part] for part in off_surface_parts(self.scene.xyz[idx], planes))
+        tried, kept = self._candidates(groups, "a part of an unknown instance standing off the surfaces",
+                                       set(SURFACES))
+        if tried:
+            self.trace("surfaces", f"{len(tried)} parts of unknown instances stood off the walls, floor and ceiling; "
+                       f"the VLM named {len(kept)} of them with confidence", candidates=tried, kept=kept)
 
     def _hidden_runs(self) -> None:
         """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody
@@ -629,7 +651,7 @@ class GeometricSteps:
         from .pipes import run_pieces
 
         groups = []
-        for _, _, idx in self._weak_fixtures_to_ask("weak_runs"):
+        for _, _, idx in self._doubtful_to_ask("weak_runs"):
             groups.extend(idx[r] for r in run_pieces(self.scene.xyz[idx], planes)
                           if len(r) >= self.loop.min_instance_points)
         tried, kept = self._candidates(groups, "straight runs in an instance named too weakly to report",

@@ -113,6 +113,19 @@ def off_plane_crop(points: np.ndarray, planes: np.ndarray, *, off_m: float = 0.0
     return inside if not inside.all() else None
 
 
+def off_surface_parts(points: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, link_m: float = 0.06,
+                      min_points: int = 15) -> list[np.ndarray]:
+    """The connected parts (index arrays into the (N, 3) metre points, linked closer than link_m, at least
+    min_points each) of the points standing more than off_m off every site plane (P, 4), when some points lie on
+    a plane: what a mask took besides the wall or ceiling around it. [] when none lie on a plane."""
+    off = np.nonzero(plane_distance(points, np.asarray(planes, float).reshape(-1, 4)) > off_m)[0]
+    if len(off) < min_points or len(off) == len(points):
+        return []
+    comp = connected_parts(points[off], link_m)
+    ids, counts = np.unique(comp, return_counts=True)
+    return [off[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+
+
 def free_off_plane(imap, xyz: np.ndarray, planes: np.ndarray, off_m: float) -> np.ndarray:
     """Indices of the scan points no instance owns that stand more than off_m off every site plane (P, 4)."""
     free = np.nonzero(imap.owner < 0)[0]
