@@ -523,3 +523,17 @@ def test_a_riser_an_unknown_mask_took_with_its_wall_is_tried_as_an_object_and_as
     job._unknown_parts()
     assert set(job.imap.owner[riser].tolist()) == {door}, "a named instance is not an unknown's part"
 
+
+@pytest.mark.parametrize("converged, settles", [(True, 1), (False, 2)])
+def test_a_job_stopping_with_targets_open_settles_its_instances_once_more_but_a_converged_one_does_not(
+        tmp_path, monkeypatch, converged, settles):
+    job, box, _, events = _job(tmp_path, coverage=0.0)
+    job.imap.add_observation(np.arange(len(box)), Evidence(0, 0, 0.9, "wall", 0.95 if converged else 0.5, len(box)))
+    job.doc["round"] = job.loop.max_rounds - 1
+    calls = []
+    monkeypatch.setattr(job, "_settle_instances", lambda: calls.append("settle"))
+    monkeypatch.setattr(job, "_reason", lambda: calls.append("reason") or _result())
+    job._step_reason()
+    assert calls.count("settle") == settles and calls[-1] == "reason", "the results' graph is reasoned on last"
+    assert job.doc["phase"] == "finalize"
+    assert any(e["data"].get("step") == "settle" for e in events) == (settles == 2)

@@ -543,16 +543,7 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         rnd = self.doc["round"]
         L = self.loop
         self._settle_instances()
-        res = self._reason()
-        for _ in range(3):
-            new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None
-                   and q.after_operation is None and any(v["id"] == q.view_id for v in self.doc["views"])]
-            if not new:
-                break
-            for q in new:
-                self._ask(q.model_dump(mode="json"), q.view_id)
-            res = self._reason()
-        self.doc["reason"] = res.model_dump(mode="json")
+        res = self._reason_and_verify()
         for s in res.steps:
             self.trace("check", f"{s.check} on {s.subject}: {s.result} — {s.reason}", check=s.check, subject=s.subject,
                        result=s.result, inputs=s.inputs, round=rnd)
@@ -568,14 +559,40 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
             return self._stop("converged: every kept mask is confident, no dangling ends, coverage "
                               f"{crit['coverage']:.3f} ≥ {L.coverage_threshold}", crit)
         if rnd >= L.max_rounds:
-            return self._stop(f"round limit {L.max_rounds} reached", crit)
+            return self._stop(f"round limit {L.max_rounds} reached", self._settle_again())
         n_ops = self._plan_operations(res, crit)
         if n_ops == 0:
             if len(self.doc["views"]) >= L.max_views:
-                return self._stop(f"view budget spent (max_views={L.max_views}) with targets still open", crit)
-            return self._stop(f"no operation left to try: every open target used its N_max={L.n_max} operations", crit)
+                return self._stop(f"view budget spent (max_views={L.max_views}) with targets still open",
+                                  self._settle_again())
+            return self._stop(f"no operation left to try: every open target used its N_max={L.n_max} operations",
+                              self._settle_again())
         self.doc["phase"] = "views"
         self.progress(60 + 35 * min(1.0, rnd / L.max_rounds), f"round {rnd}: {n_ops} operations")
+
+    def _reason_and_verify(self) -> ReasonResult:
+        """The reasoner's result on the settled instances, after asking the VLM the verify questions it raises on
+        views already rendered (up to three times as answers raise new ones); kept as doc["reason"]."""
+        res = self._reason()
+        for _ in range(3):
+            new = [q for q in res.questions if q.id not in self.doc["verified"] and q.view_id is not None
+                   and q.after_operation is None and any(v["id"] == q.view_id for v in self.doc["views"])]
+            if not new:
+                break
+            for q in new:
+                self._ask(q.model_dump(mode="json"), q.view_id)
+            res = self._reason()
+        self.doc["reason"] = res.model_dump(mode="json")
+        return res
+
+    def _settle_again(self) -> dict:
+        """Stopping with targets still open: the instances settled once more and reasoned on again for the results
+        (a pass's late cuts, such as a run cut where its drop leaves it, open joins and splits its earlier steps
+        make only on the next pass); the stop criteria on that state."""
+        self._settle_instances()
+        crit = self._criteria(self._reason_and_verify())
+        self.trace("settle", "settled the instances once more before the results", round=self.doc["round"], **crit)
+        return crit
 
     def _criteria(self, res: ReasonResult) -> dict:
         assert self.imap is not None
