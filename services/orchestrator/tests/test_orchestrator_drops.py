@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from asbuilt.orchestrator.drops import drop_columns, riser_columns
+from asbuilt.orchestrator.drops import drop_columns, end_risers, riser_columns
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 
 CEILING = 2.8
@@ -189,3 +189,42 @@ def test_a_drop_where_two_runs_meet_is_one_column_though_each_run_looks_only_pas
     pts, imap = _scene([(left, "pipe"), (right, "pipe"), (drop, None)])
     (col,) = drop_columns(imap, pts, CEILING)
     assert set(col["points"].tolist()) == set(range(len(left) + len(right), len(pts)))
+
+
+def _riser(rng, x, bottom, top, y=1.0, r=0.03, step=0.07):
+    """Two scan lines (a riser's near side seen from below, r apart either way) every `step` metres up a plumb line."""
+    z = np.arange(bottom, top, step)
+    return np.vstack([np.stack([np.full_like(z, x + dx), np.full_like(z, y - 0.02), z], 1) for dx in (-r, r)])
+
+
+def test_a_riser_standing_on_a_runs_end_up_to_the_ceiling_is_cut_off_as_one_column():
+    rng = np.random.default_rng(11)
+    run = _run(rng, 0.0, 2.0, 2.3, r=0.04)
+    riser = _riser(rng, 2.04, 2.36, CEILING - 0.05)
+    above_mid = _riser(rng, 1.0, 2.36, CEILING - 0.05)
+    pts, imap = _scene([(run, "pipe"), (riser, None), (above_mid, None)])
+    (col,) = end_risers(imap, pts, CEILING)
+    assert set(col["points"].tolist()) == set(range(len(run), len(run) + len(riser)))
+    assert col["run"] == int(imap.owner[0])
+
+
+def test_no_end_riser_where_a_vertical_pipe_passes_the_runs_end_or_a_wide_lump_sits_on_it():
+    rng = np.random.default_rng(12)
+    run = _run(rng, 0.0, 2.0, 2.3, r=0.04)
+    upper = _riser(rng, 2.04, 2.36, CEILING - 0.05)
+    lower = _riser(rng, 2.04, 0.3, 2.2)
+    pts, imap = _scene([(run, "pipe"), (upper, None), (lower, "pipe")])
+    assert end_risers(imap, pts, CEILING) == []
+    lump = np.array([0.0, 1.0, 2.5]) + rng.uniform(-0.08, 0.08, (40, 3))
+    pts, imap = _scene([(run, "pipe"), (lump, None)])
+    assert end_risers(imap, pts, CEILING) == []
+
+
+def test_a_drop_a_little_past_the_seen_end_of_its_branch_is_found_but_not_one_farther_on():
+    rng = np.random.default_rng(13)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    near = _column(rng, 2.08, 2.55, 2.40)
+    far = _column(rng, 2.25, 2.55, 2.40)
+    pts, imap = _scene([(run, "pipe"), (near, None), (far, None)])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert set(col["points"].tolist()) == set(range(len(run), len(run) + len(near)))

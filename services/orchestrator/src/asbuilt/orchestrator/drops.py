@@ -22,7 +22,11 @@ class DropSettings:
     level_max_dz: float = 0.25
     """Largest vertical component of a level run's unit axis."""
     beside_m: float = 0.04
-    """Seen from above, a column lies within the run's radius + this of its axis, and within this past its ends."""
+    """Seen from above, a column lies within the run's radius + this of its axis..."""
+    end_m: float = 0.1
+    """...and, once every run's columns within beside_m of its span are found, those of the points left beyond its
+    ends up to this past them (a branch ending in a drop: the last stretch of the branch before the drop, seen from
+    below behind it, can be unscanned for 5-8 cm)."""
     below_m: float = 0.015
     """A column's points lie this far under the run's lowest surface at least (its own points end there)."""
     reach_m: float = 0.45
@@ -83,14 +87,14 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     taken = np.zeros(len(xyz), bool)
     heads = [i for i, inst in imap.instances.items() if inst.label == "sprinkler"]
     out = []
-    for run, (c, d, t0, t1, radius) in runs:
+    for past_ends, (run, (c, d, t0, t1, radius)) in [(p, r) for p in (False, True) for r in runs]:
         if float(c[2]) < ceiling_z - s.service_m:
             continue
         bottom = bottoms[run]
         h = np.array([d[0], d[1], 0.0])
         h /= max(np.linalg.norm(h), 1e-9)
         mid = c + 0.5 * (t0 + t1) * d
-        half = 0.5 * (t1 - t0) + s.beside_m + radius
+        half = 0.5 * (t1 - t0) + max(s.beside_m, s.end_m) + radius
         near = np.asarray(tree.query_ball_point(mid - np.array([0, 0, s.reach_m / 2]),
                                                 float(np.hypot(half, s.reach_m))), int)
         if not len(near):
@@ -101,7 +105,9 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
                                 * h[:2], axis=1)
         axis_z = c[2] + t * d[2]
         dz = p[:, 2] - axis_z
-        sel = ((t >= t0 - s.beside_m) & (t <= t1 + s.beside_m) & (across <= radius + s.beside_m)
+        span = ((t >= t0 - s.end_m) & (t < t0)) | ((t > t1) & (t <= t1 + s.end_m)) if past_ends else \
+            (t >= t0 - s.beside_m) & (t <= t1 + s.beside_m)
+        sel = (span & (across <= radius + s.beside_m)
                & (dz < bottom - s.below_m) & (dz > -s.reach_m) & ok_mask[near] & ~taken[near])
         cand = near[sel]
         if len(cand) < 2:
@@ -259,4 +265,59 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
             if len(col) >= s.min_points:
                 taken[col] = True
                 out.append({"lower": lo_id, "upper": up_id, "points": col})
+    return out
+
+
+def end_risers(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, ...] = ("unknown",),
+               s: DropSettings = DropSettings(), fixed: frozenset[int] = frozenset(),
+               ceiling_gap_m: float = 0.03) -> list[dict]:
+    """Risers standing on the end of a level run up to the ceiling (a main turning up through the slab at an
+    elbow): the scan points plumb over a run's end (within its radius + beside_m of the end's axis point seen from
+    above, up to end_m past it), from below_m over the run's top to ceiling_gap_m under the ceiling (height
+    ceiling_z), that nobody or a small `loose` instance holds, where no other pipe stands in that span (a pipe
+    passing the run's end, not one turning up from it), linked into a column (across that span's width, a riser
+    seen as two scan lines either side of its axis; plumb_link_m one above the other) whose foot comes within
+    top_gap_m of the run's top, standing taller than wide and no wider than the run; instances in `fixed` keep
+    theirs. Each is {run, points} (index array). xyz (N, 3) metres."""
+    from scipy.spatial import cKDTree
+
+    owner = imap.owner
+    small = _small_pieces(imap, loose, s, fixed)
+    ok = (owner < 0) | (small[np.maximum(owner, 0)] & (owner >= 0))
+    tree = cKDTree(xyz[:, :2])
+    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    taken = np.zeros(len(xyz), bool)
+    out = []
+    for run, (c, d, t0, t1, radius) in _level_runs(imap, xyz, s):
+        idx = imap.points_of(run)
+        dz = xyz[idx, 2] - (c[2] + ((xyz[idx] - c) @ d) * d[2])
+        top = float(np.percentile(dz, 95))
+        for t_end, sign in ((t0, -1.0), (t1, 1.0)):
+            e = c + t_end * d
+            h = np.array([d[0], d[1], 0.0]) * sign
+            h /= max(np.linalg.norm(h), 1e-9)
+            near = np.asarray(tree.query_ball_point(e[:2] + h[:2] * s.end_m / 2,
+                                                    radius + s.beside_m + s.end_m / 2), int)
+            if not len(near):
+                continue
+            p = xyz[near]
+            along = (p[:, :2] - e[:2]) @ h[:2]
+            across = np.linalg.norm(p[:, :2] - e[:2] - along[:, None] * h[:2], axis=1)
+            inside = (along >= -(radius + s.beside_m)) & (along <= s.end_m) & (across <= radius + s.beside_m)
+            cand = near[inside & (p[:, 2] > e[2] + top + s.below_m) & (p[:, 2] < ceiling_z - ceiling_gap_m)
+                        & ok[near] & ~taken[near]]
+            others = owner[near[inside]]
+            if len(cand) < s.min_points or np.isin(others[(others >= 0) & (others != run)], pipes).any():
+                continue
+            span = 2 * (radius + s.beside_m)
+            comp = connected_parts(xyz[cand] * np.array([1.0, 1.0, span / s.plumb_link_m]), span)
+            for k in np.unique(comp):
+                col = cand[comp == k]
+                q = xyz[col]
+                width = float(np.max(np.ptp(q[:, :2], axis=0)))
+                if (len(col) < s.min_points or float(q[:, 2].min()) > e[2] + top + s.below_m + s.top_gap_m
+                        or width > 2 * radius + s.beside_m or float(np.ptp(q[:, 2])) < max(width, 2 * s.below_m)):
+                    continue
+                taken[col] = True
+                out.append({"run": run, "points": col})
     return out

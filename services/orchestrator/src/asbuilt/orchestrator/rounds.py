@@ -360,8 +360,9 @@ class GeometricSteps:
         becomes a pipe of its own with its run's evidence, its run is cut where it leaves it mid-way (a tee,
         recorded in doc["tees"]) and the head at its free lower end is tried as its terminal device
         (`_column_heads`); then each riser between a run and the one above it becomes a pipe with the upper run's
-        evidence. The ids made go to doc["columns"], reported down to the columns' min_points."""
-        from .drops import DropSettings, drop_columns, riser_columns
+        evidence, and each riser standing on a run's end up to the ceiling (`drops.end_risers`) one with that
+        run's. The ids made go to doc["columns"], reported down to the columns' min_points."""
+        from .drops import DropSettings, drop_columns, end_risers, riser_columns
         from .pipes import cut_at_branches
 
         assert self.imap is not None
@@ -388,6 +389,9 @@ class GeometricSteps:
         risers = riser_columns(imap, xyz, s=s, fixed=frozenset(int(k) for k in made))
         for col in risers:
             made[str(imap.split_off(col["upper"], col["points"]))] = "riser"
+        for col in end_risers(imap, xyz, self.doc["site"]["ceiling_z"], s=s, fixed=frozenset(int(k) for k in made)):
+            made[str(imap.split_off(col["run"], col["points"]))] = "riser"
+            risers.append(col)
         self.doc["columns"] = made
         if cols:
             self.trace("drop_ends", f"{len(cols)} columns of points hang plumb below the runs: "
@@ -396,7 +400,8 @@ class GeometricSteps:
                        "drop they end (flagged)", kept=kept, named=named, columns=made)
         if risers:
             self.trace("split_pipes", f"cut {len(risers)} risers off the runs: plumb columns of points between a run "
-                       "and the one above it, where they meet seen from above",
+                       "and the one above it, where they meet seen from above, or standing on a run's end up to the "
+                       "ceiling",
                        risers=[int(k) for k, v in made.items() if v == "riser"])
 
     def _column_heads(self, cols: list[dict], made: dict[str, str]) -> tuple[list[int], list[int]]:
