@@ -116,3 +116,22 @@ def test_a_stretch_of_a_run_named_sprinkler_goes_back_to_it_and_a_head_below_its
         for k, (lo, hi, lab) in enumerate(spans):
             imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
         assert (int(imap.owner[315]), head_id) in fittings_not_devices(imap, level), "a 'head' level with its pipe"
+
+
+def test_a_patch_of_a_runs_underside_named_sprinkler_goes_back_though_the_run_is_seen_as_a_shallow_arc():
+    from asbuilt.orchestrator.pipes import fittings_not_devices
+
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        r = 0.045
+        x, a = rng.uniform(0.0, 2.0, 300), rng.uniform(-0.12 * np.pi, 0.12 * np.pi, 300)
+        run = np.column_stack([x, 1.0 + r * np.sin(a), 2.5 - r * np.cos(a)])
+        xs, b = rng.uniform(0.9, 0.95, 10), rng.uniform(0.15 * np.pi, 0.3 * np.pi, 10)
+        patch = np.column_stack([xs, 1.0 + r * np.sin(b), 2.5 - r * np.cos(b)])
+        pts = np.vstack([run, patch]) + rng.normal(0, 0.002, (310, 3))
+        imap = InstanceMap(len(pts))
+        imap.add_observation(np.arange(300), Evidence(0, 0, 0.9, "pipe", 0.95, 300))
+        imap.add_observation(np.arange(300, 310), Evidence(1, 0, 0.9, "sprinkler", 0.95, 10))
+        run_id, patch_id = int(imap.owner[0]), int(imap.owner[300])
+        assert fittings_not_devices(imap, pts) == [(run_id, patch_id)], seed
+        assert (imap.owner[300:] == run_id).all()

@@ -818,11 +818,12 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
     band or an elbow hugs the pipe where a valve's body and flanges bulge 1.6-1.9 radii out, and a sprinkler
     head hangs below the lower end of its drop, never level with a run. The host is the pipe whose axis, extended
     by reach_m at its ends, passes closest to the device's centre (within off_m). Distances are taken from the
-    centre of the host's cross-section circle: when the median distance of the device's points is under `ratio`
-    times that of the host's own points within beside_m along the axis (and, for a sprinkler, its centre is not
-    more than hang_m below the host's lowest point), the device is part of the pipe. Its points within `keep`
-    times that pipe distance join the host; the rest (a hanger rod, a patch of ceiling) are left unowned; the
-    device's votes go with it. xyz (N, 3) metres, z up; returns (pipe id, device id) pairs."""
+    centre of the host's cross-section circle: a valve whose points' median distance is under `ratio` times that
+    of the host's own points within beside_m along the axis, and a sprinkler whose centre is not more than hang_m
+    below the host's lowest point (level with a run: a patch of its underside, whatever circle a run seen as a
+    shallow arc fits), are part of the pipe. Its points within `keep` times the larger of those distances join the
+    host; the rest (a hanger rod, a patch of ceiling) are left unowned; the device's votes go with it. xyz (N, 3)
+    metres, z up; returns (pipe id, device id) pairs."""
     pipes = {}
     for inst in imap.instances.values():
         if inst.label == "pipe":
@@ -855,9 +856,10 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
 
         pipe_r = float(np.median(np.linalg.norm(_cross_section(q - c, d), axis=1)))
         r = np.linalg.norm(_cross_section(p - c, d), axis=1)
-        if float(np.median(r)) >= ratio * pipe_r:
+        level = inst.label == "sprinkler"
+        if float(np.median(r)) >= ratio * pipe_r and not level:
             continue
-        hug = r <= keep * pipe_r
+        hug = r <= keep * max(pipe_r, float(np.median(r)) if level else 0.0)
         imap.owner[idx[hug]] = host
         imap.owner[idx[~hug]] = -1
         del imap.instances[inst.id]
