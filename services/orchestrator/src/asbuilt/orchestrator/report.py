@@ -109,7 +109,8 @@ def write_report(job: "SegmentJob", entries: list[dict], labels: list[str], path
     for t in doc["trace"]:
         if t["step"] not in ("check", "verify", "hypothesis", "operation", "n_max", "stop_check", "stop",
                              "operation_skipped", "align", "plan", "resume", "pipe_runs", "fixtures", "plates",
-                             "surfaces", "drop_ends", "relabel", "merge_fragments", "assemble", "split_pipes"):
+                             "surfaces", "drop_ends", "relabel", "merge_fragments", "assemble", "split_pipes",
+                             "settle"):
             continue
         img = ""
         d = t.get("data", {})
