@@ -86,11 +86,10 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     tree = cKDTree(xyz)
     taken = np.zeros(len(xyz), bool)
     heads = [i for i, inst in imap.instances.items() if inst.label == "sprinkler"]
-    out = []
-    for past_ends, (run, (c, d, t0, t1, radius)) in [(p, r) for p in (False, True) for r in runs]:
+    zones = []
+    for run, (c, d, t0, t1, radius) in runs:
         if float(c[2]) < ceiling_z - s.service_m:
             continue
-        bottom = bottoms[run]
         h = np.array([d[0], d[1], 0.0])
         h /= max(np.linalg.norm(h), 1e-9)
         mid = c + 0.5 * (t0 + t1) * d
@@ -103,12 +102,15 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
         t = (p - c) @ d
         across = np.linalg.norm((p - c - t[:, None] * d)[:, :2] - ((p - c - t[:, None] * d)[:, :2] @ h[:2])[:, None]
                                 * h[:2], axis=1)
-        axis_z = c[2] + t * d[2]
-        dz = p[:, 2] - axis_z
+        dz = p[:, 2] - (c[2] + t * d[2])
+        under = (across <= radius + s.beside_m) & (dz < bottoms[run] - s.below_m) & (dz > -s.reach_m)
+        zones.append((run, (c, d, t0, t1, radius), near[under], t[under]))
+    out = []
+    for past_ends, (run, (c, d, t0, t1, radius), near, t) in [(p, z) for p in (False, True) for z in zones]:
+        bottom = bottoms[run]
         span = ((t >= t0 - s.end_m) & (t < t0)) | ((t > t1) & (t <= t1 + s.end_m)) if past_ends else \
             (t >= t0 - s.beside_m) & (t <= t1 + s.beside_m)
-        sel = (span & (across <= radius + s.beside_m)
-               & (dz < bottom - s.below_m) & (dz > -s.reach_m) & ok_mask[near] & ~taken[near])
+        sel = span & ok_mask[near] & ~taken[near]
         cand = near[sel]
         if len(cand) < 2:
             continue

@@ -856,10 +856,10 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
 
         pipe_r = float(np.median(np.linalg.norm(_cross_section(q - c, d), axis=1)))
         r = np.linalg.norm(_cross_section(p - c, d), axis=1)
-        level = inst.label == "sprinkler"
-        if float(np.median(r)) >= ratio * pipe_r and not level:
+        sprinkler = inst.label == "sprinkler"
+        if float(np.median(r)) >= ratio * pipe_r and not sprinkler:
             continue
-        hug = r <= keep * max(pipe_r, float(np.median(r)) if level else 0.0)
+        hug = r <= keep * max(pipe_r, float(np.median(r)) if sprinkler else 0.0)
         imap.owner[idx[hug]] = host
         imap.owner[idx[~hug]] = -1
         del imap.instances[inst.id]
