@@ -856,10 +856,11 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
 
         pipe_r = float(np.median(np.linalg.norm(_cross_section(q - c, d), axis=1)))
         r = np.linalg.norm(_cross_section(p - c, d), axis=1)
+        med = float(np.median(r))
         sprinkler = inst.label == "sprinkler"
-        if float(np.median(r)) >= ratio * pipe_r and not sprinkler:
+        if not sprinkler and med >= ratio * pipe_r:
             continue
-        hug = r <= keep * max(pipe_r, float(np.median(r)) if sprinkler else 0.0)
+        hug = r <= keep * (max(pipe_r, med) if sprinkler else pipe_r)
         imap.owner[idx[hug]] = host
         imap.owner[idx[~hug]] = -1
         del imap.instances[inst.id]
