@@ -386,3 +386,15 @@ def test_a_bright_ceiling_panel_with_dark_slots_in_its_box_is_a_grille_not_a_lig
     plain = _features(bars, LAMP, box_colors=colour(len(bars), LAMP))
     assert plain["box_dark_share"] == 0.0 and _confident(backend, plain, "light")
     assert "box_dark_share" not in _features(bars, LAMP)
+
+
+def test_part_of_a_urinal_screen_off_its_wall_is_a_confident_partition_but_a_reveal_and_a_bowl_are_not(backend):
+    rng = np.random.default_rng(31)
+    outer = _features(plane(rng, [1.0, 2.0 - 0.35, 0.95], [0, 1, 0], [0, 0, 1], 0.25, 0.8, n=60), (200, 200, 205))
+    assert not outer["touches_wall"] and _confident(backend, outer, "partition")
+    lower = _features(plane(rng, [1.0, 2.0 - 0.225, 0.75], [0, 1, 0], [0, 0, 1], 0.45, 0.55, n=60), (200, 200, 205))
+    assert _confident(backend, lower, "partition")
+    reveal = _features(plane(rng, [1.0, 2.0 - 0.1, 1.6], [0, 1, 0], [0, 0, 1], 0.2, 1.0, n=200), GREY)
+    assert not _confident(backend, reveal, "partition")
+    bowl = _features(ellipsoid(rng, [1.25, 1.8, 0.75], [0.15, 0.18, 0.3], n=300), WHITE)
+    assert _label(backend, bowl)[0] != "partition"

@@ -206,6 +206,14 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         is_v * plate * trap(vs, 0.6, 0.75, 1.1, 1.3) * trap(hs, 0.3, 0.4, 0.7, 0.9) * trap(hf, 0.25, 0.35, 0.65, 0.8)
         * across_wall
     )
+    # Part of a urinal screen (its lower or wall-side stretch unseen): a flat upright plate across a wall and within
+    # a screen's depth of it, 12-90 cm deep, mounted 0.3-0.7 m up and ending by 1.45 m; no urinal bowl is flat,
+    # no window reveal ends that low, a cubicle panel stands lower.
+    across_near = ramp(angle, 60.0, 75.0) * _near_wall(f, 0.3, 0.45, 0.0) if angle is not None else 0.0
+    screen_part = (
+        is_v * flat * trap(vs, 0.4, 0.5, 1.1, 1.3) * trap(hs, 0.1, 0.15, 0.7, 0.9)
+        * trap(hf, 0.25, 0.35, 0.65, 0.8) * low(top, 1.4, 1.5) * across_near * (0.0 if on_wall else 1.0)
+    )
     # Seen edge-on, a cubicle panel or a urinal screen is a 2-3 cm upright bar ending at its plate's height,
     # above the floor and well below the ceiling: partial partition evidence, and no pipe. A bar standing a few
     # centimetres off a wall, parallel to it, is a riser on its clips: a panel's edge is either far out in the
@@ -216,7 +224,7 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         trap(hf, 0.05, 0.1, 0.35, 0.5) * trap(vs, 1.2, 1.5, 1.95, 2.1),
         trap(hf, 0.25, 0.35, 0.65, 0.8) * trap(vs, 0.6, 0.75, 1.1, 1.3),
     )
-    s["partition"] = max(cubicle, screen, 0.7 * edge)
+    s["partition"] = max(cubicle, screen, 0.7 * edge, 0.92 * screen_part)
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
     # Wall-hung sanitary ware reaches up to its depth off the wall (a urinal bowl ~0.35 m, a basin ~0.5 m), so a
     # view of its front edge alone is still near the wall.
