@@ -495,3 +495,36 @@ def test_edge_columns_of_one_plate_join_each_other_and_a_small_plate_in_line_but
         assert len({int(owner[k]) for k in joined}) == 1, "a plate's edge columns and the plate they end join"
         assert all(owner[k] != owner[joined[0]] for k in range(len(parts)) if k not in joined), (
             "the front across the joint and a column 0.4 m beyond the plate's end are other plates")
+
+
+def test_two_pieces_of_a_branch_are_not_joined_across_a_drop_whose_axis_is_too_short_to_fit():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    rng = np.random.default_rng(12)
+    left = _tube(rng, [0, 0, 2.45], [1.9, 0, 2.45], 0.02, 200)
+    right = _tube(rng, [2.1, 0, 2.45], [4, 0, 2.45], 0.02, 200)
+    drop = np.column_stack([rng.uniform(1.93, 2.05, 9), rng.normal(0, 0.01, 9), np.linspace(2.42, 2.3, 9)])
+    xyz = np.vstack([left, right, drop])
+    m = InstanceMap(len(xyz))
+    a, _ = m.add_observation(np.arange(200), _ev(0, 0, "pipe"))
+    b, _ = m.add_observation(np.arange(200, 400), _ev(0, 1, "pipe"))
+    c, _ = m.add_observation(np.arange(400, 409), _ev(0, 2, "pipe"))
+    assert merge_coplanar_fragments(m, xyz) == [], "the drop's ends make no joint: its axis leans along the run"
+    assert {a, b, c} <= set(m.instances)
+    m.instances[c].evidence[0].label = "wall"
+    assert len(merge_coplanar_fragments(m, xyz)) == 1, "without the drop the two pieces are one pipe seen twice"
+
+
+def test_a_pipe_crossing_a_hands_width_under_the_stretch_between_two_pieces_makes_no_joint_there():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+
+    rng = np.random.default_rng(13)
+    left = _tube(rng, [0, 0, 2.45], [1.9, 0, 2.45], 0.02, 200)
+    right = _tube(rng, [2.1, 0, 2.45], [4, 0, 2.45], 0.02, 200)
+    crossing = _tube(rng, [2.0, -1.0, 2.32], [2.0, 1.0, 2.32], 0.02, 400)
+    xyz = np.vstack([left, right, crossing])
+    m = InstanceMap(len(xyz))
+    m.add_observation(np.arange(200), _ev(0, 0, "pipe"))
+    m.add_observation(np.arange(200, 400), _ev(0, 1, "pipe"))
+    m.add_observation(np.arange(400, 800), _ev(0, 2, "pipe"))
+    assert len(merge_coplanar_fragments(m, xyz)) == 1

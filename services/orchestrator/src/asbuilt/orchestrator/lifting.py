@@ -472,7 +472,8 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                     tree = tree or cKDTree(pts[a])
                     if float(tree.query(pts[b], k=1)[0].min()) > gap_m:
                         continue
-                    if linear and joint_between(pts[a], pts[b], joints, {a, b}):
+                    if linear and (joint_between(pts[a], pts[b], joints, {a, b}) or branch_in_gap(
+                            pts[a], pts[b], [p for i, p in pts.items() if i not in (a, b)])):
                         continue
                     if apart is not None and apart(a, b):
                         continue
@@ -624,6 +625,32 @@ def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach
     return any(max(lo - slack_m, mid_a) < s < min(hi + slack_m, mid_b)
                for s, _ in _joint_hits(axis, joints, skip, reach_m=reach_m))
 
+
+def branch_in_gap(a: np.ndarray, b: np.ndarray, others: list[np.ndarray], *, slack_m: float = 0.03,
+                  off_m: float = 0.03, touch_m: float = 0.05, reach_m: float = 0.15, min_points: int = 5,
+                  max_len_m: float = 0.25) -> bool:
+    """True when a short pipe piece (others: (K, 3) point arrays, metres) leaves the stretch between two collinear
+    fragments' (N, 3) and (M, 3) points: at least min_points of it lie along that stretch (slack_m past either
+    facing end) farther than the run's radius + off_m from its axis and within its radius + reach_m, one of them
+    within radius + touch_m (a pipe crossing a hand's width under the run leaves none), and it spans at most
+    max_len_m along the axis (a parallel run passing by spans more). A drop or riser leaving the run where the
+    scan did not see it, its own axis too short to fit, still makes a joint there."""
+    c, d, _, _, r = pipe_axis(np.concatenate([a, b]))
+    ta, tb = (a - c) @ d, (b - c) @ d
+    if ta.mean() > tb.mean():
+        ta, tb = tb, ta
+    lo, hi = sorted((float(ta.max()), float(tb.min())))
+    for q in others:
+        if len(q) < min_points:
+            continue
+        t = (q - c) @ d
+        if float(t.max() - t.min()) > max_len_m:
+            continue
+        radial = np.linalg.norm((q - c) - t[:, None] * d, axis=1)
+        beside = (t > lo - slack_m) & (t < hi + slack_m) & (radial > r + off_m) & (radial <= r + reach_m)
+        if int(beside.sum()) >= min_points and float(radial[beside].min()) <= r + touch_m:
+            return True
+    return False
 
 
 COMPACT_SIZES_M = {"basin": 0.9, "urinal": 1.0, "light": 1.4, "vent": 0.8, "valve": 0.5, "sprinkler": 0.25}
