@@ -10,7 +10,7 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_doors, free_clusters, free_with_pieces,
-                                           off_surface_candidates, off_surface_parts, reclaim_off_surface,
+                                           off_surface_candidates, off_surface_parts, plate_strips, reclaim_off_surface,
                                            slotted_patches)
 
 RNG = np.random.default_rng(5)
@@ -144,6 +144,26 @@ def test_a_screen_seen_in_strips_is_its_free_strips_with_the_unnamed_piece_betwe
     assert len(got) == 1 and set(got[0]) == set(np.concatenate(part[:3]))
     assert free_with_pieces(imap, pts, clusters, pieces, min_points=len(got[0]) + 1) == []
     assert free_with_pieces(imap, pts, clusters, []) == []
+
+
+def _scan_line(x0, x1, y, z, n=12, noise=0.002):
+    """n scan points along a level line across an upright plate in the plane y, at height z (metres)."""
+    pts = np.column_stack([np.linspace(x0, x1, n), np.full(n, y), np.full(n, z)])
+    return pts + RNG.normal(0, noise, pts.shape)
+
+
+def test_scan_lines_of_one_upright_screen_group_but_lines_on_a_pipe_or_in_two_planes_do_not():
+    screen = [_scan_line(0.5, 0.95, 1.5, z) for z in (0.6, 0.85, 1.1)]
+    crossing = [_scan_line(2.0, 2.45, 1.5, 0.6), _scan_line(2.0, 2.45, 1.8, 0.85)]
+    along = [_scan_line(3.0, 3.45, 1.5, 2.3), _scan_line(3.5, 3.95, 1.5, 2.3)]
+    pts = np.vstack(screen + crossing + along)
+    imap = InstanceMap(len(pts))
+    got = plate_strips(imap, pts, PLANES)
+    assert len(got) == 1 and sorted(got[0]) == list(range(36)), "one screen: its three lines; a line is no plate"
+    assert plate_strips(imap, pts, PLANES, min_points=37) == []
+    imap.add_observation(np.arange(12, 24), Evidence(view=0, mask=0, score=0.8, label="partition", probability=0.95,
+                                                     n_points=12))
+    assert plate_strips(imap, pts, PLANES) == [], "a line a mask holds is no free line"
 
 
 def test_a_door_lying_flat_in_the_wall_face_goes_back_to_the_wall_and_one_set_in_or_framed_stays():

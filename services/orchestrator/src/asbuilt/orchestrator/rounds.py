@@ -497,8 +497,9 @@ class GeometricSteps:
 
     def _free_pieces(self) -> None:
         """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
-        (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, smaller ones with
-        the doubtful pieces they touch (`_free_with_pieces`), then ones touching a pipe
+        (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, scan lines lying in
+        one upright plate together (`_plate_strips`), smaller ones with the doubtful pieces they touch
+        (`_free_with_pieces`), then ones touching a pipe
         (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a terminal device; those
         still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
         from .pipes import free_drops, free_pieces_on_pipes
@@ -512,6 +513,7 @@ class GeometricSteps:
         if tried:
             self.trace("free_pieces", f"{len(tried)} large clusters of free scan points; the VLM named {len(kept)} "
                        "with confidence", candidates=tried, kept=kept)
+        self._plate_strips()
         self._free_with_pieces([c for c in clusters if (self.imap.owner[c] < 0).all()])
         groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
         refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
@@ -523,6 +525,24 @@ class GeometricSteps:
         if drops:
             self.trace("free_pieces", f"{len(drops)} clusters of free scan points left hang plumb below a level pipe "
                        "run: drops of it, pipes with its evidence", drops=drops)
+
+    def _plate_strips(self) -> None:
+        """Free clusters lying in one upright plate (`surfaces.plate_strips`: a urinal screen scanned in lines too
+        far apart to link) are tried together as anything but a surface or a pipe; a group is asked once."""
+        from .surfaces import SURFACES, plate_strips
+
+        assert self.imap is not None
+        asked = self.doc.setdefault("plate_strips", [])
+        groups = []
+        for idx in plate_strips(self.imap, self.scene.xyz, self._site_planes()):
+            key = f"{int(idx.min())}:{len(idx)}"
+            if key not in asked:
+                asked.append(key)
+                groups.append(idx)
+        tried, kept = self._candidates(groups, "free scan lines lying in one upright plate", set(SURFACES) | {"pipe"})
+        if tried:
+            self.trace("free_pieces", f"{len(tried)} groups of free scan lines lying in one upright plate; the VLM "
+                       f"named {len(kept)} with confidence", candidates=tried, kept=kept)
 
     def _free_with_pieces(self, clusters: list[np.ndarray]) -> None:
         """Clusters of free scan points (index arrays, those no candidate took) with the pieces they touch that

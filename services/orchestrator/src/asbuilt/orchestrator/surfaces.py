@@ -152,6 +152,52 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
     return [free[comp == k] for k, c in zip(ids, counts) if c >= min_points]
 
 
+def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int = 4, min_points: int = 15,
+                 gap_m: float = 0.35, rms_m: float = 0.01, upright_nz: float = 0.2,
+                 min_spread_m: float = 0.05) -> list[np.ndarray]:
+    """Free clusters (`free_clusters` of at least min_cluster points) grouped where they lie in one upright plate:
+    two clusters within gap_m of each other whose points together fit a plane within rms_m (RMS, metres) with a
+    normal within upright_nz of level and spread at least min_spread_m (RMS) across their line, the scan lines
+    of a urinal screen seen apart. Groups of two clusters or more and at least min_points points in all, index
+    arrays. xyz (N, 3) metres; planes (P, 4) the site planes."""
+    from scipy.spatial import cKDTree
+
+    clusters = free_clusters(imap, xyz, planes, min_points=min_cluster)
+    if len(clusters) < 2:
+        return []
+    which = np.concatenate([np.full(len(c), k) for k, c in enumerate(clusters)])
+    every = np.concatenate(clusters)
+    tree = cKDTree(xyz[every])
+    parent = list(range(len(clusters)))
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    def one_plate(idx: np.ndarray) -> bool:
+        q = xyz[idx] - xyz[idx].mean(axis=0)
+        _, sv, vt = np.linalg.svd(q, full_matrices=False)
+        n = np.sqrt(len(idx))
+        return sv[2] / n <= rms_m and abs(float(vt[2, 2])) < upright_nz and sv[1] / n >= min_spread_m
+
+    for k, c in enumerate(clusters):
+        near = {int(which[j]) for hits in tree.query_ball_point(xyz[c], gap_m) for j in hits}
+        for other in sorted(near - {k}):
+            if other > k and root(other) != root(k) and one_plate(np.concatenate([c, clusters[other]])):
+                parent[root(other)] = root(k)
+    groups: dict[int, list[int]] = {}
+    for k in range(len(clusters)):
+        groups.setdefault(root(k), []).append(k)
+    out = []
+    for members in groups.values():
+        idx = np.concatenate([clusters[k] for k in members])
+        if len(members) >= 2 and len(idx) >= min_points:
+            out.append(idx)
+    return out
+
+
 def free_with_pieces(imap, xyz: np.ndarray, clusters: list[np.ndarray], pieces: list[int], *, touch_m: float = 0.05,
                      min_points: int = 60) -> list[np.ndarray]:
     """Clusters of free scan points (`free_clusters`, index arrays) joined with the instances among `pieces` (ids of
