@@ -1,11 +1,13 @@
-"""Pipes through walls on constructed scan points: a run cut where a wall stands around it, not at a plane a
-ceiling alone spans, and kept apart there by the steps that join pipe pieces."""
+"""Walls and pipes through them on constructed scan points: the block's wall planes, a thinly scanned one among
+them; a run cut where a wall stands around it, not at a plane a ceiling alone spans, and kept apart there by the
+steps that join pipe pieces."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
+from asbuilt.orchestrator.loop import site_walls
 from asbuilt.orchestrator.pipes import absorb_pipe_pieces, grow_along_axes
 from asbuilt.orchestrator.walls import cut_at_walls, wall_crossings
 
@@ -84,3 +86,24 @@ def test_a_run_does_not_grow_through_a_wall_onto_the_pipe_beyond_it():
     run, _ = bare.add_observation(np.arange(nw), Evidence(0, 0, 0.9, "pipe", 0.95, nw))
     grow_along_axes(bare, pts[:nw + ne], planes)
     assert (bare.owner[nw:] == run).mean() > 0.9, "with no wall standing there the run takes its own axis"
+
+
+def _rect(n, x, y, z):
+    """n points uniform in the box spanned by the (lo, hi) ranges x, y, z (metres): a plane where one is flat."""
+    return np.c_[RNG.uniform(*x, n), RNG.uniform(*y, n), RNG.uniform(*z, n)]
+
+
+def test_a_wall_its_windows_leave_few_points_on_is_a_wall_but_cubicle_fronts_and_a_leaf_beside_a_wall_are_not():
+    h = 2.8
+    room = [_rect(16000, (0, 6), (0, 4), (0, 0)), _rect(16000, (0, 6), (0, 4), (h, h)),
+            _rect(4000, (0, 6), (0, 0), (0, h)), _rect(4000, (0, 6), (4, 4), (0, h)),
+            _rect(4000, (6, 6), (0, 4), (0, h))]
+    thin = _rect(700, (0, 0), (0, 4), (0, h))
+    fronts = _rect(600, (1, 4), (2.5, 2.5), (0.15, 2.05))
+    leaf = _rect(500, (1, 2), (0.11, 0.11), (0.0, 2.05))
+    walls = np.asarray(site_walls(np.vstack(room + [thin, fronts, leaf])), float)
+    assert len(walls) == 3, "without floor and ceiling heights only well-scanned planes are walls"
+    walls = np.asarray(site_walls(np.vstack(room + [thin, fronts, leaf]), 0.0, h), float)
+    assert len(walls) == 4
+    assert any(abs(w[0]) > 0.99 and abs(w[3]) < 0.05 for w in walls), "the wall at x = 0"
+    assert not any(abs(w[1]) > 0.99 and 0.05 < abs(w[3]) < 3.9 for w in walls), "fronts at y = 2.5, leaf at 0.11"

@@ -262,7 +262,7 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
                                         self.sim, width=L.image_width, height=L.image_height, fov_deg=L.fov_deg,
                                         around=L.looks_around, up_looks=L.looks_up, max_stations=L.max_stations,
                                         ceiling=L.ceiling_looks > 0, max_ceiling_looks=L.ceiling_looks)
-        self.doc["site"]["walls"] = site_walls(xyz[in_block])
+        self.doc["site"]["walls"] = site_walls(xyz[in_block], self.doc["site"]["floor_z"], self.doc["site"]["ceiling_z"])
         self.doc["site"]["stations"] = stations
         for cam in looks:
             self._enqueue("initial", cam, reason="initial look covering the target block")
@@ -636,9 +636,15 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         self.emit("status", self.doc["message"], {"status": "successful", "results": files})
 
 
-def site_walls(xyz: np.ndarray, *, max_planes: int = 10, min_share: float = 0.02, dist_m: float = 0.03) -> list[list[float]]:
+def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float | None = None, *, max_planes: int = 10,
+               min_share: float = 0.02, dist_m: float = 0.03, low_share: float = 0.01, reach_m: float = 0.08,
+               head_m: float = 0.2, apart_m: float = 1.0) -> list[list[float]]:
     """Vertical planes (a, b, c, d with a·x + b·y + c·z + d = 0, unit normal) holding ≥ min_share of the (N, 3)
-    block points: the room's walls, found by repeated seeded RANSAC on a subsample."""
+    block points: the room's walls, found by repeated seeded RANSAC on a subsample. Given the floor and ceiling
+    heights (metres), a plane holding only low_share..min_share is a wall too when its points reach within
+    reach_m of the floor and head_m of the ceiling and it lies apart_m or more from every parallel wall found: a
+    wall its windows leave few points on, where a row of cubicle fronts stands off the floor and a door leaf or
+    pipes lie beside another wall."""
     from asbuilt.core.planes import ransac_plane
 
     pts = xyz[np.isfinite(xyz).all(axis=1)]
@@ -646,18 +652,37 @@ def site_walls(xyz: np.ndarray, *, max_planes: int = 10, min_share: float = 0.02
         pts = pts[np.random.default_rng(0).choice(len(pts), 40000, replace=False)]
     n0 = len(pts)
     walls: list[list[float]] = []
+    floor_ceiling = floor_z is not None and ceiling_z is not None
     for k in range(max_planes):
-        if len(pts) < max(50, min_share * n0):
+        if len(pts) < max(50, (low_share if floor_ceiling else min_share) * n0):
             break
         plane, inl = ransac_plane(pts, dist_m, seed=k)
-        if len(inl) < min_share * n0:
+        if len(inl) < (low_share if floor_ceiling else min_share) * n0:
             break
-        if abs(float(plane[2])) < 0.2:
+        if abs(float(plane[2])) < 0.2 and (len(inl) >= min_share * n0 or _lone_wall(plane, pts[inl], walls, floor_z,
+                                                                                    ceiling_z, reach_m, head_m,
+                                                                                    apart_m)):
             walls.append([float(v) for v in plane])
         keep = np.ones(len(pts), bool)
         keep[inl] = False
         pts = pts[keep]
     return walls
+
+
+def _lone_wall(plane: np.ndarray, inliers: np.ndarray, walls: list[list[float]], floor_z, ceiling_z,
+               reach_m: float, head_m: float, apart_m: float) -> bool:
+    """Whether a thinly scanned vertical plane (its (K, 3) inlier points, metres) is a wall: floor to ceiling
+    (0.5th-99.5th height percentiles within reach_m of the floor, head_m of the ceiling), apart_m or more from every
+    parallel wall plane found."""
+    z_lo, z_hi = np.percentile(inliers[:, 2], [0.5, 99.5])
+    if z_lo > floor_z + reach_m or z_hi < ceiling_z - head_m:
+        return False
+    n = np.asarray(plane[:3], float)
+    for w in walls:
+        m = np.asarray(w[:3], float)
+        if abs(float(n @ m)) >= 0.98 and abs(float(plane[3]) - float(w[3]) * float(np.sign(n @ m))) < apart_m:
+            return False
+    return True
 
 
 def _plain(obj: Any) -> Any:
