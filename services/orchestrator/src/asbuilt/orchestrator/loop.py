@@ -652,16 +652,16 @@ def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float |
         pts = pts[np.random.default_rng(0).choice(len(pts), 40000, replace=False)]
     n0 = len(pts)
     walls: list[list[float]] = []
-    floor_ceiling = floor_z is not None and ceiling_z is not None
+    fewest = (low_share if floor_z is not None and ceiling_z is not None else min_share) * n0
     for k in range(max_planes):
-        if len(pts) < max(50, (low_share if floor_ceiling else min_share) * n0):
+        if len(pts) < max(50, fewest):
             break
         plane, inl = ransac_plane(pts, dist_m, seed=k)
-        if len(inl) < (low_share if floor_ceiling else min_share) * n0:
+        if len(inl) < fewest:
             break
-        if abs(float(plane[2])) < 0.2 and (len(inl) >= min_share * n0 or _lone_wall(plane, pts[inl], walls, floor_z,
-                                                                                    ceiling_z, reach_m, head_m,
-                                                                                    apart_m)):
+        upright = abs(float(plane[2])) < 0.2
+        if upright and (len(inl) >= min_share * n0
+                        or _lone_wall(plane, pts[inl], walls, floor_z, ceiling_z, reach_m, head_m, apart_m)):
             walls.append([float(v) for v in plane])
         keep = np.ones(len(pts), bool)
         keep[inl] = False
