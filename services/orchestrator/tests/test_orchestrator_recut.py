@@ -864,3 +864,15 @@ def test_a_screen_strip_named_pipe_in_the_screen_s_plane_goes_to_the_screen_but_
            for k, lab in enumerate(["partition", "pipe", "pipe"])]
     assert bars_in_plates(imap, pts) == [(ids[0], ids[1])]
     assert set(imap.owner[truth == 1].tolist()) == {ids[0]} and set(imap.owner[truth == 2].tolist()) == {ids[2]}
+
+
+def test_fronts_with_no_joint_the_scan_resolves_are_parted_by_the_end_of_a_side_seen_as_a_line_between_them():
+    front_a = _plate([0.0, 1.52, 0.15], [0.9, 0, 0], [0, 0, 1.9], step=0.03)
+    front_b = _plate([0.915, 1.52, 0.15], [0.9, 0, 0], [0, 0, 1.9], step=0.03)
+    z = np.arange(0.6, 2.05, 0.012)
+    end = np.vstack([np.c_[np.full(len(z), x), np.full(len(z), 1.535), z] for x in (0.899, 0.911)])
+    end += RNG.normal(0, 0.002, end.shape)
+    assert not seam_between(front_a, front_b), "the scan shows no joint between them"
+    assert seam_between(front_a, front_b, cutters=[end])
+    along = np.c_[np.linspace(0.2, 1.6, 120), np.full(120, 1.535), np.full(120, 1.0)] + RNG.normal(0, 0.003, (120, 3))
+    assert not seam_between(front_a, front_b, cutters=[along]), "a level line along both fronts parts nothing"

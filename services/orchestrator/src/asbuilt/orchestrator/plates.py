@@ -93,11 +93,13 @@ def hidden_plates(means: np.ndarray, normals: np.ndarray, xyz: np.ndarray, aroun
 
 
 def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list[np.ndarray],
-                     s: PlateSettings) -> list[np.ndarray]:
+                     s: PlateSettings, *, lines: bool = False) -> list[np.ndarray]:
     """Plates cut where a perpendicular plate abuts them mid-way (a cubicle side meeting a row of fronts): a plate
-    with points on both sides of the cutter's plane, beyond s.tol_m, that the cutter touches, is two plates.
-    pieces index (N, 3) metre points; cutters are (K, 3) point arrays of plates (parallel ones, the piece
-    itself included, never cut)."""
+    with points on both sides of the cutter's plane, beyond s.tol_m, that the cutter touches, is two plates. With
+    `lines`, a cutter that is a line (under s.tol_m across: the end of a side seen end-on in the joint between two
+    fronts) has no plane of its own; it stands across a piece that is no line itself, in the plane through the
+    line square to the piece. pieces index (N, 3) metre points; cutters are (K, 3) point arrays of plates
+    (parallel ones, the piece itself included, never cut)."""
     from scipy.spatial import cKDTree
 
     out = list(pieces)
@@ -105,10 +107,20 @@ def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list
         if len(q) < 3:
             continue
         cq, nq = fit_plane(q)
+        line = _line_of(q, s.tol_m) if lines else None
         nxt = []
         for piece in out:
             p = points[piece]
             cp, np_ = fit_plane(p)
+            if line is not None:
+                if _line_of(p, s.tol_m) is not None:
+                    nxt.append(piece)
+                    continue
+                across = np.cross(line, np_)
+                if np.linalg.norm(across) < 0.5:
+                    nxt.append(piece)
+                    continue
+                nq = across / np.linalg.norm(across)
             side = (p - cq) @ nq
             near_q = q[np.abs((q - cp) @ np_) <= 2 * s.tol_m]
             if (abs(float(np_ @ nq)) > 0.3 or not len(near_q) or (side < -s.tol_m).sum() < s.min_points
@@ -119,6 +131,13 @@ def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list
             nxt.extend([piece[side < 0], piece[side >= 0]])
         out = nxt
     return out
+
+
+def _line_of(q: np.ndarray, width_m: float) -> np.ndarray | None:
+    """Unit direction (3,) of (K, 3) metre points that form a line (their spread across it, RMS, under width_m /
+    2), else None."""
+    _, sv, vt = np.linalg.svd(q - q.mean(axis=0), full_matrices=False)
+    return vt[0] if sv[1] / np.sqrt(len(q)) < 0.5 * width_m else None
 
 
 def _seam_cuts(u: np.ndarray, off: np.ndarray, s: PlateSettings,
@@ -342,10 +361,12 @@ def _join_touching(points: np.ndarray, ends: list[np.ndarray], s: PlateSettings)
 def seam_between(a: np.ndarray, b: np.ndarray, s: PlateSettings = PlateSettings(), *,
                  context: np.ndarray | None = None, cutters: list[np.ndarray] = ()) -> bool:
     """Whether two coplanar plates' (N, 3) and (M, 3) metre points are parted by a seam or by a plate abutting
-    them (`cut_at_abutments` against the cutters' point arrays, then `cut_at_seams` with the context points, on
-    their union, put most of a and most of b in different pieces)."""
+    them (`cut_at_abutments` against the cutters' point arrays, a side's end seen as a line in the joint among
+    them, then `cut_at_seams` with the context points, on their union, put most of a and most of b in different
+    pieces)."""
     both = np.vstack([a, b])
-    pieces = cut_at_seams(both, cut_at_abutments(both, [np.arange(len(both))], list(cutters), s), s, context)
+    pieces = cut_at_seams(both, cut_at_abutments(both, [np.arange(len(both))], list(cutters), s, lines=True), s,
+                          context)
     if len(pieces) < 2:
         return False
     owner = np.full(len(both), -1)
