@@ -472,8 +472,9 @@ def merge_coplanar_fragments(imap: InstanceMap, xyz: np.ndarray, *, labels: tupl
                     tree = tree or cKDTree(pts[a])
                     if float(tree.query(pts[b], k=1)[0].min()) > gap_m:
                         continue
-                    if linear and (joint_between(pts[a], pts[b], joints, {a, b}) or branch_in_gap(
-                            pts[a], pts[b], [p for i, p in pts.items() if i not in (a, b)])):
+                    spans = facing_spans(pts[a], pts[b]) if linear else None
+                    if linear and (joint_between(pts[a], pts[b], joints, {a, b}, spans=spans) or branch_in_gap(
+                            pts[a], pts[b], [p for i, p in pts.items() if i not in (a, b)], spans=spans)):
                         continue
                     if apart is not None and apart(a, b):
                         continue
@@ -611,15 +612,20 @@ def split_pipes_at_junctions(imap: InstanceMap, xyz: np.ndarray, *, reach_m: flo
     return made
 
 
-def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach_m: float = 0.3,
-                  slack_m: float = 0.15) -> bool:
-    """True when a joint (from `junction_points`) sits between two collinear pipe fragments' (N, 3) points:
-    they are two segments of a run, not one pipe seen twice."""
+def facing_spans(a: np.ndarray, b: np.ndarray) -> tuple[tuple, np.ndarray, np.ndarray]:
+    """(`pipe_axis` of two collinear pipe fragments' (N, 3) and (M, 3) metre points together, then each one's axis
+    parameters (N,) and (M,), the fragment lying first along the axis first)."""
     axis = pipe_axis(np.concatenate([a, b]))
     c, d = axis[0], axis[1]
     ta, tb = (a - c) @ d, (b - c) @ d
-    if ta.mean() > tb.mean():
-        ta, tb = tb, ta
+    return (axis, tb, ta) if ta.mean() > tb.mean() else (axis, ta, tb)
+
+
+def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach_m: float = 0.3,
+                  slack_m: float = 0.15, spans: tuple | None = None) -> bool:
+    """True when a joint (from `junction_points`) sits between two collinear pipe fragments' (N, 3) points:
+    they are two segments of a run, not one pipe seen twice. spans: their `facing_spans`, when known."""
+    axis, ta, tb = spans or facing_spans(a, b)
     lo, hi = sorted((float(ta.max()), float(tb.min())))
     mid_a, mid_b = 0.5 * float(ta.min() + ta.max()), 0.5 * float(tb.min() + tb.max())
     return any(max(lo - slack_m, mid_a) < s < min(hi + slack_m, mid_b)
@@ -628,17 +634,15 @@ def joint_between(a: np.ndarray, b: np.ndarray, joints, skip: set[int], *, reach
 
 def branch_in_gap(a: np.ndarray, b: np.ndarray, others: list[np.ndarray], *, slack_m: float = 0.03,
                   off_m: float = 0.03, touch_m: float = 0.05, reach_m: float = 0.15, min_points: int = 5,
-                  max_len_m: float = 0.25) -> bool:
+                  max_len_m: float = 0.25, spans: tuple | None = None) -> bool:
     """True when a short pipe piece (others: (K, 3) point arrays, metres) leaves the stretch between two collinear
     fragments' (N, 3) and (M, 3) points: at least min_points of it lie along that stretch (slack_m past either
     facing end) farther than the run's radius + off_m from its axis and within its radius + reach_m, one of them
     within radius + touch_m (a pipe crossing a hand's width under the run leaves none), and it spans at most
     max_len_m along the axis (a parallel run passing by spans more). A drop or riser leaving the run where the
-    scan did not see it, its own axis too short to fit, still makes a joint there."""
-    c, d, _, _, r = pipe_axis(np.concatenate([a, b]))
-    ta, tb = (a - c) @ d, (b - c) @ d
-    if ta.mean() > tb.mean():
-        ta, tb = tb, ta
+    scan did not see it, its own axis too short to fit, still makes a joint there. spans: the fragments'
+    `facing_spans`, when known."""
+    (c, d, _, _, r), ta, tb = spans or facing_spans(a, b)
     lo, hi = sorted((float(ta.max()), float(tb.min())))
     for q in others:
         if len(q) < min_points:
