@@ -514,6 +514,7 @@ class GeometricSteps:
             self.trace("free_pieces", f"{len(tried)} large clusters of free scan points; the VLM named {len(kept)} "
                        "with confidence", candidates=tried, kept=kept)
         self._plate_strips()
+        self._plate_rests()
         self._free_with_pieces([c for c in clusters if (self.imap.owner[c] < 0).all()])
         groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
         refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
@@ -543,6 +544,34 @@ class GeometricSteps:
         if tried:
             self.trace("free_pieces", f"{len(tried)} groups of free scan lines lying in one upright plate; the VLM "
                        f"named {len(kept)} with confidence", candidates=tried, kept=kept)
+
+    def _plate_rests(self) -> None:
+        """Free clusters continuing a partition's plate (`surfaces.plate_rests`: the rest of a cubicle side or a
+        screen its mask cut short) are tried with that partition: the union is kept when the VLM names it a
+        partition as surely as the partition alone (less 0.05), else both keep their points; a pair is asked
+        once."""
+        from .surfaces import plate_rests
+
+        assert self.imap is not None
+        imap, L = self.imap, self.loop
+        asked = self.doc.setdefault("plate_rests", [])
+        hosts = [i for i, inst in imap.instances.items() if inst.label == "partition"]
+        joined = []
+        for host, idx in plate_rests(imap, self.scene.xyz, self._site_planes(), hosts):
+            key = f"{host}:{int(idx.min())}:{len(idx)}"
+            if key in asked or host not in imap.instances or (imap.owner[idx] >= 0).any():
+                continue
+            asked.append(key)
+            inst = imap.instances[host]
+            floor = max(L.report_min_probability, inst.probability - 0.05)
+            refused = set(self.inputs.vocabulary) - {inst.label}
+            _, kept = self._candidates([np.concatenate([imap.points_of(host), idx])],
+                                       "free scan points continuing a partition's plate", refused, min_prob=floor)
+            if kept:
+                joined.append({"partition": host, "points": int(len(idx)), "instance": kept[0]})
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} free clusters to the partition whose plate they "
+                       "continue: the VLM named each union a partition", joined=joined)
 
     def _free_with_pieces(self, clusters: list[np.ndarray]) -> None:
         """Clusters of free scan points (index arrays, those no candidate took) with the pieces they touch that

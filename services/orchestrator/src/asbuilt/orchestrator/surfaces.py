@@ -152,6 +152,16 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
     return [free[comp == k] for k, c in zip(ids, counts) if c >= min_points]
 
 
+def upright_plate(points: np.ndarray, *, rms_m: float = 0.01, upright_nz: float = 0.2,
+                  min_spread_m: float = 0.05) -> bool:
+    """Whether the (N, 3) metre points fit one plane within rms_m (RMS) whose normal lies within upright_nz of
+    level, spread at least min_spread_m (RMS) across their longest line: a plate standing upright, not a line."""
+    q = points - points.mean(axis=0)
+    _, sv, vt = np.linalg.svd(q, full_matrices=False)
+    n = np.sqrt(len(points))
+    return bool(sv[2] / n <= rms_m and abs(float(vt[2, 2])) < upright_nz and sv[1] / n >= min_spread_m)
+
+
 def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int = 4, min_points: int = 15,
                  gap_m: float = 0.35, rms_m: float = 0.01, upright_nz: float = 0.2,
                  min_spread_m: float = 0.05) -> list[np.ndarray]:
@@ -176,16 +186,12 @@ def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int 
             k = parent[k]
         return k
 
-    def one_plate(idx: np.ndarray) -> bool:
-        q = xyz[idx] - xyz[idx].mean(axis=0)
-        _, sv, vt = np.linalg.svd(q, full_matrices=False)
-        n = np.sqrt(len(idx))
-        return sv[2] / n <= rms_m and abs(float(vt[2, 2])) < upright_nz and sv[1] / n >= min_spread_m
-
     for k, c in enumerate(clusters):
         near = {int(which[j]) for hits in tree.query_ball_point(xyz[c], gap_m) for j in hits}
         for other in sorted(near - {k}):
-            if other > k and root(other) != root(k) and one_plate(np.concatenate([c, clusters[other]])):
+            if other > k and root(other) != root(k) and upright_plate(
+                    xyz[np.concatenate([c, clusters[other]])], rms_m=rms_m, upright_nz=upright_nz,
+                    min_spread_m=min_spread_m):
                 parent[root(other)] = root(k)
     groups: dict[int, list[int]] = {}
     for k in range(len(clusters)):
@@ -195,6 +201,39 @@ def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int 
         idx = np.concatenate([clusters[k] for k in members])
         if len(members) >= 2 and len(idx) >= min_points:
             out.append(idx)
+    return out
+
+
+def plate_rests(imap, xyz: np.ndarray, planes: np.ndarray, hosts: list[int], *, min_points: int = 12,
+                touch_m: float = 0.06, reach_m: float = 0.3, coplanar_m: float = 0.02) -> list[tuple[int, np.ndarray]]:
+    """Free clusters (`free_clusters` of at least min_points) that are one upright plate (`upright_plate`) and
+    continue the plate of one of the `hosts` (instance ids): its points come within touch_m of the cluster and
+    those of them within reach_m lie within coplanar_m of the cluster's plane at the median (the rest of a cubicle
+    side or a screen that its mask cut short). (host, cluster index array) pairs, the nearest host for each
+    cluster; xyz (N, 3) metres, planes (P, 4) the site planes."""
+    from scipy.spatial import cKDTree
+
+    held = {h: imap.points_of(h) for h in hosts}
+    held = {h: idx for h, idx in held.items() if len(idx)}
+    if not held:
+        return []
+    trees = {h: cKDTree(xyz[idx]) for h, idx in held.items()}
+    out = []
+    for c in free_clusters(imap, xyz, planes, min_points=min_points):
+        if not upright_plate(xyz[c]):
+            continue
+        centre = xyz[c].mean(axis=0)
+        normal = np.linalg.svd(xyz[c] - centre, full_matrices=False)[2][2]
+        best, best_d = None, touch_m
+        for h, tree in trees.items():
+            d = float(tree.query(xyz[c], k=1)[0].min())
+            if d > best_d:
+                continue
+            near = held[h][sorted({j for hits in tree.query_ball_point(xyz[c], reach_m) for j in hits})]
+            if float(np.median(np.abs((xyz[near] - centre) @ normal))) <= coplanar_m:
+                best, best_d = h, d
+        if best is not None:
+            out.append((best, c))
     return out
 
 
