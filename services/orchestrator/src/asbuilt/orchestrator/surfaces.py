@@ -152,6 +152,24 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
     return [free[comp == k] for k, c in zip(ids, counts) if c >= min_points]
 
 
+class _Groups:
+    """Union-find over items 0..n-1: which group each item has been joined into."""
+
+    def __init__(self, n: int) -> None:
+        self.parent = list(range(n))
+
+    def root(self, k: int) -> int:
+        """The item standing for k's group."""
+        while self.parent[k] != k:
+            self.parent[k] = self.parent[self.parent[k]]
+            k = self.parent[k]
+        return k
+
+    def join(self, a: int, b: int) -> None:
+        """Put a's group into b's."""
+        self.parent[self.root(a)] = self.root(b)
+
+
 def upright_plate(points: np.ndarray, *, rms_m: float = 0.01, upright_nz: float = 0.2,
                   min_spread_m: float = 0.05) -> bool:
     """Whether the (N, 3) metre points fit one plane within rms_m (RMS) whose normal lies within upright_nz of
@@ -178,24 +196,17 @@ def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int 
     which = np.concatenate([np.full(len(c), k) for k, c in enumerate(clusters)])
     every = np.concatenate(clusters)
     tree = cKDTree(xyz[every])
-    parent = list(range(len(clusters)))
-
-    def root(k: int) -> int:
-        while parent[k] != k:
-            parent[k] = parent[parent[k]]
-            k = parent[k]
-        return k
-
+    sets = _Groups(len(clusters))
     for k, c in enumerate(clusters):
         near = {int(which[j]) for hits in tree.query_ball_point(xyz[c], gap_m) for j in hits}
         for other in sorted(near - {k}):
-            if other > k and root(other) != root(k) and upright_plate(
+            if other > k and sets.root(other) != sets.root(k) and upright_plate(
                     xyz[np.concatenate([c, clusters[other]])], rms_m=rms_m, upright_nz=upright_nz,
                     min_spread_m=min_spread_m):
-                parent[root(other)] = root(k)
+                sets.join(other, k)
     groups: dict[int, list[int]] = {}
     for k in range(len(clusters)):
-        groups.setdefault(root(k), []).append(k)
+        groups.setdefault(sets.root(k), []).append(k)
     out = []
     for members in groups.values():
         idx = np.concatenate([clusters[k] for k in members])
@@ -250,28 +261,21 @@ def free_with_pieces(imap, xyz: np.ndarray, clusters: list[np.ndarray], pieces: 
     if not clusters or not len(held):
         return []
     tree = cKDTree(xyz[held])
-    parent = list(range(len(clusters)))
+    sets = _Groups(len(clusters))
     by_piece: dict[int, int] = {}
-
-    def root(k: int) -> int:
-        while parent[k] != k:
-            parent[k] = parent[parent[k]]
-            k = parent[k]
-        return k
-
     for k, c in enumerate(clusters):
         near = {int(imap.owner[held[j]]) for hits in tree.query_ball_point(xyz[c], touch_m) for j in hits}
         for piece in near:
             if piece in by_piece:
-                parent[root(k)] = root(by_piece[piece])
+                sets.join(k, by_piece[piece])
             else:
                 by_piece[piece] = k
     groups: dict[int, list[np.ndarray]] = {}
     for piece, k in by_piece.items():
-        groups.setdefault(root(k), []).append(imap.points_of(piece))
+        groups.setdefault(sets.root(k), []).append(imap.points_of(piece))
     out = []
     for r, parts in groups.items():
-        idx = np.concatenate([*parts, *(c for k, c in enumerate(clusters) if root(k) == r)])
+        idx = np.concatenate([*parts, *(c for k, c in enumerate(clusters) if sets.root(k) == r)])
         if len(idx) >= min_points:
             out.append(idx)
     return out
