@@ -202,19 +202,6 @@ def test_a_pane_in_its_frame_with_a_sill_proud_of_the_wall_is_a_window_though_le
     assert _label(backend, _features(leaf, (128, 158, 178)))[0] != "window", "a leaf to the floor is no window"
 
 
-def test_a_window_seen_as_its_head_a_strip_of_pane_and_a_proud_sill_is_a_window_though_far_from_flat(backend):
-    rng = np.random.default_rng(3)
-    strip = plane(rng, [4.15, 0.27, 1.8], [0, 1, 0], [0, 0, 1], 0.15, 0.5, n=12)
-    head = plane(rng, [4.12, 0.52, 2.14], [0, 1, 0], [0, 0, 1], 0.65, 0.04, n=30)
-    sill = plane(rng, [4.0, 0.12, 1.53], [1, 0, 0], [0, 1, 0], 0.12, 0.18, n=8)
-    f = _features(np.vstack([strip, head, sill]), (128, 158, 178))
-    assert f["planarity"] < 0.65 and f["wall_setback_m"] > 0.1
-    label, p = _label(backend, f)
-    assert label == "window" and p >= 0.9
-    proud = np.vstack([strip, head, sill]) - [0.3, 0.0, 0.0]
-    assert _label(backend, _features(proud, (128, 158, 178)))[1] < 0.9, "in front of the wall it is no glazing"
-
-
 def test_raised_plate_on_a_wall_line_is_a_partition_and_a_floor_to_ceiling_plate_a_wall(backend):
     rng = np.random.default_rng(10)
     plate = plane(rng, [1.0, 2.0, 0.18 + 0.95], [1, 0, 0], [0, 0, 1], 1.5, 1.9)

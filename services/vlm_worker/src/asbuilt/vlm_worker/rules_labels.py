@@ -181,12 +181,11 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
     # Glazing sits in the wall's thickness, up to ~0.25 m behind its face and parallel to it (a patch lying on
     # the wall's face is the wall); sills from 0.3 m (living spaces) to 1.8 m (high washroom windows); a partial
     # view of a pane starts higher; mullions split panes to 0.25 m. Set into the wall, its frame, sill and reveals
-    # (up to 0.25 m deep) make it less planar than a leaf (a view of its head, a strip of pane and a proud sill
-    # down to 0.5), and it lies along that wall whichever wall plane (the side wall of a window in a corner) is
-    # nearer.
+    # (up to 0.25 m deep) make it less planar than a leaf, and it lies along that wall whichever wall plane (the
+    # side wall of a window in a corner) is nearer.
     angle = _get(f, "wall_angle_deg")
     along_wall = 1.0 if "wall_setback_m" in f else low(angle, 25.0, 40.0) if angle is not None else 1.0
-    framed = max(flat, set_in * ramp(_get(f, "planarity"), 0.35, 0.55))
+    framed = max(flat, set_in * ramp(_get(f, "planarity"), 0.5, 0.7))
     s["window"] = (
         is_v * framed * trap(hf, 0.3, 0.6, 1.85, 2.2) * trap(vs, 0.3, 0.5, 1.8, 2.2)
         * trap(hs, 0.15, 0.25, 2.5, 4.0) * _near_wall(f, 0.25, 0.4, 0.8) * (1.0 - 0.8 * reaches_ceiling) * along_wall
