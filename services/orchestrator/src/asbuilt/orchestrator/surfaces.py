@@ -224,24 +224,24 @@ def plate_rests(imap, xyz: np.ndarray, planes: np.ndarray, hosts: list[int], *, 
     cluster; xyz (N, 3) metres, planes (P, 4) the site planes."""
     from scipy.spatial import cKDTree
 
-    held = {h: imap.points_of(h) for h in hosts}
-    held = {h: idx for h, idx in held.items() if len(idx)}
-    if not held:
+    held = np.nonzero(np.isin(imap.owner, list(hosts)))[0] if hosts else np.zeros(0, int)
+    if not len(held):
         return []
-    trees = {h: cKDTree(xyz[idx]) for h, idx in held.items()}
+    tree = cKDTree(xyz[held])
     out = []
     for c in free_clusters(imap, xyz, planes, min_points=min_points):
-        if not upright_plate(xyz[c]):
+        touched = held[sorted({j for hits in tree.query_ball_point(xyz[c], touch_m) for j in hits})]
+        if not len(touched) or not upright_plate(xyz[c]):
             continue
         centre = xyz[c].mean(axis=0)
         normal = np.linalg.svd(xyz[c] - centre, full_matrices=False)[2][2]
+        near = held[sorted({j for hits in tree.query_ball_point(xyz[c], reach_m) for j in hits})]
+        own = cKDTree(xyz[c])
         best, best_d = None, touch_m
-        for h, tree in trees.items():
-            d = float(tree.query(xyz[c], k=1)[0].min())
-            if d > best_d:
-                continue
-            near = held[h][sorted({j for hits in tree.query_ball_point(xyz[c], reach_m) for j in hits})]
-            if float(np.median(np.abs((xyz[near] - centre) @ normal))) <= coplanar_m:
+        for h in np.unique(imap.owner[touched]).tolist():
+            d = float(own.query(xyz[touched[imap.owner[touched] == h]], k=1)[0].min())
+            mine = near[imap.owner[near] == h]
+            if d <= best_d and float(np.median(np.abs((xyz[mine] - centre) @ normal))) <= coplanar_m:
                 best, best_d = h, d
         if best is not None:
             out.append((best, c))
