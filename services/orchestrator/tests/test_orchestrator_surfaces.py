@@ -132,7 +132,7 @@ def _upright(x0, x1, z0, z1, y, step=0.03, noise=0.003):
 
 def test_a_screen_seen_in_strips_is_its_free_strips_with_the_unnamed_piece_between_them():
     left, piece, right = (_upright(x, x + 0.3, 0.5, 1.3, 1.5) for x in (0.5, 0.8, 1.1))
-    named, beside = _standing(2.0, 2.3, 0.5, 1.3, 1.5), _upright(2.35, 2.6, 0.5, 1.3, 1.5)
+    named, beside = _upright(2.0, 2.3, 0.5, 1.3, 1.5), _upright(2.35, 2.6, 0.5, 1.3, 1.5)
     lone_piece, lone_free = _upright(0.5, 0.8, 0.5, 1.3, 0.2), _upright(2.0, 2.3, 0.5, 1.3, 0.2)
     pts = np.vstack([left, piece, right, named, beside, lone_piece, lone_free])
     cut = np.cumsum([0, len(left), len(piece), len(right), len(named), len(beside), len(lone_piece), len(lone_free)])
@@ -166,18 +166,9 @@ def test_scan_lines_of_one_upright_screen_group_but_lines_on_a_pipe_or_in_two_pl
     assert plate_strips(imap, pts, PLANES) == [], "a line a mask holds is no free line"
 
 
-def _standing(x0, x1, y, z0, z1, step=0.04, noise=0.002):
-    """Scan points on an upright plate in the plane y from x0 to x1 and z0 to z1 (metres)."""
-    x, z = np.meshgrid(np.arange(x0, x1, step), np.arange(z0, z1, step))
-    pts = np.stack([x.ravel(), np.full(x.size, y), z.ravel()], 1)
-    return pts + RNG.normal(0, noise, pts.shape)
-
-
 def test_the_free_rest_of_a_partitions_plate_goes_with_it_but_a_parallel_plate_or_a_line_does_not():
-    side = _standing(0.5, 1.0, 1.5, 0.3, 1.9)
-    rest = _standing(1.02, 1.22, 1.5, 0.3, 1.9)
-    behind = _standing(0.6, 0.8, 1.54, 0.3, 1.9)
-    far = _standing(1.5, 1.7, 1.5, 0.3, 1.9)
+    side, rest, behind, far = (_upright(x0, x1, 0.3, 1.9, y, step=0.04, noise=0.002)
+                               for x0, x1, y in ((0.5, 1.0, 1.5), (1.02, 1.22, 1.5), (0.6, 0.8, 1.54), (1.5, 1.7, 1.5)))
     edge = _scan_line(0.45, 0.45, 1.5, 0.3, n=20) + np.column_stack([np.zeros(20), np.zeros(20), np.linspace(0, 1.5, 20)])
     pts = np.vstack([side, rest, behind, far, edge])
     cut = np.cumsum([len(side), len(rest), len(behind), len(far)])
