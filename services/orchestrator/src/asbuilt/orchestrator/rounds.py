@@ -549,7 +549,7 @@ class GeometricSteps:
         """Free clusters continuing a partition's plate (`surfaces.plate_rests`: the rest of a cubicle side or a
         screen its mask cut short) are tried with that partition: the union is kept when the VLM names it a
         partition as surely as the partition alone (less 0.05), else both keep their points; a pair is asked
-        once."""
+        once, a partition joined once a round (its next rest waits for the union)."""
         from .surfaces import plate_rests
 
         assert self.imap is not None
@@ -559,7 +559,7 @@ class GeometricSteps:
         joined = []
         for host, idx in plate_rests(imap, self.scene.xyz, self._site_planes(), hosts):
             key = f"{host}:{int(idx.min())}:{len(idx)}"
-            if key in asked or host not in imap.instances or (imap.owner[idx] >= 0).any():
+            if key in asked or any(j["partition"] == host for j in joined) or (imap.owner[idx] >= 0).any():
                 continue
             asked.append(key)
             inst = imap.instances[host]
