@@ -198,18 +198,25 @@ class GeometricSteps:
         for a, b in touching_pieces(imap, self.scene.xyz, weak, min_points=L.min_instance_points):
             if used & {a, b} or a not in imap.instances or b not in imap.instances:
                 continue
-            host = imap.instances[b]
-            refused = set(self.inputs.vocabulary) - {host.label}
-            floor = max(L.report_min_probability, host.probability - 0.05)
             group = np.concatenate([imap.points_of(a), imap.points_of(b)])
-            _, kept = self._candidates([group], "a piece nobody named with the fixture it touches", refused,
-                                       min_prob=floor)
-            if kept:
+            made = self._union_as(b, group, "a piece nobody named with the fixture it touches")
+            if made is not None:
                 used |= {a, b}
-                joined.append({"pieces": [a, b], "instance": kept[0], "label": imap.instances[kept[0]].label})
+                joined.append({"pieces": [a, b], "instance": made, "label": imap.instances[made].label})
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} pieces nobody named (or named too weakly) to the "
                        "fixture they touch: the VLM named each union that fixture", joined=joined)
+
+    def _union_as(self, host: int, group: np.ndarray, why: str) -> int | None:
+        """Try the points `group` (index array holding host's points and more) as one object: kept when the VLM
+        names it host's label as surely as host alone (less 0.05, from report_min_probability); the new
+        instance's id, else None (every point back with its owner)."""
+        assert self.imap is not None
+        inst, L = self.imap.instances[host], self.loop
+        refused = set(self.inputs.vocabulary) - {inst.label}
+        floor = max(L.report_min_probability, inst.probability - 0.05)
+        _, kept = self._candidates([group], why, refused, min_prob=floor)
+        return kept[0] if kept else None
 
     def _surface_handover(self) -> None:
         """Scan points standing off the walls, floor and ceiling go to the object beside them; clusters of them left
@@ -553,22 +560,19 @@ class GeometricSteps:
         from .surfaces import plate_rests
 
         assert self.imap is not None
-        imap, L = self.imap, self.loop
+        imap = self.imap
         asked = self.doc.setdefault("plate_rests", [])
         hosts = [i for i, inst in imap.instances.items() if inst.label == "partition"]
         joined = []
         for host, idx in plate_rests(imap, self.scene.xyz, self._site_planes(), hosts):
             key = f"{host}:{int(idx.min())}:{len(idx)}"
-            if key in asked or any(j["partition"] == host for j in joined) or (imap.owner[idx] >= 0).any():
+            if key in asked or any(j["partition"] == host for j in joined):
                 continue
             asked.append(key)
-            inst = imap.instances[host]
-            floor = max(L.report_min_probability, inst.probability - 0.05)
-            refused = set(self.inputs.vocabulary) - {inst.label}
-            _, kept = self._candidates([np.concatenate([imap.points_of(host), idx])],
-                                       "free scan points continuing a partition's plate", refused, min_prob=floor)
-            if kept:
-                joined.append({"partition": host, "points": int(len(idx)), "instance": kept[0]})
+            made = self._union_as(host, np.concatenate([imap.points_of(host), idx]),
+                                  "free scan points continuing a partition's plate")
+            if made is not None:
+                joined.append({"partition": host, "points": int(len(idx)), "instance": made})
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} free clusters to the partition whose plate they "
                        "continue: the VLM named each union a partition", joined=joined)

@@ -171,13 +171,14 @@ class _Groups:
 
 
 def upright_plate(points: np.ndarray, *, rms_m: float = 0.01, upright_nz: float = 0.2,
-                  min_spread_m: float = 0.05) -> bool:
-    """Whether the (N, 3) metre points fit one plane within rms_m (RMS) whose normal lies within upright_nz of
-    level, spread at least min_spread_m (RMS) across their longest line: a plate standing upright, not a line."""
+                  min_spread_m: float = 0.05) -> np.ndarray | None:
+    """The (3,) unit normal of the plane the (N, 3) metre points fit within rms_m (RMS) when it lies within
+    upright_nz of level and they spread at least min_spread_m (RMS) across their longest line (a plate standing
+    upright, not a line); None otherwise."""
     q = points - points.mean(axis=0)
     _, sv, vt = np.linalg.svd(q, full_matrices=False)
     n = np.sqrt(len(points))
-    return bool(sv[2] / n <= rms_m and abs(float(vt[2, 2])) < upright_nz and sv[1] / n >= min_spread_m)
+    return vt[2] if sv[2] / n <= rms_m and abs(float(vt[2, 2])) < upright_nz and sv[1] / n >= min_spread_m else None
 
 
 def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int = 4, min_points: int = 15,
@@ -202,7 +203,7 @@ def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int 
         for other in sorted(near - {k}):
             if other > k and sets.root(other) != sets.root(k) and upright_plate(
                     xyz[np.concatenate([c, clusters[other]])], rms_m=rms_m, upright_nz=upright_nz,
-                    min_spread_m=min_spread_m):
+                    min_spread_m=min_spread_m) is not None:
                 sets.join(other, k)
     groups: dict[int, list[int]] = {}
     for k in range(len(clusters)):
@@ -231,10 +232,10 @@ def plate_rests(imap, xyz: np.ndarray, planes: np.ndarray, hosts: list[int], *, 
     out = []
     for c in free_clusters(imap, xyz, planes, min_points=min_points):
         touched = held[sorted({j for hits in tree.query_ball_point(xyz[c], touch_m) for j in hits})]
-        if not len(touched) or not upright_plate(xyz[c]):
+        normal = upright_plate(xyz[c]) if len(touched) else None
+        if normal is None:
             continue
         centre = xyz[c].mean(axis=0)
-        normal = np.linalg.svd(xyz[c] - centre, full_matrices=False)[2][2]
         near = held[sorted({j for hits in tree.query_ball_point(xyz[c], reach_m) for j in hits})]
         own = cKDTree(xyz[c])
         best, best_d = None, touch_m
