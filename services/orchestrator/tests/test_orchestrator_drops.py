@@ -228,3 +228,27 @@ def test_a_drop_a_little_past_the_seen_end_of_its_branch_is_found_but_not_one_fa
     pts, imap = _scene([(run, "pipe"), (near, None), (far, None)])
     (col,) = drop_columns(imap, pts, CEILING)
     assert set(col["points"].tolist()) == set(range(len(run), len(run) + len(near)))
+
+
+def test_a_drop_seen_as_three_points_is_all_drop_but_a_thin_head_below_a_drop_stays_its_head():
+    rng = np.random.default_rng(14)
+    run = _run(rng, 0.0, 2.0, 2.6)
+    short = _column(rng, 1.0, 2.55, 2.46, spread=0.003)
+    pts, imap = _scene([(run, "pipe"), (short, None)])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert len(short) == 3 and len(col["head"]) == 0
+    assert set(col["drop"].tolist()) == set(range(len(run), len(pts)))
+    thin = _column(rng, 1.0, 2.56, 2.42, step=0.065, spread=0.003)
+    pts, imap = _scene([(run, "pipe"), (thin, None)])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert col["head"].tolist() == [len(pts) - 1], "two drop points over 6 cm above one head point"
+
+
+def test_a_riser_seen_edge_on_with_scan_lines_six_centimetres_apart_is_one_column():
+    rng = np.random.default_rng(15)
+    main = _run(rng, 0.0, 2.0, 2.3, r=0.04)
+    branch = _run_y(rng, 1.0, 3.0, 2.6)
+    riser = _column(rng, 1.0, 2.53, 2.36, step=0.057, spread=0.003)
+    pts, imap = _scene([(main, "pipe"), (branch, "pipe"), (riser, None)])
+    (col,) = riser_columns(imap, pts)
+    assert set(col["points"].tolist()) == set(range(len(main) + len(branch), len(pts)))

@@ -68,8 +68,9 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     them), linked into columns no wider than a head, hanging from the run and ending free (or on a sprinkler
     instance). A column two runs share goes to the first. Each is {run, points, drop, head} (index arrays; the
     head is what lies within head_m of the lowest point, none where the column ends on a sprinkler instance or
-    another run, the drop the rest), with t, where its top meets the run along axis (`pipe_axis` of the run:
-    centre, unit direction, t_min, t_max, radius), and named (it ends on a sprinkler). xyz (N, 3) metres, z up."""
+    another run or is too short for a head (`_too_short_for_a_head`), the drop the rest), with t, where its top
+    meets the run along axis (`pipe_axis` of the run: centre, unit direction, t_min, t_max, radius), and named (it
+    ends on a sprinkler). xyz (N, 3) metres, z up."""
     from scipy.spatial import cKDTree
 
     owner = imap.owner
@@ -138,11 +139,28 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
                 continue
             on_run = any(_on_axis(lo, axis, s.beside_m) for other, axis in runs if other != run)
             head = col[:0] if named.any() or on_run else apart if len(apart) else col[q[:, 2] < lo[2] + s.head_m]
+            if _too_short_for_a_head(xyz, col, head, s):
+                head = col[:0]
             taken[col] = True
             top = q[np.argmax(q[:, 2])]
             out.append({"run": run, "points": col, "drop": np.setdiff1d(col, head), "head": head,
                         "t": float((top - c) @ d), "axis": (c, d, t0, t1, radius), "named": bool(named.any())})
     return _one_column_a_drop(out, xyz, s)
+
+
+def thin_head(xyz: np.ndarray, drop: np.ndarray, head: np.ndarray, s: DropSettings) -> bool:
+    """Whether a column's head is one or two points below a drop seen over thin_drop_m (at least two points): too
+    few for the VLM, named by the drop it ends. xyz (N, 3) metres; index arrays."""
+    return 0 < len(head) < s.min_points and len(drop) >= 2 and float(np.ptp(xyz[drop, 2])) >= s.thin_drop_m
+
+
+def _too_short_for_a_head(xyz: np.ndarray, col: np.ndarray, head: np.ndarray, s: DropSettings) -> bool:
+    """Whether a column of min_points at least is all drop though head_m took its lowest points: neither the head nor
+    the drop above it reaches min_points and no thin head ends a drop (a drop 12-22 cm long seen as three or four
+    points, its head unseen or among them)."""
+    drop = np.setdiff1d(col, head)
+    return (len(col) >= s.min_points and 0 < len(head) < s.min_points and len(drop) < s.min_points
+            and not thin_head(xyz, drop, head, s))
 
 
 def _one_column_a_drop(cols: list[dict], xyz: np.ndarray, s: DropSettings) -> list[dict]:
@@ -232,8 +250,9 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
     tee on the main): the scan points around their meeting point (within the upper run's radius + beside_m) from
     below_m over the lower run's top to below_m under the upper run's bottom (each measured on the run's points
     clear_m..side_m from that point), that nobody, either run or a small `loose` instance holds, when at least
-    min_points of them link into one column; instances in `fixed` (drops just made) keep theirs. Each is {lower,
-    upper, points} (index array). xyz (N, 3) metres."""
+    min_points of them link into one column (link_m across, plumb_link_m one above the other: a riser seen edge-on
+    from below leaves 5-6 cm between scan lines); instances in `fixed` (drops just made) keep theirs. Each is
+    {lower, upper, points} (index array). xyz (N, 3) metres."""
     owner = imap.owner
     small = _small_pieces(imap, loose, s, fixed)
     runs = _level_runs(imap, xyz, s)
@@ -261,7 +280,7 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
             col = np.flatnonzero(sel)
             if len(col) < s.min_points:
                 continue
-            comp = connected_parts(xyz[col], s.link_m)
+            comp = connected_parts(xyz[col] * np.array([1.0, 1.0, s.link_m / s.plumb_link_m]), s.link_m)
             k = np.bincount(comp).argmax()
             col = col[comp == k]
             if len(col) >= s.min_points:

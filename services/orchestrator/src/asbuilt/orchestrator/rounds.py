@@ -369,7 +369,7 @@ class GeometricSteps:
         (`_column_heads`); then each riser between a run and the one above it becomes a pipe with the upper run's
         evidence, and each riser standing on a run's end up to the ceiling (`drops.end_risers`) one with that
         run's. The ids made go to doc["columns"], reported down to the columns' min_points."""
-        from .drops import DropSettings, drop_columns, end_risers, riser_columns
+        from .drops import DropSettings, drop_columns, end_risers, riser_columns, thin_head
         from .pipes import cut_at_branches
 
         assert self.imap is not None
@@ -391,8 +391,7 @@ class GeometricSteps:
             self.trace("split_pipes", f"cut {len(cut)} runs where a drop leaves them mid-way (a tee)", cuts=cut)
         heads = [col for col in cols if len(col["head"]) >= s.min_points]
         kept, named = self._column_heads(heads, made)
-        named += self._thin_heads([col for col in cols if 0 < len(col["head"]) < s.min_points
-                                   and len(col["drop"]) >= 2 and np.ptp(xyz[col["drop"], 2]) >= s.thin_drop_m], made)
+        named += self._thin_heads([col for col in cols if thin_head(xyz, col["drop"], col["head"], s)], made)
         risers = riser_columns(imap, xyz, s=s, fixed=frozenset(int(k) for k in made))
         for col in risers:
             made[str(imap.split_off(col["upper"], col["points"]))] = "riser"
