@@ -2,7 +2,8 @@
 luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
 scanned as lines far apart, is one free cluster, and so is a plate in strips with the unnamed piece between them;
 a sparsely scanned luminaire is a sheet under the ceiling; a "luminaire" in the ceiling's plane and no brighter
-than it is a patch of it; the parts of a mask off the ceiling around them are its fixtures."""
+than it is a patch of it; the parts of a mask off the ceiling around them are its fixtures; a grille keeps its slotted
+face and gives the ceiling round it back."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_doors, free_clusters, free_with_pieces,
                                            off_surface_candidates, off_surface_parts, plate_rests, plate_strips,
-                                           reclaim_off_surface, slotted_patches)
+                                           reclaim_off_surface, slotted_patches, trim_to_grilles)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -216,6 +217,26 @@ def test_a_grille_flush_with_the_ceiling_is_found_by_its_dark_slots_but_a_dark_s
     dark[leaf] = 25
     dark[grille] = 235
     assert slotted_patches(imap, ceiling, dark) == [], "a dark leaf 2 m long is no grille"
+
+
+def test_the_ceiling_a_grilles_mask_spilled_onto_goes_back_but_its_frame_and_a_grille_alone_stay():
+    pts = _grid(0, 3, 0, 3, CEILING_Z)
+    x, y = pts[:, 0], pts[:, 1]
+    grille = (x > 1.0) & (x < 1.4) & (y > 1.0) & (y < 1.4)
+    slots = grille & (x > 1.025) & (x < 1.375) & (y > 1.025) & (y < 1.375) & (np.floor((y - 1.0) / 0.04) % 2 == 1)
+    pts[grille & ~slots, 2] -= 0.022
+    rgb = np.full((len(pts), 3), 230, np.uint8)
+    rgb[slots] = 25
+    spill = (x > 0.7) & (x < 1.8) & (y > 0.8) & (y < 1.6)
+    imap = _map(len(pts), [(np.nonzero(~spill)[0], "ceiling"), (np.nonzero(spill)[0], "vent")])
+    ceiling_id, vent_id = int(imap.owner[0]), int(imap.owner[np.argmax(grille)])
+    got = trim_to_grilles(imap, pts, rgb, PLANES)
+    assert list(got) == [vent_id]
+    kept = imap.owner == vent_id
+    assert kept[grille].mean() > 0.95 and kept[spill & ~grille].mean() < 0.1
+    assert (imap.owner[spill & ~kept] == ceiling_id).all()
+    imap = _map(len(pts), [(np.nonzero(~grille)[0], "ceiling"), (np.nonzero(grille)[0], "vent")])
+    assert trim_to_grilles(imap, pts, rgb, PLANES) == {}, "a grille seen alone keeps its points"
 
 
 def test_the_parts_of_a_mask_off_the_ceiling_around_them_are_its_separate_fixtures_and_crumbs_are_none():

@@ -184,11 +184,9 @@ def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, label: str = "
     outside the outline of its recessed points (beyond recess_m from that face, grown by grow_m) go back to the
     nearest wall instance within reach_m, or to nobody. xyz (N, 3) metres; returns {instance id: points given
     back}."""
-    from scipy.spatial import cKDTree
+    from .surfaces import to_nearest_surface
 
     planes = np.asarray(planes, float).reshape(-1, 4)
-    walls = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "wall"]))[0]
-    tree = cKDTree(xyz[walls]) if len(walls) else None
     out: dict[int, int] = {}
     for i in [i for i, inst in imap.instances.items() if inst.label == label]:
         idx = imap.points_of(i)
@@ -211,11 +209,7 @@ def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, label: str = "
         back = idx[face & ~((uv >= lo) & (uv <= hi)).all(axis=1)]
         if not len(back):
             continue
-        owner = np.full(len(back), -1)
-        if tree is not None:
-            d, j = tree.query(xyz[back], k=1)
-            owner[d <= reach_m] = imap.owner[walls[j[d <= reach_m]]]
-        imap.owner[back] = owner
+        to_nearest_surface(imap, xyz, back, labels=("wall",), reach_m=reach_m)
         out[i] = int(len(back))
     return out
 

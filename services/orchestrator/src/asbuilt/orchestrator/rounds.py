@@ -91,9 +91,11 @@ class GeometricSteps:
 
     def _assemble_pieces(self) -> None:
         """Pieces lying in a window's, door's or light's outline joined to it, openings trimmed to the wall and filled
-        from it, small pipe pieces joined to their runs, fittings named devices given back to their pipes."""
+        from it, grilles trimmed to their slotted faces, small pipe pieces joined to their runs, fittings named
+        devices given back to their pipes."""
         from .assembly import assemble, fill_opening, join_trims, trim_to_opening
         from .pipes import absorb_pipe_pieces, fittings_not_devices
+        from .surfaces import trim_to_grilles
 
         assert self.imap is not None
         L = self.loop
@@ -111,6 +113,10 @@ class GeometricSteps:
             if trimmed:
                 self.trace("assemble", f"gave the wall face around {len(trimmed)} {host}s' openings back to the "
                            "wall", **{f"{host}s": {str(k): v for k, v in trimmed.items()}})
+        trimmed = trim_to_grilles(self.imap, self.scene.xyz, self.scene.rgb, self._site_planes())
+        if trimmed:
+            self.trace("assemble", f"gave the wall or ceiling around {len(trimmed)} vents' slotted faces back to the "
+                       "surface", vents={str(k): v for k, v in trimmed.items()})
         filled = fill_opening(self.imap, self.scene.xyz, self._site_walls())
         if filled:
             self.trace("assemble", f"{len(filled)} windows took {sum(filled.values())} points recessed in their "

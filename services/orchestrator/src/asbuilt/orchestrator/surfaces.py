@@ -350,6 +350,58 @@ def slotted_patches(imap, xyz: np.ndarray, rgb: np.ndarray, *, labels: tuple[str
     return out
 
 
+def to_nearest_surface(imap, xyz: np.ndarray, idx: np.ndarray, *, labels: tuple[str, ...] = SURFACES,
+                       reach_m: float = 0.1, patch: bool = False) -> None:
+    """Give the scan points idx to the instance labelled one of `labels` owning the nearest point within reach_m
+    of each, or to nobody; with patch (one patch of a surface, wider than reach_m), those beyond reach_m go to the
+    instance that takes most of the others. xyz (N, 3) metres."""
+    from scipy.spatial import cKDTree
+
+    held = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label in labels]))[0]
+    owner = np.full(len(idx), -1)
+    if len(held) and len(idx):
+        d, j = cKDTree(xyz[held]).query(xyz[idx], k=1)
+        owner[d <= reach_m] = imap.owner[held[j[d <= reach_m]]]
+    if patch and (owner >= 0).any():
+        owner[owner < 0] = np.bincount(owner[owner >= 0]).argmax()
+    imap.owner[idx] = owner
+
+
+def trim_to_grilles(imap, xyz: np.ndarray, rgb: np.ndarray, planes: np.ndarray, *, label: str = "vent",
+                    grow_m: float = 0.05, relief_m: float = 0.025, min_dark: int = 10, min_back: int = 20,
+                    reach_m: float = 0.1) -> dict[int, int]:
+    """A grille is its slotted face: the points of a `label` instance lying within relief_m of the wall or ceiling
+    plane (P, 4) it sits on, outside the outline of its dark points (mean RGB under `features.DARK`, at least
+    min_dark: the slots behind the bars; 1st-99th percentile across that plane, grown by grow_m for the frame
+    round them) go back to the surface beside them (`to_nearest_surface`, a patch), when there are min_back of them
+    (the ceiling or wall its mask spilled onto). xyz (N, 3) metres, rgb (N, 3) uint8; returns {instance id: points
+    given back}."""
+    from asbuilt.core.features import DARK
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    lum = np.asarray(rgb, float).mean(axis=1) / 255.0
+    out: dict[int, int] = {}
+    for i in [i for i, inst in imap.instances.items() if inst.label == label]:
+        idx = imap.points_of(i)
+        dark = lum[idx] < DARK
+        if dark.sum() < min_dark or not len(planes):
+            continue
+        p = xyz[idx]
+        dist = np.abs(p @ planes[:, :3].T + planes[:, 3])
+        n = planes[int(np.argmin(np.median(dist, axis=0))), :3]
+        a = np.cross(n, [1.0, 0.0, 0.0] if abs(float(n[0])) < 0.9 else [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        uv = np.stack([p @ a, p @ np.cross(n, a)], axis=1)
+        lo = np.percentile(uv[dark], 1.0, axis=0) - grow_m
+        hi = np.percentile(uv[dark], 99.0, axis=0) + grow_m
+        back = idx[~((uv >= lo) & (uv <= hi)).all(axis=1) & (dist.min(axis=1) <= relief_m)]
+        if len(back) < min_back:
+            continue
+        to_nearest_surface(imap, xyz, back, reach_m=reach_m, patch=True)
+        out[i] = int(len(back))
+    return out
+
+
 def _hand_back(imap, inst_id: int, idx: np.ndarray, around: np.ndarray) -> int:
     """Give instance inst_id's points idx to the instance owning most of the points `around` and drop it; returns
     that host's id."""
