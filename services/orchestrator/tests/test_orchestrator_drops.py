@@ -252,3 +252,7 @@ def test_a_riser_seen_edge_on_with_scan_lines_six_centimetres_apart_is_one_colum
     pts, imap = _scene([(main, "pipe"), (branch, "pipe"), (riser, None)])
     (col,) = riser_columns(imap, pts)
     assert set(col["points"].tolist()) == set(range(len(main) + len(branch), len(pts)))
+    sides = np.vstack([riser[::2] - [0.022, 0, 0], riser[1::2] + [0.022, 0, 0]])
+    pts, imap = _scene([(main, "pipe"), (branch, "pipe"), (sides, None)])
+    (col,) = riser_columns(imap, pts)
+    assert len(col["points"]) == len(sides), "its two sides, one scan line each, staggered"

@@ -250,9 +250,10 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
     tee on the main): the scan points around their meeting point (within the upper run's radius + beside_m) from
     below_m over the lower run's top to below_m under the upper run's bottom (each measured on the run's points
     clear_m..side_m from that point), that nobody, either run or a small `loose` instance holds, when at least
-    min_points of them link into one column (link_m across, plumb_link_m one above the other: a riser seen edge-on
-    from below leaves 5-6 cm between scan lines); instances in `fixed` (drops just made) keep theirs. Each is
-    {lower, upper, points} (index array). xyz (N, 3) metres."""
+    min_points of them link into one column (across that span's width, a riser seen as two scan lines either side
+    of its axis; plumb_link_m one above the other: seen edge-on from below it leaves 5-6 cm between lines);
+    instances in `fixed` (drops just made) keep theirs. Each is {lower, upper, points} (index array). xyz (N, 3)
+    metres."""
     owner = imap.owner
     small = _small_pieces(imap, loose, s, fixed)
     runs = _level_runs(imap, xyz, s)
@@ -280,7 +281,8 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
             col = np.flatnonzero(sel)
             if len(col) < s.min_points:
                 continue
-            comp = connected_parts(xyz[col] * np.array([1.0, 1.0, s.link_m / s.plumb_link_m]), s.link_m)
+            span = 2 * (up[4] + s.beside_m)
+            comp = connected_parts(xyz[col] * np.array([1.0, 1.0, span / s.plumb_link_m]), span)
             k = np.bincount(comp).argmax()
             col = col[comp == k]
             if len(col) >= s.min_points:
