@@ -610,6 +610,7 @@ def test_a_basin_instance_over_two_basins_is_cut_into_them_and_a_basin_seen_in_t
 
 def test_a_run_gives_the_ceiling_strip_its_masks_took_back_to_the_ceiling_and_keeps_its_own_points():
     ceiling = np.c_[RNG.uniform(0, 3, 4000), RNG.uniform(0, 3, 4000), np.full(4000, 2.8) + RNG.normal(0, 0.003, 4000)]
+    ceiling[:, 2] += np.clip(np.random.default_rng(7).normal(0, 0.008, 4000), -0.02, 0.02)
     run = _pipe([0.2, 1.5, 2.7], [2.8, 1.5, 2.7], r=0.025)
     pts = np.vstack([ceiling, run])
     strip = np.nonzero((np.abs(ceiling[:, 1] - 1.5) < 0.08))[0]
