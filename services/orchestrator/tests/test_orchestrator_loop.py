@@ -256,24 +256,40 @@ def test_overlapping_candidate_groups_that_are_refused_give_every_point_back_to_
     assert set(job.imap.instances) == {held}
 
 
-def _branch_with_drop(tmp_path, below):
-    """A job whose scan is the floor, a level branch at 2.3 m, a 4-point drop under it to 2.13 m (one pipe instance)
-    and the points `below` last: (job, events, xyz, pipe id)."""
+def _branch_with_drop(tmp_path, below, drop_z=(2.25, 2.21, 2.17, 2.13)):
+    """A job whose scan is the floor, a level branch at 2.3 m, a drop under it (points at drop_z, one pipe instance
+    with the branch) and the points `below` last: (job, events, xyz, pipe id)."""
     job, box, cam, events = _job(tmp_path, coverage=0.0)
     _view_png(job)
     rng = np.random.default_rng(3)
     x = rng.uniform(1.0, 3.0, 300)
     a = rng.uniform(np.pi, 2 * np.pi, 300)
     run = np.stack([x, np.full(300, 2.0) + 0.025 * np.cos(a), 2.3 + 0.025 * np.sin(a)], 1)
-    drop = np.array([[2.0, 2.0, z] for z in (2.25, 2.21, 2.17, 2.13)])
+    drop = np.array([[2.0, 2.0, z] for z in drop_z])
     floor = box[box[:, 2] < 1.5]
     xyz = np.vstack([floor, run, drop, below])
     job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
     job.doc["site"]["ceiling_z"] = 2.5
     job.imap = InstanceMap(len(xyz))
     n = len(floor)
-    pipe, _ = job.imap.add_observation(np.arange(n, n + len(run) + len(drop)), Evidence(0, 0, 0.9, "pipe", 0.95, 304))
+    pipe, _ = job.imap.add_observation(np.arange(n, n + len(run) + len(drop)),
+                                       Evidence(0, 0, 0.9, "pipe", 0.95, len(run) + len(drop)))
     return job, events, xyz, pipe
+
+
+def test_a_drop_seen_as_two_points_above_a_thin_head_is_a_pipe_of_its_own_and_reported(tmp_path):
+    from asbuilt.orchestrator.results import write_results
+
+    job, events, xyz, pipe = _branch_with_drop(tmp_path, np.array([[2.0, 2.0, 2.12]]), drop_z=(2.25, 2.19))
+    job._drop_columns()
+    (h,) = set(job.imap.owner[-1:].tolist())
+    (d,) = set(job.imap.owner[-3:-1].tolist())
+    assert job.doc["columns"] == {str(d): "drop", str(h): "head"} and d != pipe
+    job.doc["stop"] = {"reason": "test", "coverage": 0.0}
+    job.doc["views"][0]["reason"] = "an initial look"
+    write_results(job)
+    labels = {e["id"]: e["label"] for e in json.loads((tmp_path / "out" / "segments.json").read_text())["instances"]}
+    assert labels[d] == "pipe" and labels[h] == "sprinkler"
 
 
 @pytest.mark.parametrize("answer", [("unknown", 0.6), ("sprinkler", 0.7)])

@@ -57,7 +57,8 @@ class DropSettings:
     """Instances under this many points (a piece of a drop, a head, an unnamed scrap, a drop that one mask took with
     the end of its branch and its head) give their points up."""
     min_points: int = 3
-    """Fewest points of a drop or head made an instance of its own (the shape descriptors' minimum)."""
+    """Fewest points of a drop or head made an instance of its own (the shape descriptors' minimum); a drop above a
+    thin head (`thin_head`) is one from two points, named by its run, not by its shape."""
 
 
 def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, ...] = ("unknown", "sprinkler", "pipe"),

@@ -374,7 +374,8 @@ class GeometricSteps:
         recorded in doc["tees"]) and the head at its free lower end is tried as its terminal device
         (`_column_heads`); then each riser between a run and the one above it becomes a pipe with the upper run's
         evidence, and each riser standing on a run's end up to the ceiling (`drops.end_risers`) one with that
-        run's. The ids made go to doc["columns"], reported down to the columns' min_points."""
+        run's. The ids made go to doc["columns"], reported whatever their size (a drop above a thin head is one from
+        two points)."""
         from .drops import DropSettings, drop_columns, end_risers, riser_columns, thin_head
         from .pipes import cut_at_branches
 
@@ -385,7 +386,7 @@ class GeometricSteps:
         made: dict[str, str] = {}
         for col in cols:
             col["drop_id"] = None
-            if len(col["drop"]) >= s.min_points:
+            if len(col["drop"]) >= (2 if thin_head(xyz, col["drop"], col["head"], s) else s.min_points):
                 col["drop_id"] = imap.split_off(col["run"], col["drop"])
                 made[str(col["drop_id"])] = "drop"
         tees = [{"instance": col["run"], "t": col["t"], "axis": (col["axis"][0], col["axis"][1], col["axis"][4])}
