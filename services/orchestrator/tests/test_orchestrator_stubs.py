@@ -42,3 +42,19 @@ def test_loose_points_beyond_a_valve_that_end_at_no_wall_stay_free():
     far_wall = np.array([[1.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]])
     assert stubs_beyond_devices(imap, pts, far_wall) == []
     assert (imap.owner[225:] < 0).all()
+
+
+def test_a_stub_an_unnamed_mask_took_with_the_wall_corner_is_cut_out_of_it_but_a_named_object_keeps_its_points():
+    pts, imap, run = _site(0.45)
+    corner = np.c_[RNG.uniform(0.0, 0.01, 40), RNG.uniform(0.0, 0.4, 40), RNG.uniform(2.2, 2.6, 40)]
+    pts = np.vstack([pts, corner])
+    imap = InstanceMap(len(pts))
+    run, _ = imap.add_observation(np.arange(200), Evidence(0, 0, 0.9, "pipe", 0.95, 200))
+    imap.add_observation(np.arange(200, 225), Evidence(0, 1, 0.9, "valve", 0.95, 25))
+    blob, _ = imap.add_observation(np.arange(225, len(pts)), Evidence(1, 0, 0.9, "unknown", 0.6, len(pts) - 225))
+    planes = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    (made,) = stubs_beyond_devices(imap, pts, planes)
+    assert set(imap.points_of(made["pipe"])) == set(range(225, 234)) and (imap.owner[234:] == blob).all()
+    imap.owner[225:234] = blob
+    imap.instances[blob].evidence[0].label = "light"
+    assert stubs_beyond_devices(imap, pts, planes) == [], "a named instance is not an unnamed piece"

@@ -1,5 +1,6 @@
 """The pipe on the far side of an inline device: a main's last stretch between its valve and the wall it enters,
-scanned so thinly that no mask kept it, read from the free scan points on the run's axis beyond the device."""
+scanned so thinly that no mask kept it, read from the free or unnamed scan points on the run's axis beyond the
+device."""
 
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ class StubSettings:
 
 def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSettings = StubSettings()) -> list[dict]:
     """For every valve on a pipe run (its centre within the run's radius + on_axis_m of the axis, beyond the run's
-    end), the scan points that nobody holds on the run's axis line past the device (within radius + tol_m, off the
+    end), the scan points that nobody holds, or an unnamed instance holds (a mask over the stub and the wall corner
+    it enters), on the run's axis line past the device (within radius + tol_m, off the
     site planes (P, 4) by surface_m, starting within start_m of the device's far edge, no gap over step_m) up to the
     wall the pipe enters (its last point within wall_m of a wall plane, or a wall it passes through:
     `walls.wall_crossings`) become a pipe of their own with the run's evidence when there are at least min_points
@@ -52,7 +54,8 @@ def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSetti
     runs = [i for i, inst in imap.instances.items() if inst.label == "pipe" and counts[i] >= s.min_run_points]
     devices = [i for i, inst in imap.instances.items() if inst.label == "valve" and counts[i] >= 3]
     axes = {r: pipe_axis(xyz[imap.points_of(r)]) for r in runs}
-    free = np.nonzero(imap.owner < 0)[0]
+    unnamed = [i for i, inst in imap.instances.items() if inst.label == "unknown"]
+    free = np.nonzero((imap.owner < 0) | np.isin(imap.owner, unnamed))[0]
     if len(planes) and len(free):
         free = free[plane_distance(xyz[free], planes) > s.surface_m]
     out: list[dict] = []
