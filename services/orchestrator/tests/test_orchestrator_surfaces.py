@@ -11,8 +11,8 @@ import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_doors, free_clusters, free_with_pieces,
-                                           off_surface_candidates, off_surface_parts, plate_rests, plate_strips,
-                                           reclaim_off_surface, slotted_patches, trim_to_grilles)
+                                           off_surface_candidates, off_surface_parts, plate_groups, plate_rests,
+                                           plate_strips, reclaim_off_surface, slotted_patches, trim_to_grilles)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -246,3 +246,14 @@ def test_the_parts_of_a_mask_off_the_ceiling_around_them_are_its_separate_fixtur
     parts = off_surface_parts(pts, PLANES)
     assert sorted(set(p.tolist()) for p in parts) == sorted([set(a.tolist()), set(b.tolist())])
     assert off_surface_parts(pts[a], PLANES) == [], "nothing of it on a plane: no part stands off a surface"
+
+
+def test_lines_close_side_by_side_make_one_plate_only_when_together_they_are_wide():
+    lines = [np.column_stack([np.full(25, 1.0), np.full(25, 1.0 + 0.08 * k), np.linspace(0.45, 1.3, 25)])
+             + RNG.normal(0, 0.004, (25, 3)) for k in range(4)]
+    pts = np.vstack(lines)
+    parts = [np.arange(25 * k, 25 * (k + 1)) for k in range(4)]
+    (group,) = plate_groups(pts, parts, min_spread_m=0.02, group_spread_m=0.05)
+    assert len(group) == 100
+    assert plate_groups(pts, parts[:2], min_spread_m=0.02, group_spread_m=0.05) == [], "two lines 8 cm apart: a bar"
+    assert plate_groups(pts, parts[:2]) == [], "two lines 8 cm apart spread 4 cm, under the 5 cm a pair needs alone"

@@ -160,3 +160,30 @@ def test_a_patch_of_a_runs_underside_named_sprinkler_goes_back_though_the_run_is
         run_id, patch_id = int(imap.owner[0]), int(imap.owner[300])
         assert fittings_not_devices(imap, pts) == [(run_id, patch_id)], seed
         assert (imap.owner[300:] == run_id).all()
+
+
+def _plumb_bar(x, y, z0, z1, step=0.03):
+    """Scan points every `step` metres up a plumb line at (x, y), z0 to z1 metres."""
+    z = np.arange(z0, z1, step)
+    return np.column_stack([np.full_like(z, x), np.full_like(z, y), z])
+
+
+def test_plumb_pipes_ending_in_the_air_and_joined_to_nothing_are_not_pipes_but_risers_and_supplies_are():
+    from asbuilt.orchestrator.results import floating_pipes
+
+    screen = [_plumb_bar(1.0, 1.0 + 0.08 * k, 0.45, 1.3) for k in range(4)]
+    riser = _plumb_bar(3.0, 0.1, 0.3, 2.75)
+    supply = _plumb_bar(4.0, 0.1, 0.6, 1.4)
+    basin = np.array([4.0, 0.12, 0.58]) + RNG.normal(0, 0.01, (30, 3))
+    parts = screen + [riser, supply, basin]
+    pts = np.vstack(parts)
+    imap = InstanceMap(len(pts))
+    start, ids = 0, []
+    for k, part in enumerate(parts):
+        label = "basin" if part is basin else "pipe"
+        got, _ = imap.add_observation(np.arange(start, start + len(part)), Evidence(k, 0, 0.9, label, 0.95, len(part)))
+        ids.append(got)
+        start += len(part)
+    found = floating_pipes(imap, pts, 0.0, 2.8)
+    assert sorted(found) == sorted(ids[:4]), "the screen's lines touch only each other; the riser reaches the ceiling"
+    assert "connects" in found[ids[0]]

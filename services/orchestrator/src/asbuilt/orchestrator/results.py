@@ -37,6 +37,39 @@ def off_pipe_valves(imap, xyz: np.ndarray, reach_m: float) -> dict[int, str]:
     return out
 
 
+def floating_pipes(imap, xyz: np.ndarray, floor_z: float, ceiling_z: float, *, floor_m: float = 0.3,
+                   ceiling_m: float = 0.5, end_m: float = 0.05, reach_m: float = 0.1, min_points: int = 5,
+                   plumb: float = 0.9) -> dict[int, str]:
+    """Pipe instances that the scan geometry contradicts: a plumb 'pipe' (axis within about 25 degrees of vertical)
+    whose lowest point stands floor_m over the floor and highest ceiling_m under the ceiling (heights floor_z,
+    ceiling_z), with no point of the plumbing (another pipe but such a bar, a valve, a sprinkler, a basin or a
+    urinal) within reach_m of its last end_m at either end, ends in the air at both ends and connects nothing (a
+    screen seen as scan lines side by side). xyz (N, 3) metres, z up; {id: reason}."""
+    from scipy.spatial import cKDTree
+
+    from .lifting import fit_axis
+
+    bars = {}
+    for inst in imap.instances.values():
+        idx = imap.points_of(inst.id)
+        if inst.label != "pipe" or len(idx) < min_points:
+            continue
+        z = xyz[idx, 2]
+        if z.min() - floor_z >= floor_m and ceiling_z - z.max() >= ceiling_m and abs(
+                float(fit_axis(xyz[idx])[1][2])) >= plumb:
+            bars[inst.id] = (idx[(z <= z.min() + end_m) | (z >= z.max() - end_m)], float(z.min()), float(z.max()))
+    others = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if i not in bars and inst.label
+                                             in ("pipe", "valve", "sprinkler", "basin", "urinal")]))[0]
+    tree = cKDTree(xyz[others]) if len(others) else None
+    out = {}
+    for i, (ends, lo, hi) in bars.items():
+        if tree is not None and any(tree.query_ball_point(xyz[ends], reach_m, return_length=True)):
+            continue
+        out[i] = (f"plumb 'pipe' from {lo - floor_z:.2f} m to {hi - floor_z:.2f} m up, both ends in the air and "
+                  "joined to nothing: a pipe connects something")
+    return out
+
+
 def too_small_to_report(n_points: int, L) -> bool:
     """True when an instance holds fewer scan points than even a device needs (min_device_points): a sliver a
     re-cut in the last round left, too small to be named."""
@@ -102,7 +135,10 @@ def write_results(job: "SegmentJob") -> list[str]:
     L = job.loop
     vocab = list(job.inputs.vocabulary)
     reason = job.doc.get("reason") or {}
+    site = job.doc.get("site") or {}
     implausible = off_pipe_valves(imap, job.scene.xyz, L.valve_pipe_m)
+    if "floor_z" in site and "ceiling_z" in site:
+        implausible.update(floating_pipes(imap, job.scene.xyz, site["floor_z"], site["ceiling_z"]))
     final_label = {}
     counts = np.bincount(imap.owner[imap.owner >= 0], minlength=imap.next_id)
     columns = {int(k) for k in job.doc.get("columns", {})}

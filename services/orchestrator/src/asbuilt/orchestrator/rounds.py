@@ -511,7 +511,8 @@ class GeometricSteps:
     def _free_pieces(self) -> None:
         """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
         (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, scan lines lying in
-        one upright plate together (`_plate_strips`), smaller ones with the doubtful pieces they touch
+        one upright plate together (`_plate_strips`; so are plumb 'pipes' ending in the air, `_floating_bars`), the
+        rest of a partition's plate with it (`_plate_rests`), smaller ones with the doubtful pieces they touch
         (`_free_with_pieces`), then ones touching a pipe
         (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a terminal device; those
         still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
@@ -527,6 +528,7 @@ class GeometricSteps:
             self.trace("free_pieces", f"{len(tried)} large clusters of free scan points; the VLM named {len(kept)} "
                        "with confidence", candidates=tried, kept=kept)
         self._plate_strips()
+        self._floating_bars()
         self._plate_rests()
         self._free_with_pieces([c for c in clusters if (self.imap.owner[c] < 0).all()])
         groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
@@ -557,6 +559,32 @@ class GeometricSteps:
         if tried:
             self.trace("free_pieces", f"{len(tried)} groups of free scan lines lying in one upright plate; the VLM "
                        f"named {len(kept)} with confidence", candidates=tried, kept=kept)
+
+    def _floating_bars(self) -> None:
+        """Plumb 'pipes' ending in the air at both ends and joined to no plumbing (`results.floating_pipes`) that
+        lie side by side in one upright plate (`surfaces.plate_groups`: a urinal screen seen as scan lines that
+        masks took one by one: lines close side by side pair up, the plate they make must be 5 cm wide RMS and may be
+        1.5 cm thick RMS, a bar's points spreading across the plate's edge) are tried together as anything but a
+        surface or a pipe; a group is asked once."""
+        from .results import floating_pipes
+        from .surfaces import SURFACES, plate_groups
+
+        assert self.imap is not None
+        site = self.doc["site"]
+        bars = floating_pipes(self.imap, self.scene.xyz, site["floor_z"], site["ceiling_z"])
+        asked = self.doc.setdefault("floating_bars", [])
+        groups = []
+        for idx in plate_groups(self.scene.xyz, [self.imap.points_of(i) for i in sorted(bars)], rms_m=0.015,
+                                min_spread_m=0.02, group_spread_m=0.05):
+            key = f"{int(idx.min())}:{len(idx)}"
+            if key not in asked:
+                asked.append(key)
+                groups.append(idx)
+        tried, kept = self._candidates(groups, "plumb pipes ending in the air side by side in one upright plate",
+                                       set(SURFACES) | {"pipe"})
+        if tried:
+            self.trace("free_pieces", f"{len(tried)} groups of plumb 'pipes' ending in the air lie side by side in one "
+                       f"upright plate; the VLM named {len(kept)} with confidence", candidates=tried, kept=kept)
 
     def _plate_rests(self) -> None:
         """Free clusters continuing a partition's plate (`surfaces.plate_rests`: the rest of a cubicle side or a

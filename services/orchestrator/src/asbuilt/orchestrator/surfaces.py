@@ -182,36 +182,45 @@ def upright_plate(points: np.ndarray, *, rms_m: float = 0.01, upright_nz: float 
 
 
 def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int = 4, min_points: int = 15,
-                 gap_m: float = 0.35, rms_m: float = 0.01, upright_nz: float = 0.2,
-                 min_spread_m: float = 0.05) -> list[np.ndarray]:
-    """Free clusters (`free_clusters` of at least min_cluster points) grouped where they lie in one upright plate:
-    two clusters within gap_m of each other whose points together fit a plane within rms_m (RMS, metres) with a
-    normal within upright_nz of level and spread at least min_spread_m (RMS) across their line, the scan lines
-    of a urinal screen seen apart. Groups of two clusters or more and at least min_points points in all, index
-    arrays. xyz (N, 3) metres; planes (P, 4) the site planes."""
+                 gap_m: float = 0.35) -> list[np.ndarray]:
+    """Free clusters (`free_clusters` of at least min_cluster points) grouped where they lie in one upright plate
+    (`plate_groups`): the scan lines of a urinal screen seen apart. xyz (N, 3) metres; planes (P, 4) the site
+    planes; index arrays."""
+    return plate_groups(xyz, free_clusters(imap, xyz, planes, min_points=min_cluster), min_points=min_points,
+                        gap_m=gap_m)
+
+
+def plate_groups(xyz: np.ndarray, parts: list[np.ndarray], *, min_points: int = 15, gap_m: float = 0.35,
+                 rms_m: float = 0.01, upright_nz: float = 0.2, min_spread_m: float = 0.05,
+                 group_spread_m: float | None = None) -> list[np.ndarray]:
+    """Point sets (index arrays into xyz (N, 3) metres) grouped where they lie in one upright plate: two within
+    gap_m of each other whose points together fit a plane within rms_m (RMS) with a normal within upright_nz of
+    level and spread at least min_spread_m (RMS) across their line (`upright_plate`). Groups of two sets or more
+    and at least min_points points in all, whose points all together spread group_spread_m across their line
+    when that is given (lines close side by side pair up, the plate they make must be wide)."""
     from scipy.spatial import cKDTree
 
-    clusters = free_clusters(imap, xyz, planes, min_points=min_cluster)
-    if len(clusters) < 2:
+    if len(parts) < 2:
         return []
-    which = np.concatenate([np.full(len(c), k) for k, c in enumerate(clusters)])
-    every = np.concatenate(clusters)
+    which = np.concatenate([np.full(len(c), k) for k, c in enumerate(parts)])
+    every = np.concatenate(parts)
     tree = cKDTree(xyz[every])
-    sets = _Groups(len(clusters))
-    for k, c in enumerate(clusters):
+    sets = _Groups(len(parts))
+    for k, c in enumerate(parts):
         near = {int(which[j]) for hits in tree.query_ball_point(xyz[c], gap_m) for j in hits}
         for other in sorted(near - {k}):
             if other > k and sets.root(other) != sets.root(k) and upright_plate(
-                    xyz[np.concatenate([c, clusters[other]])], rms_m=rms_m, upright_nz=upright_nz,
+                    xyz[np.concatenate([c, parts[other]])], rms_m=rms_m, upright_nz=upright_nz,
                     min_spread_m=min_spread_m) is not None:
                 sets.join(other, k)
     groups: dict[int, list[int]] = {}
-    for k in range(len(clusters)):
+    for k in range(len(parts)):
         groups.setdefault(sets.root(k), []).append(k)
     out = []
     for members in groups.values():
-        idx = np.concatenate([clusters[k] for k in members])
-        if len(members) >= 2 and len(idx) >= min_points:
+        idx = np.concatenate([parts[k] for k in members])
+        if len(members) >= 2 and len(idx) >= min_points and (group_spread_m is None or upright_plate(
+                xyz[idx], rms_m=rms_m, upright_nz=upright_nz, min_spread_m=group_spread_m) is not None):
             out.append(idx)
     return out
 
