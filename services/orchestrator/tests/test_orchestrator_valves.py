@@ -110,7 +110,10 @@ def test_a_tee_named_valve_with_the_top_of_its_drop_goes_back_to_the_run_and_fre
                                            (300 + n_tee, len(pts), "valve")]):
             imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
         pipe_id, tee_id, valve_id = (int(imap.owner[i]) for i in (0, 300, len(pts) - 1))
-        assert fittings_not_devices(imap, pts) == [(pipe_id, tee_id)], seed
+        tees = []
+        assert fittings_not_devices(imap, pts, tees=tees) == [(pipe_id, tee_id)], seed
+        (tee,) = tees
+        assert np.linalg.norm(np.asarray(tee) - [1.0, 1.0, 2.3]) < 0.03, "the run stays cut where the drop leaves it"
         tee = np.arange(300, 300 + n_tee)
         low = tee[pts[tee, 2] < 2.3 - 2.2 * r - 0.03]
         assert (imap.owner[300:320] == pipe_id).all() and len(low) >= 3 and (imap.owner[low] == -1).all()

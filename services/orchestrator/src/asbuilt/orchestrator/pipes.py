@@ -813,7 +813,8 @@ def drop_ends(imap, xyz: np.ndarray, ceiling_z: float, *, device_m: float = 0.07
 
 def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m: float = 0.2, off_m: float = 0.08,
                          beside_m: float = 0.4, keep: float = 2.0, hang_m: float = 0.01,
-                         min_pipe_points: int = 10, tee_r: float = 2.2, tee_m: float = 0.03) -> list[tuple[int, int]]:
+                         min_pipe_points: int = 10, tee_r: float = 2.2, tee_m: float = 0.03,
+                         tees: list | None = None) -> list[tuple[int, int]]:
     """Give back to its pipe every 'valve' or 'sprinkler' that is a piece or a fitting of it: a collar, a clamp
     band or an elbow hugs the pipe where a valve's body and flanges bulge 1.6-1.9 radii out, a tee holds the top
     of the drop leaving it (`_drop_inside`: a valve's body ends 1.9 radii below a level run), and a sprinkler
@@ -824,7 +825,8 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
     below the host's lowest point (level with a run: a patch of its underside, whatever circle a run seen as a
     shallow arc fits), are part of the pipe. Its points within `keep` times the larger of those distances join the
     host; the rest (a hanger rod, a patch of ceiling, the drop below a tee) are left unowned; the device's votes go
-    with it. xyz (N, 3) metres, z up; returns (pipe id, device id) pairs."""
+    with it; a tee's point on the run's axis (3,) goes to `tees` when given (the run stays cut there). xyz (N, 3)
+    metres, z up; returns (pipe id, device id) pairs."""
     pipes = {}
     for inst in imap.instances.values():
         if inst.label == "pipe":
@@ -859,8 +861,11 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
         r = np.linalg.norm(_cross_section(p - c, d), axis=1)
         med = float(np.median(r))
         sprinkler = inst.label == "sprinkler"
-        if not sprinkler and med >= ratio * pipe_r and not _drop_inside(p, c, d, pipe_r, tee_r, tee_m):
+        drop = None if sprinkler else _drop_inside(p, c, d, pipe_r, tee_r, tee_m)
+        if not sprinkler and med >= ratio * pipe_r and drop is None:
             continue
+        if drop is not None and tees is not None:
+            tees.append((c + float(np.median((drop - c) @ d)) * d).tolist())
         hug = r <= keep * (max(pipe_r, med) if sprinkler else pipe_r)
         imap.owner[idx[hug]] = host
         imap.owner[idx[~hug]] = -1
@@ -870,13 +875,15 @@ def fittings_not_devices(imap, xyz: np.ndarray, *, ratio: float = 1.35, reach_m:
 
 
 def _drop_inside(p: np.ndarray, c: np.ndarray, d: np.ndarray, pipe_r: float, tee_r: float, tee_m: float,
-                 min_points: int = 3) -> bool:
-    """Whether min_points of the (N, 3) points hang more than tee_r radii + tee_m under the axis (centre c, unit
-    direction d) of a level pipe of radius pipe_r: a drop leaving it, which no valve body reaches. Metres, z up."""
+                 min_points: int = 3) -> np.ndarray | None:
+    """The (K, 3) points, of the (N, 3) points p, hanging more than tee_r radii + tee_m under the axis (centre c,
+    unit direction d) of a level pipe of radius pipe_r when there are min_points of them (a drop leaving it, which
+    no valve body reaches), else None. Metres, z up."""
     if abs(float(d[2])) > 0.3:
-        return False
+        return None
     t = (p - c) @ d
-    return int((p[:, 2] - (c[2] + t * d[2]) < -(tee_r * pipe_r + tee_m)).sum()) >= min_points
+    low = p[p[:, 2] - (c[2] + t * d[2]) < -(tee_r * pipe_r + tee_m)]
+    return low if len(low) >= min_points else None
 
 
 def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = 30, bin_m: float = 0.02,

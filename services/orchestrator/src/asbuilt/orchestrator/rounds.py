@@ -125,7 +125,7 @@ class GeometricSteps:
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} small pipe pieces to the run whose axis holds "
                        "them", pairs=[list(p) for p in joined])
-        back = fittings_not_devices(self.imap, self.scene.xyz)
+        back = fittings_not_devices(self.imap, self.scene.xyz, tees=self.doc.setdefault("tees", []))
         if back:
             self.trace("merge_fragments", f"gave {len(back)} 'valves' and 'sprinklers' hugging a pipe (a collar, "
                        "a clamp, an elbow, a stretch of the run; no valve body bulging out, no head below a drop) "
