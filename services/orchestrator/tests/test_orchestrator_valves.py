@@ -73,7 +73,15 @@ def _seen_tube(x0, x1, radius, n, rng, *, y=1.0, z=2.3):
     return np.column_stack([x, y + radius * np.sin(a), z - radius * np.cos(a)]) + rng.normal(0, 0.002, (n, 3))
 
 
-def test_a_collar_named_valve_goes_back_to_its_pipe_and_a_valve_body_stays():
+def _labelled(n, spans):
+    """An instance map of n points holding one instance per (lo, hi, label) span of point indices."""
+    imap = InstanceMap(n)
+    for k, (lo, hi, lab) in enumerate(spans):
+        imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
+    return imap
+
+
+def test_a_collar_or_a_tee_named_valve_goes_back_to_its_pipe_and_a_valve_body_stays():
     from asbuilt.orchestrator.pipes import fittings_not_devices
 
     for seed in range(6):
@@ -83,40 +91,24 @@ def test_a_collar_named_valve_goes_back_to_its_pipe_and_a_valve_body_stays():
         collar = _seen_tube(0.5, 0.56, 1.2 * r, 25, rng)
         body = _seen_tube(1.45, 1.55, 1.85 * r, 40, rng)
         pts = np.vstack([pipe, collar, body])
-        imap = InstanceMap(len(pts))
-        for k, (lo, hi, lab) in enumerate([(0, 300, "pipe"), (300, 325, "valve"), (325, 365, "valve")]):
-            imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
+        imap = _labelled(len(pts), [(0, 300, "pipe"), (300, 325, "valve"), (325, 365, "valve")])
         pipe_id, collar_id, valve_id = (int(imap.owner[i]) for i in (0, 300, 325))
         assert fittings_not_devices(imap, pts) == [(pipe_id, collar_id)], seed
         assert (imap.owner[300:325] == pipe_id).all() and imap.instances[pipe_id].label == "pipe"
         assert imap.instances[valve_id].label == "valve" and (imap.owner[325:] == valve_id).all()
-
-
-def test_a_tee_named_valve_with_the_top_of_its_drop_goes_back_to_the_run_and_frees_the_drop():
-    from asbuilt.orchestrator.pipes import fittings_not_devices
-
-    for seed in range(6):
-        rng = np.random.default_rng(seed)
-        r = rng.uniform(0.016, 0.025)
-        run = _seen_tube(0.0, 2.0, r, 300, rng)
-        collar = _seen_tube(0.95, 1.05, 1.5 * r, 20, rng)
-        z = np.arange(2.3 - r - 0.03, 2.3 - 0.2, -0.03)
-        drop = np.column_stack([np.full_like(z, 1.0), np.full_like(z, 1.0), z]) + rng.normal(0, 0.003, (len(z), 3))
-        body = _seen_tube(1.45, 1.55, 1.85 * r, 40, rng)
-        pts = np.vstack([run, collar, drop, body])
-        n_tee = 20 + len(drop)
-        imap = InstanceMap(len(pts))
-        for k, (lo, hi, lab) in enumerate([(0, 300, "pipe"), (300, 300 + n_tee, "valve"),
-                                           (300 + n_tee, len(pts), "valve")]):
-            imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
+        z = np.arange(2.3 - r - 0.03, 2.3 - 0.28, -0.03)
+        drop = np.column_stack([np.full_like(z, 0.53), np.full_like(z, 1.0), z]) + rng.normal(0, 0.003, (len(z), 3))
+        pts = np.vstack([pipe, collar, drop, body])
+        n_tee = 25 + len(drop)
+        imap = _labelled(len(pts), [(0, 300, "pipe"), (300, 300 + n_tee, "valve"), (300 + n_tee, len(pts), "valve")])
         pipe_id, tee_id, valve_id = (int(imap.owner[i]) for i in (0, 300, len(pts) - 1))
         tees = []
         assert fittings_not_devices(imap, pts, tees=tees) == [(pipe_id, tee_id)], seed
         (tee,) = tees
-        assert np.linalg.norm(np.asarray(tee) - [1.0, 1.0, 2.3]) < 0.03, "the run stays cut where the drop leaves it"
-        tee = np.arange(300, 300 + n_tee)
-        low = tee[pts[tee, 2] < 2.3 - 2.2 * r - 0.03]
-        assert (imap.owner[300:320] == pipe_id).all() and len(low) >= 3 and (imap.owner[low] == -1).all()
+        assert np.linalg.norm(np.asarray(tee) - [0.53, 1.0, 2.3]) < 0.03, "the run stays cut where the drop leaves it"
+        held = np.arange(300, 300 + n_tee)
+        low = held[pts[held, 2] < 2.3 - 2.2 * r - 0.03]
+        assert (imap.owner[300:325] == pipe_id).all() and len(low) >= 3 and (imap.owner[low] == -1).all()
         assert imap.instances[valve_id].label == "valve", "a valve body a little under its run stays"
 
 
@@ -140,9 +132,7 @@ def test_a_stretch_of_a_run_named_sprinkler_goes_back_to_it_and_a_head_below_its
         assert imap.instances[head_id].label == "sprinkler" and (imap.owner[375:] == head_id).all()
         level = pts.copy()
         level[375:, 2] += 0.12
-        imap = InstanceMap(len(pts))
-        for k, (lo, hi, lab) in enumerate(spans):
-            imap.add_observation(np.arange(lo, hi), Evidence(k, 0, 0.9, lab, 0.95, hi - lo))
+        imap = _labelled(len(pts), spans)
         assert (int(imap.owner[315]), head_id) in fittings_not_devices(imap, level), "a 'head' level with its pipe"
 
 
