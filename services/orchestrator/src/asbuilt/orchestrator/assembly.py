@@ -184,9 +184,10 @@ def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, label: str = "
     outside the outline of its recessed points (beyond recess_m from that face, grown by grow_m) go back to the
     nearest wall instance within reach_m, or to nobody. xyz (N, 3) metres; returns {instance id: points given
     back}."""
-    from .surfaces import to_nearest_surface
+    from .surfaces import surface_index, to_nearest_surface
 
     planes = np.asarray(planes, float).reshape(-1, 4)
+    walls = surface_index(imap, xyz, ("wall",))
     out: dict[int, int] = {}
     for i in [i for i, inst in imap.instances.items() if inst.label == label]:
         idx = imap.points_of(i)
@@ -209,7 +210,7 @@ def trim_to_opening(imap, xyz: np.ndarray, planes: np.ndarray, *, label: str = "
         back = idx[face & ~((uv >= lo) & (uv <= hi)).all(axis=1)]
         if not len(back):
             continue
-        to_nearest_surface(imap, xyz, back, labels=("wall",), reach_m=reach_m)
+        to_nearest_surface(imap, xyz, back, walls, reach_m=reach_m)
         out[i] = int(len(back))
     return out
 

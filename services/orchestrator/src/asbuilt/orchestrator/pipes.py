@@ -335,8 +335,8 @@ def surface_points_back(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
     """Pipe instances give the points they hold within surface_m of a site plane (P, 4) to the wall, floor or
     ceiling instance whose point lies nearest within reach_m, else to nobody: the strip of ceiling or wall behind a
     run that its masks took, out to the tail of the surface's range noise (2-2.5 cm; it skews the run's radius and
-    hides the branches leaving it; a pipe on its clips keeps its own points a few centimetres off the plane). Emptied pipe instances are dropped. xyz (N, 3) metres;
-    returns {pipe: points given}."""
+    hides the branches leaving it; a pipe on its clips keeps its own points a few centimetres off the plane).
+    Emptied pipe instances are dropped. xyz (N, 3) metres; returns {pipe: points given}."""
     from scipy.spatial import cKDTree
 
     from .surfaces import SURFACES

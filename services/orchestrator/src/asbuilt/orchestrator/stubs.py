@@ -40,12 +40,11 @@ class StubSettings:
 def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSettings = StubSettings()) -> list[dict]:
     """For every valve on a pipe run (its centre within the run's radius + on_axis_m of the axis, beyond the run's
     end), the scan points that nobody holds, or an unnamed instance holds (a mask over the stub and the wall corner
-    it enters), on the run's axis line past the device (within radius + tol_m, off the
-    site planes (P, 4) by surface_m, starting within start_m of the device's far edge, no gap over step_m) up to the
-    wall the pipe enters (its last point within wall_m of a wall plane, or a wall it passes through:
-    `walls.wall_crossings`) become a pipe of their own with the run's evidence when there are at least min_points
-    (loose pieces of the valve's own body end at no wall). xyz (N, 3) metres; returns {"run", "device", "pipe",
-    "points"} per stub made."""
+    it enters), on the run's axis line past the device (within radius + tol_m, off the site planes (P, 4) by
+    surface_m, starting within start_m of the device's far edge, no gap over step_m) up to the wall the pipe enters
+    (its last point within wall_m of a wall plane, or a wall it passes through: `walls.wall_crossings`) become a
+    pipe of their own with the run's evidence when there are at least min_points (loose pieces of the valve's own
+    body end at no wall). xyz (N, 3) metres; returns {"run", "device", "pipe", "points"} per stub made."""
     planes = np.asarray(planes, float).reshape(-1, 4)
     walls = wall_planes(planes)
     if not len(walls):

@@ -359,17 +359,24 @@ def slotted_patches(imap, xyz: np.ndarray, rgb: np.ndarray, *, labels: tuple[str
     return out
 
 
-def to_nearest_surface(imap, xyz: np.ndarray, idx: np.ndarray, *, labels: tuple[str, ...] = SURFACES,
-                       reach_m: float = 0.1, patch: bool = False) -> None:
-    """Give the scan points idx to the instance labelled one of `labels` owning the nearest point within reach_m
-    of each, or to nobody; with patch (one patch of a surface, wider than reach_m), those beyond reach_m go to the
-    instance that takes most of the others. xyz (N, 3) metres."""
+def surface_index(imap, xyz: np.ndarray, labels: tuple[str, ...] = SURFACES) -> tuple[np.ndarray, object]:
+    """(held, tree): the scan points that instances labelled one of `labels` hold (index array) and a KD-tree over
+    them (None when there are none), for `to_nearest_surface`. xyz (N, 3) metres."""
     from scipy.spatial import cKDTree
 
     held = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label in labels]))[0]
+    return held, cKDTree(xyz[held]) if len(held) else None
+
+
+def to_nearest_surface(imap, xyz: np.ndarray, idx: np.ndarray, index: tuple[np.ndarray, object], *,
+                       reach_m: float = 0.1, patch: bool = False) -> None:
+    """Give the scan points idx to the instance owning the nearest point of `index` (`surface_index`) within
+    reach_m of each, or to nobody; with patch (one patch of a surface, wider than reach_m), those beyond reach_m go
+    to the instance that takes most of the others. xyz (N, 3) metres."""
+    held, tree = index
     owner = np.full(len(idx), -1)
-    if len(held) and len(idx):
-        d, j = cKDTree(xyz[held]).query(xyz[idx], k=1)
+    if tree is not None and len(idx):
+        d, j = tree.query(xyz[idx], k=1)
         owner[d <= reach_m] = imap.owner[held[j[d <= reach_m]]]
     if patch and (owner >= 0).any():
         owner[owner < 0] = np.bincount(owner[owner >= 0]).argmax()
@@ -389,6 +396,7 @@ def trim_to_grilles(imap, xyz: np.ndarray, rgb: np.ndarray, planes: np.ndarray, 
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     lum = np.asarray(rgb, float).mean(axis=1) / 255.0
+    index = surface_index(imap, xyz)
     out: dict[int, int] = {}
     for i in [i for i, inst in imap.instances.items() if inst.label == label]:
         idx = imap.points_of(i)
@@ -406,7 +414,7 @@ def trim_to_grilles(imap, xyz: np.ndarray, rgb: np.ndarray, planes: np.ndarray, 
         back = idx[~((uv >= lo) & (uv <= hi)).all(axis=1) & (dist.min(axis=1) <= relief_m)]
         if len(back) < min_back:
             continue
-        to_nearest_surface(imap, xyz, back, reach_m=reach_m, patch=True)
+        to_nearest_surface(imap, xyz, back, index, reach_m=reach_m, patch=True)
         out[i] = int(len(back))
     return out
 
