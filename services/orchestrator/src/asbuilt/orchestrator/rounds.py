@@ -544,47 +544,48 @@ class GeometricSteps:
 
     def _plate_strips(self) -> None:
         """Free clusters lying in one upright plate (`surfaces.plate_strips`: a urinal screen scanned in lines too
-        far apart to link) are tried together as anything but a surface or a pipe; a group is asked once."""
-        from .surfaces import SURFACES, plate_strips
+        far apart to link) are tried together (`_try_once_in_a_plate`)."""
+        from .surfaces import plate_strips
 
         assert self.imap is not None
-        asked = self.doc.setdefault("plate_strips", [])
-        groups = []
-        for idx in plate_strips(self.imap, self.scene.xyz, self._site_planes()):
-            key = f"{int(idx.min())}:{len(idx)}"
-            if key not in asked:
-                asked.append(key)
-                groups.append(idx)
-        tried, kept = self._candidates(groups, "free scan lines lying in one upright plate", set(SURFACES) | {"pipe"})
-        if tried:
-            self.trace("free_pieces", f"{len(tried)} groups of free scan lines lying in one upright plate; the VLM "
-                       f"named {len(kept)} with confidence", candidates=tried, kept=kept)
+        self._try_once_in_a_plate("plate_strips", plate_strips(self.imap, self.scene.xyz, self._site_planes()),
+                                  "free scan lines lying in one upright plate",
+                                  "groups of free scan lines lying in one upright plate")
 
     def _floating_bars(self) -> None:
         """Plumb 'pipes' ending in the air at both ends and joined to no plumbing (`results.floating_pipes`) that
         lie side by side in one upright plate (`surfaces.plate_groups`: a urinal screen seen as scan lines that
         masks took one by one: lines close side by side pair up, the plate they make must be 5 cm wide RMS and may be
-        1.5 cm thick RMS, a bar's points spreading across the plate's edge) are tried together as anything but a
-        surface or a pipe; a group is asked once."""
+        1.5 cm thick RMS, a bar's points spreading across the plate's edge) are tried together
+        (`_try_once_in_a_plate`)."""
         from .results import floating_pipes
-        from .surfaces import SURFACES, plate_groups
+        from .surfaces import plate_groups
 
         assert self.imap is not None
         site = self.doc["site"]
         bars = floating_pipes(self.imap, self.scene.xyz, site["floor_z"], site["ceiling_z"])
-        asked = self.doc.setdefault("floating_bars", [])
-        groups = []
-        for idx in plate_groups(self.scene.xyz, [self.imap.points_of(i) for i in sorted(bars)], rms_m=0.015,
-                                min_spread_m=0.02, group_spread_m=0.05):
+        groups = plate_groups(self.scene.xyz, [self.imap.points_of(i) for i in sorted(bars)], rms_m=0.015,
+                              min_spread_m=0.02, group_spread_m=0.05)
+        self._try_once_in_a_plate("floating_bars", groups,
+                                  "plumb pipes ending in the air side by side in one upright plate",
+                                  "groups of plumb 'pipes' ending in the air lie side by side in one upright plate")
+
+    def _try_once_in_a_plate(self, memo: str, groups: list[np.ndarray], why: str, what: str) -> None:
+        """Point groups (index arrays) lying in one upright plate are tried as objects (`_candidates`) as anything
+        but a surface or a pipe, each group once (its first point and size recorded in doc[memo])."""
+        from .surfaces import SURFACES
+
+        asked = self.doc.setdefault(memo, [])
+        new = []
+        for idx in groups:
             key = f"{int(idx.min())}:{len(idx)}"
             if key not in asked:
                 asked.append(key)
-                groups.append(idx)
-        tried, kept = self._candidates(groups, "plumb pipes ending in the air side by side in one upright plate",
-                                       set(SURFACES) | {"pipe"})
+                new.append(idx)
+        tried, kept = self._candidates(new, why, set(SURFACES) | {"pipe"})
         if tried:
-            self.trace("free_pieces", f"{len(tried)} groups of plumb 'pipes' ending in the air lie side by side in one "
-                       f"upright plate; the VLM named {len(kept)} with confidence", candidates=tried, kept=kept)
+            self.trace("free_pieces", f"{len(tried)} {what}; the VLM named {len(kept)} with confidence",
+                       candidates=tried, kept=kept)
 
     def _plate_rests(self) -> None:
         """Free clusters continuing a partition's plate (`surfaces.plate_rests`: the rest of a cubicle side or a
