@@ -337,9 +337,7 @@ def surface_points_back(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
     run that its masks took, out to the tail of the surface's range noise (2-2.5 cm; it skews the run's radius and
     hides the branches leaving it; a pipe on its clips keeps its own points a few centimetres off the plane).
     Emptied pipe instances are dropped. xyz (N, 3) metres; returns {pipe: points given}."""
-    from scipy.spatial import cKDTree
-
-    from .surfaces import SURFACES
+    from .surfaces import surface_index, to_nearest_surface
 
     planes = np.asarray(planes, float).reshape(-1, 4)
     held = pipe_points(imap)
@@ -349,14 +347,8 @@ def surface_points_back(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m:
     if not len(back):
         return {}
     donors = imap.owner[back].copy()
-    surface = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label in SURFACES]))[0]
-    new_owner = np.full(len(back), -1)
-    if len(surface):
-        dist, near = cKDTree(xyz[surface]).query(xyz[back], k=1, distance_upper_bound=reach_m)
-        ok = np.isfinite(dist)
-        new_owner[ok] = imap.owner[surface[near[ok]]]
-    imap.owner[back] = new_owner
-    imap.strength[back[new_owner < 0]] = 0.0
+    to_nearest_surface(imap, xyz, back, surface_index(imap, xyz), reach_m=reach_m)
+    imap.strength[back[imap.owner[back] < 0]] = 0.0
     out = {int(i): int(n) for i, n in zip(*np.unique(donors, return_counts=True))}
     for i in out:
         if not (imap.owner == i).any():
