@@ -116,7 +116,7 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
         cand = near[sel]
         if len(cand) < 2:
             continue
-        comp = connected_parts(xyz[cand] * np.array([1.0, 1.0, s.link_m / s.plumb_link_m]), s.link_m)
+        comp = _plumb_parts(xyz[cand], s.link_m, s)
         for k in np.unique(comp):
             col = cand[comp == k]
             q = xyz[col]
@@ -147,6 +147,12 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
             out.append({"run": run, "points": col, "drop": np.setdiff1d(col, head), "head": head,
                         "t": float((top - c) @ d), "axis": (c, d, t0, t1, radius), "named": bool(named.any())})
     return _one_column_a_drop(out, xyz, s)
+
+
+def _plumb_parts(points: np.ndarray, across_m: float, s: DropSettings) -> np.ndarray:
+    """(N,) part labels of the (N, 3) metre points of a plumb column: linked within across_m across and within
+    plumb_link_m one above the other (`recut.connected_parts` on heights scaled by their ratio)."""
+    return connected_parts(points * np.array([1.0, 1.0, across_m / s.plumb_link_m]), across_m)
 
 
 def thin_head(xyz: np.ndarray, drop: np.ndarray, head: np.ndarray, s: DropSettings) -> bool:
@@ -282,8 +288,7 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
             col = np.flatnonzero(sel)
             if len(col) < s.min_points:
                 continue
-            span = 2 * (up[4] + s.beside_m)
-            comp = connected_parts(xyz[col] * np.array([1.0, 1.0, span / s.plumb_link_m]), span)
+            comp = _plumb_parts(xyz[col], 2 * (up[4] + s.beside_m), s)
             k = np.bincount(comp).argmax()
             col = col[comp == k]
             if len(col) >= s.min_points:
@@ -334,7 +339,7 @@ def end_risers(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, ...
             if len(cand) < s.min_points or np.isin(others[(others >= 0) & (others != run)], pipes).any():
                 continue
             span = 2 * (radius + s.beside_m)
-            comp = connected_parts(xyz[cand] * np.array([1.0, 1.0, span / s.plumb_link_m]), span)
+            comp = _plumb_parts(xyz[cand], span, s)
             for k in np.unique(comp):
                 col = cand[comp == k]
                 q = xyz[col]
