@@ -8,7 +8,7 @@ import pytest
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap, merge_coplanar_fragments
 from asbuilt.orchestrator.pipes import (RunSettings, absorb_pipe_pieces, branch_stubs, cut_at_branches, drop_ends,
                                        free_drops, free_pieces_on_pipes, grow_along_axes, hanging_bars, hidden_runs,
-                                       join_strips, resegment_pipes, split_off_runs, straight_runs,
+                                       join_strips, plumb_columns, resegment_pipes, split_off_runs, straight_runs,
                                        stripes_to_surfaces, stub_heads, surface_points_back, touching_pipes)
 from asbuilt.orchestrator.plates import resegment_plates, seam_between, two_faces
 from asbuilt.orchestrator.recut import grow_fixtures, off_plane_core, split_fixture_rows, split_off_fixtures
@@ -593,6 +593,42 @@ def test_a_riser_the_wall_holds_is_a_hidden_run_and_lines_across_a_plate_standin
     assert len(hidden_runs(imap, pts, planes)) == 1, "free points on the riser's axis are a hidden run too"
     imap.add_observation(np.arange(3000, n_r), Evidence(2, 0, 0.9, "pipe", 0.95, len(riser)))
     assert hidden_runs(imap, pts, planes) == [], "a run a pipe already holds is no hidden one"
+
+
+def _sparse_riser(x, y, z0, z1, r=0.016, rng=None):
+    """A riser seen as two scan lines either side of its axis, a point on each every 15-33 cm (metres)."""
+    rng = RNG if rng is None else rng
+    out, z = [], z0
+    while z < z1:
+        for side in (-1, 1):
+            out.append([x + side * r, y + rng.normal(0, 0.004), z + rng.normal(0, 0.01)])
+        z += rng.uniform(0.15, 0.33)
+    return np.array(out)
+
+
+def test_a_sparse_riser_is_a_plumb_column_and_a_leaf_seen_edge_on_or_a_plate_seen_across_are_not():
+    rng = np.random.default_rng(11)
+    riser = _sparse_riser(1.1, 0.06, 0.3, 2.6, rng=rng)
+    edge = np.c_[np.full(30, 2.0) + rng.normal(0, 0.003, 30), np.full(30, 0.3), np.linspace(0.1, 2.0, 30)]
+    plate = np.c_[rng.uniform(2.5, 2.9, 200), np.full(200, 0.3), rng.uniform(0.1, 2.0, 200)]
+    pts = np.vstack([riser, edge, plate])
+    cols = plumb_columns(pts, np.arange(len(pts)))
+    assert len(cols) == 1 and set(cols[0].tolist()) == set(range(len(riser)))
+
+
+def test_a_sparse_riser_a_crowded_wall_holds_is_a_hidden_run():
+    rng = np.random.default_rng(12)
+    wall = np.c_[rng.uniform(0, 3, 3000), rng.normal(0, 0.003, 3000), rng.uniform(0, 2.6, 3000)]
+    clutter = np.c_[rng.uniform(0, 3, 2000), rng.uniform(0.2, 0.7, 2000), rng.uniform(0, 2.6, 2000)]
+    riser = _sparse_riser(1.1, 0.06, 0.3, 2.6, rng=rng)
+    pts = np.vstack([wall, riser, clutter])
+    n_r = len(wall) + len(riser)
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(n_r), Evidence(0, 0, 0.9, "wall", 0.95, n_r))
+    planes = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    runs = hidden_runs(imap, pts, planes)
+    assert [sorted(r.tolist()) for r in runs] == [list(range(len(wall), n_r))], \
+        "the wall's points off its plane are the riser; the free clutter around is no run"
 
 
 def test_a_basin_instance_over_two_basins_is_cut_into_them_and_a_basin_seen_in_two_pieces_is_not():

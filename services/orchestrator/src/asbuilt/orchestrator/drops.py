@@ -8,7 +8,7 @@ import numpy as np
 
 from .lifting import pipe_axis
 from .pipes import pipe_runs
-from .recut import connected_parts
+from .recut import plumb_parts
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,7 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
         cand = near[sel]
         if len(cand) < 2:
             continue
-        comp = _plumb_parts(xyz[cand], s.link_m, s)
+        comp = plumb_parts(xyz[cand], s.link_m, s.plumb_link_m)
         for k in np.unique(comp):
             col = cand[comp == k]
             q = xyz[col]
@@ -147,12 +147,6 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
             out.append({"run": run, "points": col, "drop": np.setdiff1d(col, head), "head": head,
                         "t": float((top - c) @ d), "axis": (c, d, t0, t1, radius), "named": bool(named.any())})
     return _one_column_a_drop(out, xyz, s)
-
-
-def _plumb_parts(points: np.ndarray, across_m: float, s: DropSettings) -> np.ndarray:
-    """(N,) part labels of the (N, 3) metre points of a plumb column: linked within across_m across and within
-    plumb_link_m one above the other (`recut.connected_parts` on heights scaled by their ratio)."""
-    return connected_parts(points * np.array([1.0, 1.0, across_m / s.plumb_link_m]), across_m)
 
 
 def thin_head(xyz: np.ndarray, drop: np.ndarray, head: np.ndarray, s: DropSettings) -> bool:
@@ -288,7 +282,7 @@ def riser_columns(imap, xyz: np.ndarray, *, loose: tuple[str, ...] = ("unknown",
             col = np.flatnonzero(sel)
             if len(col) < s.min_points:
                 continue
-            comp = _plumb_parts(xyz[col], 2 * (up[4] + s.beside_m), s)
+            comp = plumb_parts(xyz[col], 2 * (up[4] + s.beside_m), s.plumb_link_m)
             k = np.bincount(comp).argmax()
             col = col[comp == k]
             if len(col) >= s.min_points:
@@ -339,7 +333,7 @@ def end_risers(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, ...
             if len(cand) < s.min_points or np.isin(others[(others >= 0) & (others != run)], pipes).any():
                 continue
             span = 2 * (radius + s.beside_m)
-            comp = _plumb_parts(xyz[cand], span, s)
+            comp = plumb_parts(xyz[cand], span, s.plumb_link_m)
             for k in np.unique(comp):
                 col = cand[comp == k]
                 q = xyz[col]

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .lifting import AIM_M, aims_at, fit_axis, pipe_axis
-from .recut import connected_parts, plane_distance, recut_instances
+from .recut import connected_parts, plane_distance, plumb_parts, recut_instances
 from .surfaces import free_off_plane
 from .walls import wall_crossings, wall_planes, wall_sides
 
@@ -364,7 +364,9 @@ def hidden_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float =
     every mask gave to the wall or cut into unnamed pieces. A run has min_points within tol_m of its axis over
     at least min_length_m (gaps up to 30 cm) and stands alone: fewer than max_ring times its own points lie off
     the surfaces in the ring ring_m beyond its radius along it (a stripe of a plate or of a missed wall has its
-    plate around it). xyz (N, 3) metres, planes (P, 4)."""
+    plate around it). A riser seen as a few points every 20-50 cm that a wall or an unknown holds is rarely drawn
+    by the line search among all those points: the plumb columns among the held ones (`plumb_columns`) that no
+    run took are runs too. xyz (N, 3) metres, planes (P, 4)."""
     from .surfaces import SURFACES
 
     off = off_surfaces(imap, xyz, np.asarray(planes, float).reshape(-1, 4), surface_m)
@@ -374,15 +376,40 @@ def hidden_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float =
         return []
     s = RunSettings(tol_m=tol_m, min_points=min_points, min_length_m=min_length_m)
     others = np.nonzero(off)[0]
+    runs = [pool[r] for r in straight_runs(xyz[pool], s)]
+    held = np.setdiff1d(pool[imap.owner[pool] >= 0], np.concatenate([np.zeros(0, int), *runs]))
     out = []
-    for r in straight_runs(xyz[pool], s):
-        idx = pool[r]
+    for idx in runs + plumb_columns(xyz, held):
         c, d, t0, t1, radius = pipe_axis(xyz[idx])
         rel = xyz[others] - c
         t = rel @ d
         dist = np.linalg.norm(rel - t[:, None] * d, axis=1)
         ring = (t >= t0) & (t <= t1) & (dist > radius + ring_m[0]) & (dist < radius + ring_m[1])
         if int(ring.sum()) < max_ring * len(idx):
+            out.append(idx)
+    return out
+
+
+def plumb_columns(xyz: np.ndarray, pool: np.ndarray, *, across_m: float = 0.04, plumb_m: float = 0.35,
+                  min_points: int = 8, min_height_m: float = 0.8, spread_m: tuple[float, float] = (0.01, 0.03),
+                  reach_m: float = 0.05) -> list[np.ndarray]:
+    """Plumb columns (index arrays) among the pool's points (indices into xyz (N, 3) metres): points linked within
+    across_m across and plumb_m one above the other (`recut.plumb_parts`), at least min_points over min_height_m,
+    spreading spread_m (RMS, seen from above) about their centre and none farther than reach_m from it: the two
+    scan lines either side of a riser, not the single line of a plate or a door leaf seen edge-on (under 1 cm)
+    nor a plate seen across."""
+    out = []
+    if len(pool) < min_points:
+        return out
+    comp = plumb_parts(xyz[pool], across_m, plumb_m)
+    for k in np.unique(comp):
+        idx = pool[comp == k]
+        if len(idx) < min_points:
+            continue
+        q = xyz[idx]
+        flat = np.linalg.norm(q[:, :2] - q[:, :2].mean(axis=0), axis=1)
+        spread = float(np.sqrt((flat ** 2).mean()))
+        if float(np.ptp(q[:, 2])) >= min_height_m and spread_m[0] <= spread <= spread_m[1] and flat.max() <= reach_m:
             out.append(idx)
     return out
 

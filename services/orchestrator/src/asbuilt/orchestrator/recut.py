@@ -232,6 +232,12 @@ def reached(pool: np.ndarray, seeds: np.ndarray, link_m: float) -> np.ndarray:
     return taken
 
 
+def plumb_parts(p: np.ndarray, across_m: float, plumb_m: float) -> np.ndarray:
+    """Connected-component id (N,) of (N, 3) metre points linked within across_m across and within plumb_m one
+    above the other (`connected_parts` on heights scaled by their ratio): the scan lines of a plumb column."""
+    return connected_parts(p * np.array([1.0, 1.0, across_m / plumb_m]), across_m)
+
+
 def connected_parts(p: np.ndarray, link_m: float) -> np.ndarray:
     """Connected-component id (N,) of (N, 3) points linked when closer than link_m."""
     import scipy.sparse as sp
