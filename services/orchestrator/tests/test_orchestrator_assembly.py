@@ -159,6 +159,26 @@ def test_a_plane_set_back_in_the_wall_takes_no_wall_face_in_front_of_it():
     assert (imap.owner[len(leaf):len(leaf) + len(face)] == w).all()
 
 
+def test_a_pane_set_in_its_opening_is_a_recessed_pane_but_a_door_leaf_or_a_wall_end_is_not():
+    from asbuilt.orchestrator.assembly import recessed_panes
+
+    g = np.arange(0.0, 1.0, 0.06)
+    pane = np.array([[1.0 + x, -0.11, 1.4 + 0.7 * z] for x in g for z in g[::2]])       # glazing 11 cm in
+    leaf = np.array([[2.5 + 0.9 * x, -0.05, 2.0 * z] for x in g for z in g])           # a door leaf 5 cm in
+    end = np.array([[4.0, -d, 0.5 + 2.0 * z] for d in np.arange(0.05, 0.28, 0.03) for z in g])  # a wall's end
+    face = np.array([[x, 0.0, z] for x in np.arange(0.0, 4.5, 0.05) for z in np.arange(0.0, 2.6, 0.1)])
+    floor = np.array([[x, y, 0.0] for x in np.arange(0.0, 4.5, 0.1) for y in np.arange(0.1, 3.0, 0.1)])
+    pts = np.vstack([pane, leaf, end, face, floor])
+    n_wall = len(pts) - len(floor)
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(pane), n_wall), Evidence(0, 1, 0.9, "wall", 0.95, n_wall - len(pane)))
+    imap.add_observation(np.arange(n_wall, len(pts)), Evidence(0, 2, 0.9, "floor", 0.95, len(floor)))
+    got = recessed_panes(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]), 0.0, 2.6)
+    assert [sorted(c.tolist()) for c in got] == [list(range(len(pane)))], "the pane nobody held; wall held the rest"
+    imap.add_observation(np.arange(len(pane)), Evidence(0, 3, 0.9, "window", 0.95, len(pane)))
+    assert recessed_panes(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]), 0.0, 2.6) == [], "a named pane is no candidate"
+
+
 def test_a_door_keeps_its_leaf_and_frame_and_gives_the_wall_face_beyond_them_back():
     from asbuilt.orchestrator.assembly import trim_to_opening
 

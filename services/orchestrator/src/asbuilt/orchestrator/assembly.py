@@ -229,6 +229,38 @@ def facing_room(walls: np.ndarray, xyz: np.ndarray, *, beyond_m: float = 0.05) -
     return walls
 
 
+def recessed_panes(imap, xyz: np.ndarray, walls: np.ndarray, floor_z: float, ceiling_z: float, *,
+                   recess_m: float = 0.04, deep_m: float = 0.3, band_m: float = 0.06,
+                   depth_m: tuple[float, float] = (0.06, 0.2), link_m: float = 0.15, min_points: int = 10,
+                   sill_m: float = 0.3, head_m: float = 0.1) -> list[np.ndarray]:
+    """Clusters (index arrays) of the points a wall instance or nobody holds that lie recessed behind a wall face
+    (W, 4; recess_m..deep_m away from the room: `facing_room`), from sill_m above the floor to head_m under the
+    ceiling, linked closer than link_m, of min_points at least, whose depth behind the face is one band (10th to
+    90th percentile within band_m, the median within depth_m): a pane set in its opening that no mask named (the
+    end of a wall meeting it spreads over the wall's whole thickness; a door leaf sits 4-6 cm in). xyz (N, 3)
+    metres."""
+    from .recut import connected_parts
+
+    walls = facing_room(walls, xyz)
+    held = np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "wall"]) | (imap.owner < 0)
+    height = (xyz[:, 2] > floor_z + sill_m) & (xyz[:, 2] < ceiling_z - head_m)
+    out = []
+    for w in walls:
+        set_in = -(xyz @ w[:3] + w[3])
+        pool = np.nonzero(held & height & (set_in > recess_m) & (set_in < deep_m))[0]
+        if len(pool) < min_points:
+            continue
+        comp = connected_parts(xyz[pool], link_m)
+        for k in np.unique(comp):
+            c = pool[comp == k]
+            if len(c) < min_points:
+                continue
+            p10, p50, p90 = np.percentile(set_in[c], [10.0, 50.0, 90.0])
+            if p90 - p10 <= band_m and depth_m[0] <= p50 <= depth_m[1]:
+                out.append(c)
+    return out
+
+
 def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "window", recess_m: float = 0.04,
                  deep_m: float = 0.3, link_m: float = 0.15, min_points: int = 10) -> dict[int, int]:
     """A window is what its wall opening holds: the points a wall instance took that lie recessed in the wall plane

@@ -40,8 +40,8 @@ class GeometricSteps:
 
     def _recut_pieces(self) -> None:
         """Pipes re-cut into straight runs, partitions into single plates, basin rows into fixtures; points off the
-        surfaces, free clusters, drop ends and pipe bulges tried as objects of their own; runs grown along their
-        axes."""
+        surfaces, free clusters, panes set in the walls' openings, drop ends and pipe bulges tried as objects of their
+        own; runs grown along their axes."""
         from .plates import resegment_plates
 
         assert self.imap is not None
@@ -59,6 +59,7 @@ class GeometricSteps:
         self._unknown_parts()
         self._hidden_runs()
         self._free_pieces()
+        self._recessed_panes()
         self._drop_ends()
         self._inline_devices()
         self._grow_runs()
@@ -544,11 +545,11 @@ class GeometricSteps:
 
     def _plate_strips(self) -> None:
         """Free clusters lying in one upright plate (`surfaces.plate_strips`: a urinal screen scanned in lines too
-        far apart to link) are tried together (`_try_once_in_a_plate`)."""
+        far apart to link) are tried together (`_try_once`)."""
         from .surfaces import plate_strips
 
         assert self.imap is not None
-        self._try_once_in_a_plate("plate_strips", plate_strips(self.imap, self.scene.xyz, self._site_planes()),
+        self._try_once("plate_strips", plate_strips(self.imap, self.scene.xyz, self._site_planes()),
                                   "free scan lines lying in one upright plate",
                                   "groups of free scan lines lying in one upright plate")
 
@@ -557,7 +558,7 @@ class GeometricSteps:
         lie side by side in one upright plate (`surfaces.plate_groups`: a urinal screen seen as scan lines that
         masks took one by one: lines close side by side pair up, the plate they make must be 5 cm wide RMS and may be
         1.5 cm thick RMS, a bar's points spreading across the plate's edge) are tried together
-        (`_try_once_in_a_plate`)."""
+        (`_try_once`)."""
         from .results import floating_pipes
         from .surfaces import plate_groups
 
@@ -566,13 +567,28 @@ class GeometricSteps:
         bars = floating_pipes(self.imap, self.scene.xyz, site["floor_z"], site["ceiling_z"])
         groups = plate_groups(self.scene.xyz, [self.imap.points_of(i) for i in sorted(bars)], rms_m=0.015,
                               min_spread_m=0.02, group_spread_m=0.05)
-        self._try_once_in_a_plate("floating_bars", groups,
+        self._try_once("floating_bars", groups,
                                   "plumb pipes ending in the air side by side in one upright plate",
                                   "groups of plumb 'pipes' ending in the air lie side by side in one upright plate")
 
-    def _try_once_in_a_plate(self, memo: str, groups: list[np.ndarray], why: str, what: str) -> None:
-        """Point groups (index arrays) lying in one upright plate are tried as objects (`_candidates`) as anything
-        but a surface or a pipe, each group once (its first point and size recorded in doc[memo])."""
+    def _recessed_panes(self) -> None:
+        """Panes set in a wall's opening that the wall held or nobody did (`assembly.recessed_panes`) are tried
+        (`_try_once`) as anything but a surface or a pipe, kept from off_surface_prob_min (behind the face, the
+        wall is no likelier than a doubtful object)."""
+        from .assembly import recessed_panes
+
+        assert self.imap is not None
+        site = self.doc["site"]
+        self._try_once("recessed_panes", recessed_panes(self.imap, self.scene.xyz, self._site_walls(),
+                                                        site["floor_z"], site["ceiling_z"]),
+                       "points set in a wall's opening in one band behind its face",
+                       "panes set in a wall's opening", min_prob=self.loop.off_surface_prob_min)
+
+    def _try_once(self, memo: str, groups: list[np.ndarray], why: str, what: str, *,
+                  min_prob: float | None = None) -> None:
+        """Point groups (index arrays) are tried as objects (`_candidates`) as anything but a surface or a pipe,
+        kept from min_prob (default label_prob_min), each group once (its first point and size recorded in
+        doc[memo])."""
         from .surfaces import SURFACES
 
         asked = self.doc.setdefault(memo, [])
@@ -582,7 +598,7 @@ class GeometricSteps:
             if key not in asked:
                 asked.append(key)
                 new.append(idx)
-        tried, kept = self._candidates(new, why, set(SURFACES) | {"pipe"})
+        tried, kept = self._candidates(new, why, set(SURFACES) | {"pipe"}, min_prob=min_prob)
         if tried:
             self.trace("free_pieces", f"{len(tried)} {what}; the VLM named {len(kept)} with confidence",
                        candidates=tried, kept=kept)
