@@ -219,6 +219,28 @@ def test_a_grille_flush_with_the_ceiling_is_found_by_its_dark_slots_but_a_dark_s
     assert slotted_patches(imap, ceiling, dark) == [], "a dark leaf 2 m long is no grille"
 
 
+def test_a_grille_in_a_sparsely_scanned_wall_is_found_but_the_dark_edge_of_a_door_beside_the_wall_is_not():
+    xs, zs = np.arange(0.0, 4.0, 0.08), np.arange(0.0, 2.6, 0.08)
+    wall = np.array([[x, RNG.normal(0, 0.003), z] for x in xs for z in zs])
+    x, z = wall[:, 0], wall[:, 2]
+    rgb = np.full((len(wall), 3), 200, np.uint8)
+    grille = (x > 1.0) & (x < 1.45) & (z > 2.0) & (z < 2.3)
+    rgb[grille & ((np.round(x / 0.08) + np.round(z / 0.08)) % 2 == 1)] = 25    # slots 11 cm apart, diagonally
+    edge = (x > 3.0) & (x < 3.3) & (z > 0.9) & (z < 1.2)
+    rgb[edge] = 25
+    leaf = np.array([[3.3 + dx, -0.03, dz] for dx in np.arange(0.0, 0.9, 0.05) for dz in np.arange(0.0, 2.0, 0.05)])
+    pts = np.vstack([wall, leaf])
+    rgb = np.vstack([rgb, np.full((len(leaf), 3), 120, np.uint8)])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(wall)), Evidence(0, 0, 0.9, "wall", 0.95, len(wall)))
+    found = slotted_patches(imap, pts, rgb)
+    assert len(found) == 2, "the grille and, with no door beside it, the dark patch"
+    imap.add_observation(np.arange(len(wall), len(pts)), Evidence(0, 1, 0.9, "door", 0.95, len(leaf)))
+    (patch,) = slotted_patches(imap, pts, rgb)
+    assert np.isin(np.nonzero(grille)[0], patch).mean() > 0.9 and not np.isin(np.nonzero(edge)[0], patch).any(), \
+        "the door's dark edge the wall held is no grille"
+
+
 def test_the_ceiling_a_grilles_mask_spilled_onto_goes_back_but_its_frame_and_a_grille_alone_stay():
     pts = _grid(0, 3, 0, 3, CEILING_Z)
     x, y = pts[:, 0], pts[:, 1]

@@ -329,16 +329,18 @@ def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, f
 
 
 def slotted_patches(imap, xyz: np.ndarray, rgb: np.ndarray, *, labels: tuple[str, ...] = ("wall", "ceiling"),
-                    link_m: float = 0.06, min_dark: int = 5, size_m: tuple[float, float] = (0.1, 1.2),
-                    grow_m: float = 0.02) -> list[np.ndarray]:
-    """Grilles a wall or ceiling mask swallowed: connected parts (link_m) of at least min_dark dark scan points
-    (mean RGB under `features.DARK`: the slots between a grille's bars) that a wall or ceiling instance holds, whose
-    two larger extents lie within size_m (a grille, square or oblong, not a door leaf nor a dark strip), each with
-    the points that instance holds in the part's bounding box grown by grow_m (its bars). xyz (N, 3) metres, rgb
-    (N, 3) uint8; index arrays into xyz."""
+                    link_m: float = 0.12, min_dark: int = 5, size_m: tuple[float, float] = (0.1, 1.2),
+                    grow_m: float = 0.02, door_m: float = 0.05) -> list[np.ndarray]:
+    """Grilles a wall or ceiling mask swallowed: connected parts (link_m: a wall far from the scanner leaves 6-10 cm
+    between its points) of at least min_dark dark scan points (mean RGB under `features.DARK`: the slots between a
+    grille's bars) that a wall or ceiling instance holds, whose two larger extents lie within size_m (a grille,
+    square or oblong, not a door leaf nor a dark strip), each with the points that instance holds in the part's
+    bounding box grown by grow_m (its bars); none within door_m of a door's point (the dark edge of a door that the
+    wall held). xyz (N, 3) metres, rgb (N, 3) uint8; index arrays into xyz."""
     from asbuilt.core.features import DARK
 
     lum = np.asarray(rgb, float).mean(axis=1) / 255.0
+    _, doors = surface_index(imap, xyz, labels=("door",))
     out = []
     for i in [i for i, inst in imap.instances.items() if inst.label in labels]:
         idx = imap.points_of(i)
@@ -354,8 +356,9 @@ def slotted_patches(imap, xyz: np.ndarray, rgb: np.ndarray, *, labels: tuple[str
             ext = np.sort(hi - lo)
             if not (size_m[0] <= ext[1] and ext[2] <= size_m[1]):
                 continue
-            box = np.all((xyz[idx] >= lo - grow_m) & (xyz[idx] <= hi + grow_m), axis=1)
-            out.append(idx[box])
+            patch = idx[np.all((xyz[idx] >= lo - grow_m) & (xyz[idx] <= hi + grow_m), axis=1)]
+            if doors is None or not np.isfinite(doors.query(xyz[patch], distance_upper_bound=door_m)[0]).any():
+                out.append(patch)
     return out
 
 
