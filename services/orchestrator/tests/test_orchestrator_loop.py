@@ -428,6 +428,23 @@ def test_a_label_too_weak_to_report_is_asked_again_and_taken_only_when_the_same_
     assert job.ports.asked == [], "asked once while its points stay"
 
 
+@pytest.mark.parametrize("answer,taken", [(("sprinkler", 0.95), True), (("basin", 0.95), True),
+                                          (("window", 0.97), False), (("basin", 0.8), False)])
+def test_an_unnamed_instance_asked_again_takes_only_a_device_or_a_basin_named_sure(tmp_path, answer, taken):
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    facing = cameras.look_at([2.0, 3.5, 1.2], [2.0, 0.0, 1.2], width=96, height=72, fov_deg=80)
+    job.doc["views"][0]["camera_cloud"] = camera_dict(facing)
+    idx = _near(box, [2.0, 1.0, 1.2], 0.6)
+    inst, _ = job.imap.add_observation(idx, Evidence(0, 0, 0.93, "unknown", 0.6, len(idx)))
+    job.ports = _FixedAnswers([answer])
+    job._relabel_unknowns()
+    got = job.imap.instances[inst]
+    assert (got.label == answer[0]) == taken
+    if not taken:
+        assert got.label == "unknown" and len(got.evidence) == 1
+
+
 def test_the_scene_finds_the_points_in_a_box_as_a_scan_over_all_of_them_does():
     rng = np.random.default_rng(3)
     xyz = rng.uniform([-2, -2, 0], [2, 2, 3], (5000, 3))

@@ -818,8 +818,8 @@ class GeometricSteps:
     def _relabel_unknowns(self) -> None:
         """Instances nobody named (every answer 'unknown') are labelled again on their own points once the round's
         re-cuts have settled, measured against the pipes known by then (a sprinkler head seen before its drop
-        was a pipe is 'unknown'); only a terminal device named with confidence is taken (other answers on such
-        leftovers, mostly pieces of a window or a lamp, are not). Instances other than pipes whose label is too
+        was a pipe is 'unknown'); only a terminal device or a basin named with confidence is taken (the other
+        confident answers on such leftovers, window, light or urinal, were mostly pieces of one). Instances other than pipes whose label is too
         weak to report are asked again too, and the answer taken only when it names the same label with
         confidence (a partition named with 0.58 from a mask over it and more, 0.97 on its own points). An instance
         is asked again only when its points changed by more than a fifth."""
@@ -847,13 +847,13 @@ class GeometricSteps:
         for g in self._relabel(ask, "instances nobody named or named too weakly, on their own points against the "
                                "pipes known now"):
             first = was[g["instance"]]
-            wanted = g["label"] in DEVICES if first == "unknown" else g["label"] == first
+            wanted = g["label"] in (*DEVICES, "basin") if first == "unknown" else g["label"] == first
             if not (wanted and g["probability"] >= L.label_prob_min):
                 inst = self.imap.instances[g["instance"]]
                 inst.evidence = inst.evidence[:n_before[inst.id]]
                 view = next(v for v in self.doc["views"] if v["id"] == g["view"])
                 view["masks"][g["mask"]]["decision"] = (
-                    "answer not taken: only a device named with confidence is" if first == "unknown"
+                    "answer not taken: only a device or a basin named with confidence is" if first == "unknown"
                     else "answer not taken: only the same label named with confidence is")
 
     def _unknown_cores(self) -> None:
