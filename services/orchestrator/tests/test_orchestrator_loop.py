@@ -407,17 +407,24 @@ def test_a_two_point_head_under_a_drop_is_named_by_the_drop_but_a_lone_pair_unde
     assert {e["id"]: e["label"] for e in seg["instances"]}[h] == "sprinkler"
 
 
-@pytest.mark.parametrize("answer,taken", [(("partition", 0.97), True), (("door", 0.97), False),
-                                          (("partition", 0.7), False)])
-def test_a_label_too_weak_to_report_is_asked_again_and_taken_only_when_the_same_label_comes_back_sure(
-        tmp_path, answer, taken):
+def _asked_again(tmp_path, label: str, probability: float, answer):
+    """A job holding one instance of `label` named with `probability`, seen facing the view, whose labeller
+    answers `answer`; (job, instance id)."""
     job, box, cam, events = _job(tmp_path, coverage=0.0)
     _view_png(job)
     facing = cameras.look_at([2.0, 3.5, 1.2], [2.0, 0.0, 1.2], width=96, height=72, fov_deg=80)
     job.doc["views"][0]["camera_cloud"] = camera_dict(facing)
     idx = _near(box, [2.0, 1.0, 1.2], 0.6)
-    inst, _ = job.imap.add_observation(idx, Evidence(0, 0, 0.93, "partition", 0.58, len(idx)))
+    inst, _ = job.imap.add_observation(idx, Evidence(0, 0, 0.93, label, probability, len(idx)))
     job.ports = _FixedAnswers([answer])
+    return job, inst
+
+
+@pytest.mark.parametrize("answer,taken", [(("partition", 0.97), True), (("door", 0.97), False),
+                                          (("partition", 0.7), False)])
+def test_a_label_too_weak_to_report_is_asked_again_and_taken_only_when_the_same_label_comes_back_sure(
+        tmp_path, answer, taken):
+    job, inst = _asked_again(tmp_path, "partition", 0.58, answer)
     job._relabel_unknowns()
     got = job.imap.instances[inst]
     assert (got.label == "partition" and got.probability >= 0.9) == taken
@@ -431,13 +438,7 @@ def test_a_label_too_weak_to_report_is_asked_again_and_taken_only_when_the_same_
 @pytest.mark.parametrize("answer,taken", [(("sprinkler", 0.95), True), (("basin", 0.95), True),
                                           (("window", 0.97), False), (("basin", 0.8), False)])
 def test_an_unnamed_instance_asked_again_takes_only_a_device_or_a_basin_named_sure(tmp_path, answer, taken):
-    job, box, cam, events = _job(tmp_path, coverage=0.0)
-    _view_png(job)
-    facing = cameras.look_at([2.0, 3.5, 1.2], [2.0, 0.0, 1.2], width=96, height=72, fov_deg=80)
-    job.doc["views"][0]["camera_cloud"] = camera_dict(facing)
-    idx = _near(box, [2.0, 1.0, 1.2], 0.6)
-    inst, _ = job.imap.add_observation(idx, Evidence(0, 0, 0.93, "unknown", 0.6, len(idx)))
-    job.ports = _FixedAnswers([answer])
+    job, inst = _asked_again(tmp_path, "unknown", 0.6, answer)
     job._relabel_unknowns()
     got = job.imap.instances[inst]
     assert (got.label == answer[0]) == taken

@@ -239,7 +239,7 @@ def recessed_panes(imap, xyz: np.ndarray, walls: np.ndarray, floor_z: float, cei
     90th percentile within band_m, the median within depth_m): a pane set in its opening that no mask named (the
     end of a wall meeting it spreads over the wall's whole thickness; a door leaf sits 4-6 cm in). xyz (N, 3)
     metres."""
-    from .recut import connected_parts
+    from .recut import linked_groups
 
     walls = facing_room(walls, xyz)
     held = np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "wall"]) | (imap.owner < 0)
@@ -248,13 +248,7 @@ def recessed_panes(imap, xyz: np.ndarray, walls: np.ndarray, floor_z: float, cei
     for w in walls:
         set_in = -(xyz @ w[:3] + w[3])
         pool = np.nonzero(held & height & (set_in > recess_m) & (set_in < deep_m))[0]
-        if len(pool) < min_points:
-            continue
-        comp = connected_parts(xyz[pool], link_m)
-        for k in np.unique(comp):
-            c = pool[comp == k]
-            if len(c) < min_points:
-                continue
+        for c in linked_groups(xyz, pool, link_m, min_points):
             p10, p50, p90 = np.percentile(set_in[c], [10.0, 50.0, 90.0])
             if p90 - p10 <= band_m and depth_m[0] <= p50 <= depth_m[1]:
                 out.append(c)

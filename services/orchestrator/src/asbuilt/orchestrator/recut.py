@@ -232,6 +232,16 @@ def reached(pool: np.ndarray, seeds: np.ndarray, link_m: float) -> np.ndarray:
     return taken
 
 
+def linked_groups(xyz: np.ndarray, idx: np.ndarray, link_m: float, min_points: int = 1) -> list[np.ndarray]:
+    """The connected parts (`connected_parts`, linked closer than link_m) of the points idx (index array into xyz
+    (N, 3) metres) that hold min_points at least, as index arrays into xyz."""
+    if len(idx) < min_points:
+        return []
+    comp = connected_parts(xyz[idx], link_m)
+    ids, counts = np.unique(comp, return_counts=True)
+    return [idx[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+
+
 def plumb_parts(p: np.ndarray, across_m: float, plumb_m: float) -> np.ndarray:
     """Connected-component id (N,) of (N, 3) metre points linked within across_m across and within plumb_m one
     above the other (`connected_parts` on heights scaled by their ratio): the scan lines of a plumb column."""

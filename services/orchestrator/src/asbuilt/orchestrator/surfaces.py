@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .recut import connected_parts, plane_distance
+from .recut import connected_parts, linked_groups, plane_distance
 
 SURFACES = ("wall", "floor", "ceiling")
 
@@ -144,12 +144,7 @@ def free_clusters(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0
     """Clusters (index arrays of at least min_points) of the scan points no instance owns, standing more than off_m
     off every site plane (P, 4), linked closer than link_m (a plate seen at a grazing angle scans as lines far
     apart): objects no mask covered, such as a cubicle side seen edge-on. xyz (N, 3) metres."""
-    free = free_off_plane(imap, xyz, planes, off_m)
-    if len(free) < min_points:
-        return []
-    comp = connected_parts(xyz[free], link_m)
-    ids, counts = np.unique(comp, return_counts=True)
-    return [free[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+    return linked_groups(xyz, free_off_plane(imap, xyz, planes, off_m), link_m, min_points)
 
 
 class _Groups:
@@ -344,14 +339,7 @@ def slotted_patches(imap, xyz: np.ndarray, rgb: np.ndarray, *, labels: tuple[str
     out = []
     for i in [i for i, inst in imap.instances.items() if inst.label in labels]:
         idx = imap.points_of(i)
-        dark = idx[lum[idx] < DARK]
-        if len(dark) < min_dark:
-            continue
-        comp = connected_parts(xyz[dark], link_m)
-        for k in np.unique(comp):
-            m = dark[comp == k]
-            if len(m) < min_dark:
-                continue
+        for m in linked_groups(xyz, idx[lum[idx] < DARK], link_m, min_dark):
             lo, hi = xyz[m].min(axis=0), xyz[m].max(axis=0)
             ext = np.sort(hi - lo)
             if not (size_m[0] <= ext[1] and ext[2] <= size_m[1]):
