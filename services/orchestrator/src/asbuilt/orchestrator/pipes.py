@@ -364,7 +364,7 @@ def hidden_runs(imap, xyz: np.ndarray, planes: np.ndarray, *, surface_m: float =
     every mask gave to the wall or cut into unnamed pieces. A run has min_points within tol_m of its axis over
     at least min_length_m (gaps up to 30 cm) and stands alone: fewer than max_ring times its own points lie off
     the surfaces in the ring ring_m beyond its radius along it (a stripe of a plate or of a missed wall has its
-    plate around it). A riser seen as a few points every 20-50 cm that a wall or an unknown holds is rarely drawn
+    plate around it). A riser seen as a few points every 15-35 cm that a wall or an unknown holds is rarely drawn
     by the line search among all those points: the plumb columns among the held ones (`plumb_columns`) that no
     run took are runs too. xyz (N, 3) metres, planes (P, 4)."""
     from .surfaces import SURFACES
