@@ -550,8 +550,8 @@ class GeometricSteps:
 
         assert self.imap is not None
         self._try_once("plate_strips", plate_strips(self.imap, self.scene.xyz, self._site_planes()),
-                                  "free scan lines lying in one upright plate",
-                                  "groups of free scan lines lying in one upright plate")
+                       "free scan lines lying in one upright plate",
+                       "groups of free scan lines lying in one upright plate")
 
     def _floating_bars(self) -> None:
         """Plumb 'pipes' ending in the air at both ends and joined to no plumbing (`results.floating_pipes`) that
@@ -567,9 +567,8 @@ class GeometricSteps:
         bars = floating_pipes(self.imap, self.scene.xyz, site["floor_z"], site["ceiling_z"])
         groups = plate_groups(self.scene.xyz, [self.imap.points_of(i) for i in sorted(bars)], rms_m=0.015,
                               min_spread_m=0.02, group_spread_m=0.05)
-        self._try_once("floating_bars", groups,
-                                  "plumb pipes ending in the air side by side in one upright plate",
-                                  "groups of plumb 'pipes' ending in the air lie side by side in one upright plate")
+        self._try_once("floating_bars", groups, "plumb pipes ending in the air side by side in one upright plate",
+                       "groups of plumb 'pipes' ending in the air lie side by side in one upright plate")
 
     def _recessed_panes(self) -> None:
         """Panes set in a wall's opening that the wall held or nobody did (`assembly.recessed_panes`) are tried
@@ -819,10 +818,10 @@ class GeometricSteps:
         """Instances nobody named (every answer 'unknown') are labelled again on their own points once the round's
         re-cuts have settled, measured against the pipes known by then (a sprinkler head seen before its drop
         was a pipe is 'unknown'); only a terminal device or a basin named with confidence is taken (the other
-        confident answers on such leftovers, window, light or urinal, were mostly pieces of one). Instances other than pipes whose label is too
-        weak to report are asked again too, and the answer taken only when it names the same label with
-        confidence (a partition named with 0.58 from a mask over it and more, 0.97 on its own points). An instance
-        is asked again only when its points changed by more than a fifth."""
+        confident answers on such leftovers, window, light or urinal, were mostly pieces of one). Instances other
+        than pipes whose label is too weak to report are asked again too, and the answer taken only when it names
+        the same label with confidence (a partition named with 0.58 from a mask over it and more, 0.97 on its own
+        points). An instance is asked again only when its points changed by more than a fifth."""
         from .results import too_weak_to_report
 
         assert self.imap is not None
