@@ -599,7 +599,8 @@ class GeometricSteps:
                 new.append(idx)
         tried, kept = self._candidates(new, why, set(SURFACES) | {"pipe"}, min_prob=min_prob)
         if tried:
-            self.trace("free_pieces", f"{len(tried)} {what}; the VLM named {len(kept)} with confidence",
+            floor = self.loop.label_prob_min if min_prob is None else min_prob
+            self.trace("free_pieces", f"{len(tried)} {what}; the VLM named {len(kept)} from probability {floor}",
                        candidates=tried, kept=kept)
 
     def _plate_rests(self) -> None:
