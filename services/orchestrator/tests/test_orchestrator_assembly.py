@@ -120,7 +120,7 @@ def test_a_window_gives_the_wall_face_around_its_opening_back_to_the_wall():
 
 
 def test_a_window_takes_the_sparse_pane_a_wall_held_in_its_opening_but_not_the_face_or_a_pipe_in_front():
-    from asbuilt.orchestrator.assembly import fill_opening
+    from asbuilt.orchestrator.assembly import facing_room, fill_opening
 
     g = np.arange(0.0, 1.0, 0.05)
     seen = np.array([[1.0 + x, -0.13, 1.0 + z] for x in g[:6] for z in g])       # the pane part a mask named
@@ -137,7 +137,8 @@ def test_a_window_takes_the_sparse_pane_a_wall_held_in_its_opening_but_not_the_f
         rest = np.arange(len(seen), n_wall)
         w, _ = imap.add_observation(rest, Evidence(0, 1, 0.9, "wall", 0.95, len(rest)))
         imap.add_observation(np.arange(n_wall, len(pts)), Evidence(0, 2, 0.9, "floor", 0.95, len(floor)))
-        assert fill_opening(imap, pts, sign * np.array([[0.0, 1.0, 0.0, 0.0]])) == {win: len(held)}
+        walls = facing_room(sign * np.array([[0.0, 1.0, 0.0, 0.0]]), pts)
+        assert fill_opening(imap, pts, walls) == {win: len(held)}
         assert (imap.owner[: len(seen) + len(held)] == win).all()
         assert (imap.owner[len(seen) + len(held):n_wall] == w).all(), "the wall face and the riser in front stay"
 
@@ -155,7 +156,7 @@ def test_a_plane_set_back_in_the_wall_takes_no_wall_face_in_front_of_it():
     imap = InstanceMap(len(pts))
     named, _ = imap.add_observation(np.arange(len(leaf)), Evidence(0, 0, 0.9, "window", 0.95, len(leaf)))
     w, _ = imap.add_observation(np.arange(len(leaf), len(leaf) + len(face)), Evidence(0, 1, 0.9, "wall", 0.95, 1))
-    assert fill_opening(imap, pts, walls) == {}
+    assert fill_opening(imap, pts, facing_room(walls, pts)) == {}
     assert (imap.owner[len(leaf):len(leaf) + len(face)] == w).all()
 
 

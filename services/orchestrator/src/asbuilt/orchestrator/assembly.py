@@ -234,14 +234,13 @@ def recessed_panes(imap, xyz: np.ndarray, walls: np.ndarray, floor_z: float, cei
                    depth_m: tuple[float, float] = (0.06, 0.2), link_m: float = 0.15, min_points: int = 10,
                    sill_m: float = 0.3, head_m: float = 0.1) -> list[np.ndarray]:
     """Clusters (index arrays) of the points a wall instance or nobody holds that lie recessed behind a wall face
-    (W, 4; recess_m..deep_m away from the room: `facing_room`), from sill_m above the floor to head_m under the
-    ceiling, linked closer than link_m, of min_points at least, whose depth behind the face is one band (10th to
-    90th percentile within band_m, the median within depth_m): a pane set in its opening that no mask named (the
-    end of a wall meeting it spreads over the wall's whole thickness; a door leaf sits 4-6 cm in). xyz (N, 3)
+    (W, 4, normals into the room: `facing_room`; recess_m..deep_m behind it), from sill_m above the floor to head_m
+    under the ceiling, linked closer than link_m, of min_points at least, whose depth behind the face is one band
+    (10th to 90th percentile within band_m, the median within depth_m): a pane set in its opening that no mask named
+    (the end of a wall meeting it spreads over the wall's whole thickness; a door leaf sits 4-6 cm in). xyz (N, 3)
     metres."""
     from .recut import linked_groups
 
-    walls = facing_room(walls, xyz)
     held = np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "wall"]) | (imap.owner < 0)
     height = (xyz[:, 2] > floor_z + sill_m) & (xyz[:, 2] < ceiling_z - head_m)
     out = []
@@ -258,14 +257,14 @@ def recessed_panes(imap, xyz: np.ndarray, walls: np.ndarray, floor_z: float, cei
 def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "window", recess_m: float = 0.04,
                  deep_m: float = 0.3, link_m: float = 0.15, min_points: int = 10) -> dict[int, int]:
     """A window is what its wall opening holds: the points a wall instance took that lie recessed in the wall plane
-    (W, 4) it sits in (recess_m..deep_m behind the face, away from the room: `facing_room`), at the window's own
+    it sits in (W, 4, normals into the room: `facing_room`; recess_m..deep_m behind the face), at the window's own
     depth across its plane (its points' 2nd-98th percentile grown by DEPTH_TOL_M), reached from its points in steps
     of at most link_m (glazing lets most pulses through, so the pane scans sparse), go to the window; the wall face
     in front of a plane set back in it (a door leaf in its frame) is no recess. xyz (N, 3) metres; returns
     {window: taken}."""
     from .recut import reached
 
-    walls = facing_room(walls, xyz)
+    walls = np.asarray(walls, float).reshape(-1, 4)
     surface = [i for i, inst in imap.instances.items() if inst.label == "wall"]
     out: dict[int, int] = {}
     if not len(walls) or not surface:
@@ -289,3 +288,4 @@ def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "wind
             imap.owner[pool[taken]] = h
             out[h] = int(taken.sum())
     return out
+

@@ -95,6 +95,7 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         self.scene_ref = SceneRef(**doc["scene"])
         self._scene = scene_cache
         self._occupancy = None
+        self._room_walls: np.ndarray | None = None
         self._hidden: list[np.ndarray] = []
         self.imap: InstanceMap | None = None
         if arrays is not None and "owner" in arrays:
@@ -461,6 +462,15 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
     def _site_walls(self) -> np.ndarray:
         """(W, 4) wall planes of the block found at planning (unit normals, cloud frame)."""
         return np.asarray(self.doc["site"].get("walls") or np.zeros((0, 4)), float).reshape(-1, 4)
+
+    def _walls_facing_room(self) -> np.ndarray:
+        """(W, 4) the block's wall planes with their normals turned into the room (`assembly.facing_room`), found
+        once per job."""
+        from .assembly import facing_room
+
+        if self._room_walls is None:
+            self._room_walls = facing_room(self._site_walls(), self.scene.xyz)
+        return self._room_walls
 
     def _site_planes(self) -> np.ndarray:
         """(P, 4) planes of the block's walls, floor and ceiling (unit normals, cloud frame)."""

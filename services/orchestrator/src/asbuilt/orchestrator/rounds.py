@@ -118,7 +118,7 @@ class GeometricSteps:
         if trimmed:
             self.trace("assemble", f"gave the wall or ceiling around {len(trimmed)} vents' slotted faces back to the "
                        "surface", vents={str(k): v for k, v in trimmed.items()})
-        filled = fill_opening(self.imap, self.scene.xyz, self._site_walls())
+        filled = fill_opening(self.imap, self.scene.xyz, self._walls_facing_room())
         if filled:
             self.trace("assemble", f"{len(filled)} windows took {sum(filled.values())} points recessed in their "
                        "openings that a wall held", windows={str(k): v for k, v in filled.items()})
@@ -578,7 +578,7 @@ class GeometricSteps:
 
         assert self.imap is not None
         site = self.doc["site"]
-        self._try_once("recessed_panes", recessed_panes(self.imap, self.scene.xyz, self._site_walls(),
+        self._try_once("recessed_panes", recessed_panes(self.imap, self.scene.xyz, self._walls_facing_room(),
                                                         site["floor_z"], site["ceiling_z"]),
                        "points set in a wall's opening in one band behind its face",
                        "panes set in a wall's opening", min_prob=self.loop.off_surface_prob_min)
