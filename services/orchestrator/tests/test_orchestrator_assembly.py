@@ -1,7 +1,7 @@
 """Window, door and luminaire assembly on constructed scan points: frame pieces in the window's plane and outline
 join the window, a pipe crossing in front of it and a door beside it do not; a window takes its sill, head and jamb
-bars but not a pipe passing it nor the wall below it; a door takes its handle and vision panel; a luminaire takes its
-edge strip."""
+bars but not a pipe passing it nor the wall below it; a window standing on the floor is tried again; a door takes
+its handle and vision panel; a luminaire takes its edge strip."""
 
 from __future__ import annotations
 
@@ -178,6 +178,22 @@ def test_a_pane_set_in_its_opening_is_a_recessed_pane_but_a_door_leaf_or_a_wall_
     assert [sorted(c.tolist()) for c in got] == [list(range(len(pane)))], "the pane nobody held; wall held the rest"
     imap.add_observation(np.arange(len(pane)), Evidence(0, 3, 0.9, "window", 0.95, len(pane)))
     assert recessed_panes(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]), 0.0, 2.6) == [], "a named pane is no candidate"
+
+
+def test_a_window_standing_on_the_floor_is_tried_again_but_one_over_a_sill_or_glazing_to_the_ceiling_is_not():
+    from asbuilt.orchestrator.assembly import standing_windows
+
+    def plate(x0, z0, z1):
+        return np.array([[x0 + x, -0.06, z] for x in np.arange(0.0, 0.9, 0.05) for z in np.arange(z0, z1, 0.05)])
+
+    glazed_door = plate(0.5, 0.02, 2.05)
+    over_sill = plate(2.0, 0.9, 2.1)
+    full_height = plate(3.5, 0.02, 2.6)
+    small = plate(5.0, 0.02, 0.2)[:20]
+    pts, imap, ids = _map([(glazed_door, "window"), (over_sill, "window"), (full_height, "window"), (small, "window"),
+                           (plate(6.5, 0.02, 2.05), "door")])
+    got = standing_windows(imap, pts, 0.0, 2.7)
+    assert [sorted(c.tolist()) for c in got] == [imap.points_of(ids[0]).tolist()]
 
 
 def test_a_door_keeps_its_leaf_and_frame_and_gives_the_wall_face_beyond_them_back():

@@ -289,3 +289,21 @@ def fill_opening(imap, xyz: np.ndarray, walls: np.ndarray, *, label: str = "wind
             out[h] = int(taken.sum())
     return out
 
+
+def standing_windows(imap, xyz: np.ndarray, floor_z: float, ceiling_z: float, *, low_m: float = 0.1,
+                     head_gap_m: float = 0.3, min_points: int = 30) -> list[np.ndarray]:
+    """The points (index arrays) of every window of min_points at least that stands on the floor (its 1st
+    percentile of height within low_m of floor_z) and ends below the ceiling (its 99th more than head_gap_m under
+    ceiling_z): no sill sits on the floor, so it is a glazed door labelled from its panel (a glazed wall reaching
+    the ceiling is left alone). xyz (N, 3) metres."""
+    out = []
+    for i, inst in imap.instances.items():
+        if inst.label != "window":
+            continue
+        idx = imap.points_of(i)
+        if len(idx) < min_points:
+            continue
+        lo, hi = np.percentile(xyz[idx, 2], [1.0, 99.0])
+        if lo < floor_z + low_m and hi < ceiling_z - head_gap_m:
+            out.append(idx)
+    return out

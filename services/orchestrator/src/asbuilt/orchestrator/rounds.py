@@ -134,8 +134,9 @@ class GeometricSteps:
 
     def _cut_branches_and_walls(self) -> None:
         """Runs cut where a thin branch leaves them and where they pass through a wall; stripes on a surface given
-        back to it; unknowns labelled again and their cores tried; fixtures grown; dim lights and flat doors given
-        back; collinear pieces bridged; stubs beyond end valves and plumb columns cut off as pipes."""
+        back to it; unknowns labelled again and their cores tried; windows standing on the floor tried whole;
+        fixtures grown; dim lights and flat doors given back; collinear pieces bridged; stubs beyond end valves and
+        plumb columns cut off as pipes."""
         from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
         from .recut import grow_fixtures
         from .stubs import stubs_beyond_devices
@@ -159,6 +160,7 @@ class GeometricSteps:
                        pairs=[list(p) for p in back])
         self._relabel_unknowns()
         self._unknown_cores()
+        self._standing_windows()
         grown = grow_fixtures(self.imap, self.scene.xyz, planes)
         if grown:
             self.trace("merge_fragments", f"grew {len(grown)} fixtures over the free scan points and small "
@@ -583,11 +585,24 @@ class GeometricSteps:
                        "points set in a wall's opening in one band behind its face",
                        "panes set in a wall's opening", min_prob=self.loop.off_surface_prob_min)
 
+    def _standing_windows(self) -> None:
+        """Windows standing on the floor and ending short of the ceiling (`assembly.standing_windows`: a glazed door
+        whose panel a mask named) are tried whole (`_try_once`) as anything but a window; the VLM's answer on the whole
+        outline replaces the panel's."""
+        from .assembly import standing_windows
+
+        assert self.imap is not None
+        site = self.doc["site"]
+        self._try_once("standing_windows", standing_windows(self.imap, self.scene.xyz, site["floor_z"],
+                                                            site["ceiling_z"]),
+                       "a window standing on the floor: its whole outline", "windows standing on the floor",
+                       refuse=("window",))
+
     def _try_once(self, memo: str, groups: list[np.ndarray], why: str, what: str, *,
-                  min_prob: float | None = None) -> None:
-        """Point groups (index arrays) are tried as objects (`_candidates`) as anything but a surface or a pipe,
-        kept from min_prob (default label_prob_min), each group once (its first point and size recorded in
-        doc[memo])."""
+                  min_prob: float | None = None, refuse: tuple[str, ...] = ()) -> None:
+        """Point groups (index arrays) are tried as objects (`_candidates`) as anything but a surface, a pipe or a
+        label in `refuse`, kept from min_prob (default label_prob_min), each group once (its first point and size
+        recorded in doc[memo])."""
         from .surfaces import SURFACES
 
         asked = self.doc.setdefault(memo, [])
@@ -597,7 +612,7 @@ class GeometricSteps:
             if key not in asked:
                 asked.append(key)
                 new.append(idx)
-        tried, kept = self._candidates(new, why, set(SURFACES) | {"pipe"}, min_prob=min_prob)
+        tried, kept = self._candidates(new, why, set(SURFACES) | {"pipe", *refuse}, min_prob=min_prob)
         if tried:
             floor = self.loop.label_prob_min if min_prob is None else min_prob
             self.trace("free_pieces", f"{len(tried)} {what}; the VLM named {len(kept)} from probability {floor}",
