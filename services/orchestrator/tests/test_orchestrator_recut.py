@@ -913,3 +913,13 @@ def test_fronts_with_no_joint_the_scan_resolves_are_parted_by_the_end_of_a_side_
     assert seam_between(front_a, front_b, cutters=[end])
     along = np.c_[np.linspace(0.2, 1.6, 120), np.full(120, 1.535), np.full(120, 1.0)] + RNG.normal(0, 0.003, (120, 3))
     assert not seam_between(front_a, front_b, cutters=[along]), "a level line along both fronts parts nothing"
+
+
+def test_ends_touching_through_a_third_join_into_one_whatever_their_order():
+    from asbuilt.orchestrator.plates import join_touching
+
+    pts = np.vstack([np.array([[x, 0.0, z] for z in np.arange(0.0, 1.0, 0.05)]) for x in (0.0, 0.2, 0.1, 1.0)])
+    ends = [np.arange(0, 20), np.arange(20, 40), np.arange(40, 60), np.arange(60, 80)]
+    for order in ([0, 1, 2, 3], [2, 0, 1, 3], [3, 1, 0, 2]):
+        got = join_touching(pts, [ends[k] for k in order], 0.12)
+        assert sorted(sorted(g.tolist()) for g in got) == [list(range(60)), list(range(60, 80))], order

@@ -339,20 +339,23 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
             continue
         out.extend((piece[(label == k) & ~off], False) for k in np.unique(label))
     kept = ((piece[~taken[piece]], whole) for piece, whole in out)
-    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))], _join_touching(points, ends, s)
+    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))], join_touching(points, ends, s.link_m)
 
 
-def _join_touching(points: np.ndarray, ends: list[np.ndarray], s: PlateSettings) -> list[np.ndarray]:
-    """Ends (index arrays into (N, 3) points) that come within s.link_m of each other joined into one: the two scan
-    columns of one plate's end seen in a joint, or an edge beside the part of it a joint took."""
+def join_touching(points: np.ndarray, ends: list[np.ndarray], link_m: float) -> list[np.ndarray]:
+    """Ends (index arrays into (N, 3) metre points) that come within link_m of each other joined into one, through
+    any chain of them: the two scan columns of one plate's end seen in a joint, or an edge beside the part of it a
+    joint took."""
     from scipy.spatial import cKDTree
 
     out: list[np.ndarray] = []
     for e in ends:
         tree = cKDTree(points[e])
-        near = [k for k, o in enumerate(out) if float(tree.query(points[o], k=1)[0].min()) <= s.link_m]
+        near = [k for k, o in enumerate(out) if float(tree.query(points[o], k=1)[0].min()) <= link_m]
         if near:
-            out[near[0]] = np.concatenate([out[near[0]], e])
+            out[near[0]] = np.concatenate([out[k] for k in near] + [e])
+            for k in reversed(near[1:]):
+                del out[k]
         else:
             out.append(e)
     return out
