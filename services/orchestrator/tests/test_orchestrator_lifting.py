@@ -397,6 +397,29 @@ def test_unsure_close_ups_do_not_flip_a_label_a_clear_view_gave():
     assert u.instances[b].label == "vent"
 
 
+def test_pieces_cut_apart_and_joined_again_count_each_observation_once():
+    from asbuilt.orchestrator.lifting import merge_coplanar_fragments
+    from asbuilt.orchestrator.recut import recut_instances
+
+    xyz = np.array([[x, 0.0, z] for x in np.arange(0.0, 2.0, 0.05) for z in np.arange(0.0, 1.0, 0.05)])
+    n = len(xyz)
+    m = InstanceMap(n)
+    a, _ = m.add_observation(np.arange(n), _ev(0, 0, "wall", prob=0.97, score=0.8))
+    m.add_observation(np.arange(0, 20), _ev(1, 3, "wall", prob=0.6, score=0.9))
+    votes = m.instances[a].label_votes()
+    left = np.flatnonzero(xyz[:, 0] < 1.0)
+    for _ in range(5):
+        recut_instances(m, sorted(m.instances), np.arange(n), [left, np.setdiff1d(np.arange(n), left)], xyz,
+                        attach_m=0.1)
+        assert len(m.instances) == 2
+        merge_coplanar_fragments(m, xyz, labels=("wall",))
+        assert len(m.instances) == 1
+    inst = next(iter(m.instances.values()))
+    assert len(inst.evidence) == 2 and inst.label_votes() == votes, "copies carried by the cuts count once"
+    inst.add_evidence([_ev(1, 3, "wall", prob=0.6, score=0.9), _ev(2, 0, "pipe", prob=0.95, score=0.9)])
+    assert len(inst.evidence) == 3
+
+
 def test_touching_parts_of_one_basin_join_but_neighbouring_basins_stay_apart():
     from asbuilt.orchestrator.lifting import merge_compact_fragments
 

@@ -76,7 +76,7 @@ def assemble(imap, xyz: np.ndarray, host: str, *, grow_m: float = 0.05, share: f
                 continue
             imap.owner[idx] = h
             if imap.instances[o].label == host:
-                imap.instances[h].evidence.extend(imap.instances[o].evidence)
+                imap.instances[h].add_evidence(imap.instances[o].evidence)
             del imap.instances[o]
             joined.append((h, o))
     return joined

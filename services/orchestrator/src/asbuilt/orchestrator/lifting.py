@@ -155,6 +155,10 @@ class Evidence:
     n_points: int
     truncated: bool = False
 
+    def key(self) -> tuple:
+        """What makes two observations one: every field (a copy carried over by a cut or a join is the same one)."""
+        return (self.view, self.mask, self.score, self.label, self.probability, self.n_points, self.truncated)
+
     def to_dict(self) -> dict:
         return {
             "view": self.view,
@@ -167,6 +171,16 @@ class Evidence:
         }
 
 
+def unique_evidence(evidence) -> list[Evidence]:
+    """The observations of `evidence` (Evidence iterable) in order, each once (`Evidence.key`)."""
+    out, held = [], set()
+    for e in evidence:
+        if e.key() not in held:
+            held.add(e.key())
+            out.append(e)
+    return out
+
+
 @dataclass
 class Instance:
     """A 3D instance on the scan: its evidence; its points are where `InstanceMap.owner == id`."""
@@ -176,6 +190,18 @@ class Instance:
 
     CONFIDENT_SCORE = 0.7
     CONFIDENT_PROBABILITY = 0.9
+
+    def __post_init__(self) -> None:
+        self.evidence = unique_evidence(self.evidence)
+
+    def add_evidence(self, evidence) -> None:
+        """Take the observations among `evidence` (Evidence iterable) that this instance does not hold yet: pieces of
+        one instance cut apart and joined again carry copies of the same observations, which count once."""
+        held = {e.key() for e in self.evidence}
+        for e in evidence:
+            if e.key() not in held:
+                held.add(e.key())
+                self.evidence.append(e)
 
     def label_votes(self) -> dict[str, float]:
         """Summed score·probability per label over the evidence ('unknown' excluded); truncated observations
@@ -309,7 +335,7 @@ class InstanceMap:
             target = self.next_id
             self.next_id += 1
             self.instances[target] = Instance(target)
-        self.instances[target].evidence.append(evidence)
+        self.instances[target].add_evidence([evidence])
         cur = self.owner[points]
         take = (cur == target) | (cur < 0) | (self.strength[points] < strength)
         for other in np.unique(cur[(cur >= 0) & (cur != target)]).tolist():
@@ -376,7 +402,7 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _absorb(imap, a: int, b: int, points) -> None:
     """Move instance b's scan points (a mask or index array) and evidence into instance a, then drop b."""
     imap.owner[points] = a
-    imap.instances[a].evidence.extend(imap.instances[b].evidence)
+    imap.instances[a].add_evidence(imap.instances[b].evidence)
     del imap.instances[b]
 
 

@@ -308,7 +308,7 @@ def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: fl
             rel_best, run = float(on.mean()), j
         if run is not None:
             imap.owner[idx] = run
-            imap.instances[run].evidence.extend(imap.instances[i].evidence)
+            imap.instances[run].add_evidence(imap.instances[i].evidence)
             del imap.instances[i]
             joined.append((run, i))
     return joined

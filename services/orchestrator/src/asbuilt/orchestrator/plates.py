@@ -487,7 +487,7 @@ def bars_in_plates(imap, xyz: np.ndarray, *, label: str = "pipe", plate: str = "
             in_plane = (np.abs((xyz[idx] - c) @ n) <= in_plane_m).mean() >= share
             if in_plane and tree.query(xyz[idx], k=1)[0].min() <= touch_m:
                 imap.owner[idx] = j
-                imap.instances[j].evidence.extend(inst.evidence)
+                imap.instances[j].add_evidence(inst.evidence)
                 del imap.instances[i]
                 out.append((j, i))
                 break

@@ -126,7 +126,7 @@ def grow_fixtures(imap, xyz: np.ndarray, planes: np.ndarray, *,
         imap.owner[got] = f
         for d in donors:
             if not (imap.owner == d).any():
-                imap.instances[f].evidence.extend(e for e in imap.instances[d].evidence if e.label == label)
+                imap.instances[f].add_evidence(e for e in imap.instances[d].evidence if e.label == label)
                 del imap.instances[d]
         out.append({"instance": f, "points": int(len(got))})
     return out

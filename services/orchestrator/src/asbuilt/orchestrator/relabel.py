@@ -91,9 +91,9 @@ class Relabelling:
                            "probability": float(ml.probability), "instance": inst.id,
                            "decision": "projected instance labelled again"}
                     view["masks"].append(rec)
-                    inst.evidence.append(Evidence(view=vid, mask=rec["mask"], score=rec["score"], label=lab,
-                                                  probability=rec["probability"], n_points=rec["n_points"],
-                                                  truncated=rec["touches_border"]))
+                    inst.add_evidence([Evidence(view=vid, mask=rec["mask"], score=rec["score"], label=lab,
+                                                probability=rec["probability"], n_points=rec["n_points"],
+                                                truncated=rec["touches_border"])])
                     got.append({"instance": inst.id, "label": lab, "probability": ml.probability, "view": vid,
                                 "mask": rec["mask"]})
             self.trace("relabel", f"view {vid}: asked {ans.model} to label {len(kept)} instances again ({why})",
