@@ -197,11 +197,7 @@ class Instance:
     def add_evidence(self, evidence) -> None:
         """Take the observations among `evidence` (Evidence iterable) that this instance does not hold yet: pieces of
         one instance cut apart and joined again carry copies of the same observations, which count once."""
-        held = {e.key() for e in self.evidence}
-        for e in evidence:
-            if e.key() not in held:
-                held.add(e.key())
-                self.evidence.append(e)
+        self.evidence[:] = unique_evidence([*self.evidence, *evidence])
 
     def label_votes(self) -> dict[str, float]:
         """Summed score·probability per label over the evidence ('unknown' excluded); truncated observations
