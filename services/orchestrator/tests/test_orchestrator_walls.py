@@ -107,3 +107,16 @@ def test_a_wall_its_windows_leave_few_points_on_is_a_wall_but_cubicle_fronts_and
     assert len(walls) == 4
     assert any(abs(w[0]) > 0.99 and abs(w[3]) < 0.05 for w in walls), "the wall at x = 0"
     assert not any(abs(w[1]) > 0.99 and 0.05 < abs(w[3]) < 3.9 for w in walls), "fronts at y = 2.5, leaf at 0.11"
+
+
+def test_the_far_face_of_a_wall_between_two_rooms_is_a_wall_but_a_leaf_beside_a_wall_is_not():
+    h = 3.0
+    rooms = [_rect(20000, (0, 9.9), (0, 4), (0, 0)), _rect(20000, (0, 9.9), (0, 4), (h, h)),
+             _rect(4000, (0, 9.9), (0, 0), (0, h)), _rect(4000, (0, 9.9), (4, 4), (0, h)),
+             _rect(4000, (0, 0), (0, 4), (0, h)), _rect(4000, (9.9, 9.9), (0, 4), (0, h)),
+             _rect(4000, (5.0, 5.0), (0, 4), (0, h))]
+    far_face = _rect(900, (5.12, 5.12), (0, 4), (0, h))
+    leaf = _rect(900, (9.78, 9.78), (1, 1.9), (0.0, 2.05))
+    walls = np.asarray(site_walls(np.vstack(rooms + [far_face, leaf]), 0.0, h), float)
+    at = sorted(round(abs(float(w[3])), 2) for w in walls if abs(w[0]) > 0.99)
+    assert at == [0.0, 5.0, 5.12, 9.9], at

@@ -646,15 +646,17 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         self.emit("status", self.doc["message"], {"status": "successful", "results": files})
 
 
-def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float | None = None, *, max_planes: int = 10,
+def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float | None = None, *, max_planes: int = 24,
                min_share: float = 0.02, dist_m: float = 0.03, low_share: float = 0.01, reach_m: float = 0.08,
-               head_m: float = 0.2, apart_m: float = 1.0) -> list[list[float]]:
+               head_m: float = 0.2, apart_m: float = 1.0,
+               face_m: tuple[float, float] = (0.08, 0.35)) -> list[list[float]]:
     """Vertical planes (a, b, c, d with a·x + b·y + c·z + d = 0, unit normal) holding ≥ min_share of the (N, 3)
-    block points: the room's walls, found by repeated seeded RANSAC on a subsample. Given the floor and ceiling
-    heights (metres), a plane holding only low_share..min_share is a wall too when its points reach within
-    reach_m of the floor and head_m of the ceiling and it lies apart_m or more from every parallel wall found: a
-    wall its windows leave few points on, where a row of cubicle fronts stands off the floor and a door leaf or
-    pipes lie beside another wall."""
+    block points: the rooms' walls, found by repeated seeded RANSAC on a subsample (max_planes of them, floors and
+    ceilings among them: a block of three rooms has ten wall faces). Given the floor and ceiling heights (metres), a
+    plane holding only low_share..min_share is a wall too when its points reach within reach_m of the floor and
+    head_m of the ceiling and it lies apart_m or more from every parallel wall found, or face_m apart from one (the
+    other face of a wall between two rooms): a wall its windows leave few points on, where a row of cubicle fronts
+    stands off the floor and a door leaf or pipes lie beside another wall."""
     from asbuilt.core.planes import ransac_plane
 
     pts = xyz[np.isfinite(xyz).all(axis=1)]
@@ -671,7 +673,7 @@ def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float |
             break
         upright = abs(float(plane[2])) < 0.2
         if upright and (len(inl) >= min_share * n0
-                        or _lone_wall(plane, pts[inl], walls, floor_z, ceiling_z, reach_m, head_m, apart_m)):
+                        or _lone_wall(plane, pts[inl], walls, floor_z, ceiling_z, reach_m, head_m, apart_m, face_m)):
             walls.append([float(v) for v in plane])
         keep = np.ones(len(pts), bool)
         keep[inl] = False
@@ -680,17 +682,19 @@ def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float |
 
 
 def _lone_wall(plane: np.ndarray, inliers: np.ndarray, walls: list[list[float]], floor_z, ceiling_z,
-               reach_m: float, head_m: float, apart_m: float) -> bool:
+               reach_m: float, head_m: float, apart_m: float, face_m: tuple[float, float]) -> bool:
     """Whether a thinly scanned vertical plane (its (K, 3) inlier points, metres) is a wall: floor to ceiling
     (0.5th-99.5th height percentiles within reach_m of the floor, head_m of the ceiling), apart_m or more from every
-    parallel wall plane found."""
+    parallel wall plane found or face_m apart (a wall's two faces, one seen from each room; a door leaf sits a few
+    centimetres off its wall)."""
     z_lo, z_hi = np.percentile(inliers[:, 2], [0.5, 99.5])
     if z_lo > floor_z + reach_m or z_hi < ceiling_z - head_m:
         return False
     n = np.asarray(plane[:3], float)
     for w in walls:
         m = np.asarray(w[:3], float)
-        if abs(float(n @ m)) >= 0.98 and abs(float(plane[3]) - float(w[3]) * float(np.sign(n @ m))) < apart_m:
+        gap = abs(float(plane[3]) - float(w[3]) * float(np.sign(n @ m)))
+        if abs(float(n @ m)) >= 0.98 and gap < apart_m and not face_m[0] <= gap <= face_m[1]:
             return False
     return True
 
