@@ -339,7 +339,8 @@ def seam_pieces(points: np.ndarray, pieces: list[np.ndarray], s: PlateSettings,
             continue
         out.extend((piece[(label == k) & ~off], False) for k in np.unique(label))
     kept = ((piece[~taken[piece]], whole) for piece, whole in out)
-    return [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))], join_touching(points, ends, s.link_m)
+    plates_kept = [q for q, whole in kept if len(q) >= s.min_points or (whole and len(q))]
+    return plates_kept, join_touching(points, ends, s.link_m)
 
 
 def join_touching(points: np.ndarray, ends: list[np.ndarray], link_m: float) -> list[np.ndarray]:
