@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .recut import connected_parts, linked_groups, plane_distance
+from .recut import linked_groups, plane_distance
 
 SURFACES = ("wall", "floor", "ceiling")
 
@@ -71,12 +71,7 @@ def off_surface_candidates(imap, xyz: np.ndarray, planes: np.ndarray,
                            s: SurfaceSettings = SurfaceSettings()) -> list[np.ndarray]:
     """Clusters (index arrays of at least s.min_points, points linked closer than s.link_m) of the off-plane points
     that surface instances still own; xyz (N, 3) metres, planes (P, 4)."""
-    cand = _off_surface(imap, xyz, planes, s)
-    if len(cand) < s.min_points:
-        return []
-    comp = connected_parts(xyz[cand], s.link_m)
-    ids, counts = np.unique(comp, return_counts=True)
-    return [cand[comp == k] for k, c in zip(ids, counts) if c >= s.min_points]
+    return linked_groups(xyz, _off_surface(imap, xyz, planes, s), s.link_m, s.min_points)
 
 
 def ceiling_sheets(imap, xyz: np.ndarray, planes: np.ndarray,
@@ -87,16 +82,9 @@ def ceiling_sheets(imap, xyz: np.ndarray, planes: np.ndarray,
     ceilings = [i for i, inst in imap.instances.items() if inst.label == "ceiling"]
     cand = _off_surface(imap, xyz, planes, s)
     cand = cand[np.isin(imap.owner[cand], ceilings)]
-    if len(cand) < s.min_points:
-        return []
-    comp = connected_parts(xyz[cand], s.sheet_link_m)
     planes = np.asarray(planes, float).reshape(-1, 4)
-    out = []
-    for k, c in zip(*np.unique(comp, return_counts=True)):
-        idx = cand[comp == k]
-        if c >= s.min_points and float(np.median(plane_distance(xyz[idx], planes))) >= s.sheet_off_m:
-            out.append(idx)
-    return out
+    return [idx for idx in linked_groups(xyz, cand, s.sheet_link_m, s.min_points)
+            if float(np.median(plane_distance(xyz[idx], planes))) >= s.sheet_off_m]
 
 
 def off_plane_crop(points: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02, min_off: int = 15,
@@ -119,11 +107,9 @@ def off_surface_parts(points: np.ndarray, planes: np.ndarray, *, off_m: float = 
     min_points each) of the points standing more than off_m off every site plane (P, 4), when some points lie on
     a plane: what a mask took besides the wall or ceiling around it. [] when none lie on a plane."""
     off = np.nonzero(plane_distance(points, np.asarray(planes, float).reshape(-1, 4)) > off_m)[0]
-    if len(off) < min_points or len(off) == len(points):
+    if len(off) == len(points):
         return []
-    comp = connected_parts(points[off], link_m)
-    ids, counts = np.unique(comp, return_counts=True)
-    return [off[comp == k] for k, c in zip(ids, counts) if c >= min_points]
+    return linked_groups(points, off, link_m, min_points)
 
 
 def free_off_plane(imap, xyz: np.ndarray, planes: np.ndarray, off_m: float) -> np.ndarray:
