@@ -107,6 +107,10 @@ def test_a_wall_its_windows_leave_few_points_on_is_a_wall_but_cubicle_fronts_and
     assert len(walls) == 4
     assert any(abs(w[0]) > 0.99 and abs(w[3]) < 0.05 for w in walls), "the wall at x = 0"
     assert not any(abs(w[1]) > 0.99 and 0.05 < abs(w[3]) < 3.9 for w in walls), "fronts at y = 2.5, leaf at 0.11"
+    hidden = _rect(300, (0, 0), (0, 4), (0, h))
+    walls = np.asarray(site_walls(np.vstack(room + [hidden, fronts, leaf]), 0.0, h), float)
+    assert any(abs(w[0]) > 0.99 and abs(w[3]) < 0.05 for w in walls), \
+        "a wall that holds under 1% of the block (hidden behind cubicles of a large block) is still a wall"
 
 
 def test_the_far_face_of_a_wall_between_two_rooms_is_a_wall_but_a_leaf_beside_a_wall_is_not():

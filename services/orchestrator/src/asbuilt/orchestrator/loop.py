@@ -647,7 +647,7 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
 
 
 def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float | None = None, *, max_planes: int = 24,
-               min_share: float = 0.02, dist_m: float = 0.03, low_share: float = 0.01, reach_m: float = 0.08,
+               min_share: float = 0.02, dist_m: float = 0.03, low_share: float = 0.005, reach_m: float = 0.08,
                head_m: float = 0.2, apart_m: float = 1.0,
                face_m: tuple[float, float] = (0.08, 0.35)) -> list[list[float]]:
     """Vertical planes (a, b, c, d with a·x + b·y + c·z + d = 0, unit normal) holding ≥ min_share of the (N, 3)
