@@ -17,9 +17,9 @@ from asbuilt.orchestrator.loop import SceneCache, SegmentJob, camera_dict
 from asbuilt.orchestrator.settings import LoopSettings
 
 
-def _job(tmp_path, *, n_max=5, coverage=0.95):
+def _job(tmp_path, *, n_max=5, coverage=0.95, box=None):
     rng = np.random.default_rng(0)
-    box = rng.uniform([0, 0, 0], [4, 4, 2.5], (2000, 3))
+    box = rng.uniform([0, 0, 0], [4, 4, 2.5], (2000, 3)) if box is None else box
     scene = SceneRef(scan_id="s", splat_path=str(tmp_path / "splat.ply"), cloud_path=str(tmp_path / "cloud.ply"))
     doc = SegmentJob.new_doc("job-1", "segment", {"n_max": n_max, "coverage_threshold": coverage}, scene,
                              str(tmp_path / "out"), LoopSettings())
@@ -110,6 +110,35 @@ def test_reasoner_orbit_keeps_distance_and_rotates_about_up(tmp_path):
     b = (new.position - target)[:2]
     ang = np.degrees(np.arctan2(a[0] * b[1] - a[1] * b[0], a @ b))
     assert ang == pytest.approx(40.0, abs=1e-4)
+
+
+def _rooms_in_a_row(rng, walls_x, length):
+    """A row of rooms 5 m deep and 2.6 m high, walls across at walls_x (m), floor and ceiling scanned."""
+    def sheet(x0, x1, y0, y1, z0, z1, n):
+        return rng.uniform([x0, y0, z0], [x1, y1, z1], (n, 3))
+    parts = [sheet(0, length, -0.05, 0, 0, 2.6, 20000), sheet(0, length, 5, 5.05, 0, 2.6, 20000),
+             sheet(-0.05, 0, 0, 5, 0, 2.6, 6000), sheet(length, length + 0.05, 0, 5, 0, 2.6, 6000),
+             sheet(0, length, 0, 5, 0, 0, 30000), sheet(0, length, 0, 5, 2.6, 2.6, 30000)]
+    parts += [sheet(x, x + 0.1, 0, 5, 0, 2.6, 6000) for x in walls_x]
+    return np.concatenate(parts)
+
+
+def test_a_block_of_more_rooms_than_max_stations_gets_a_station_and_views_for_each(tmp_path):
+    rng = np.random.default_rng(1)
+    budgets = []
+    for walls_x, length in (([6.0], 9.0), ([6.0, 9.4], 12.5)):
+        job, _, _, _ = _job(tmp_path, box=_rooms_in_a_row(rng, walls_x, length))
+        job.doc["views"], job.doc["pending"] = [], []
+        job._step_plan()
+        stations = [s for s in job.doc["site"]["stations"] if "clearance_m" in s]
+        assert len(stations) == len(walls_x) + 1
+        ups = [s for s in job.doc["site"]["stations"] if s.get("mode") == "ceiling"]
+        assert 0 < len(ups) <= job.loop.ceiling_looks * len(stations)
+        budgets.append(job.view_budget)
+    assert budgets == [2 * job.loop.views_per_station, 3 * job.loop.views_per_station]
+    job.loop = job.loop.model_copy(update={"max_views": 40})
+    job._step_plan()
+    assert job.view_budget == 40, "max_views caps the budget whatever the rooms"
 
 
 def test_n_max_caps_operations_per_target(tmp_path):

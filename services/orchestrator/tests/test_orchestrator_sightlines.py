@@ -49,6 +49,24 @@ def test_second_station_goes_to_the_room_the_first_cannot_see():
     assert abs(float(alone[0][0][0]) - float(alone[1][0][0])) > 2.0
 
 
+def test_every_room_of_a_row_of_three_gets_a_station_past_the_cap_but_a_gap_behind_fronts_does_not():
+    rng = np.random.default_rng(6)
+    parts = [_wall(rng, 0.0, 12.5, -0.05, 0.0, 30000), _wall(rng, 0.0, 12.5, 5.0, 5.05, 30000),
+             _wall(rng, -0.05, 0.0, 0.0, 5.0, 8000), _wall(rng, 12.5, 12.55, 0.0, 5.0, 8000),
+             _wall(rng, 6.0, 6.1, 0.0, 5.0, 8000), _wall(rng, 9.4, 9.5, 0.0, 5.0, 8000),
+             _wall(rng, 0.0, 6.0, 3.2, 3.22, 6000, z1=2.0),
+             np.c_[rng.uniform(0, 12.5, 40000), rng.uniform(0, 5, 40000), np.zeros(40000)]]
+    xyz = np.concatenate(parts)
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    stations = free_stations(xyz, lo, hi, 1.4, max_stations=2)
+    eyes = sorted(np.round(s[0][:2], 1).tolist() for s in stations)
+    assert len(stations) == 3, f"one station per room, none in the 1.8 m behind the row of fronts: {eyes}"
+    assert eyes[0][0] < 6.0 and 6.1 < eyes[1][0] < 9.4 and eyes[2][0] > 9.5 and eyes[0][1] < 3.2, eyes
+    assert len(free_stations(xyz, lo, hi, 1.4, max_stations=2, room_clearance_m=0.6)) == 4, \
+        "the gap behind the fronts is an unseen open area; only its clearance keeps it from being a room"
+    assert len(free_stations(xyz, lo, hi, 1.4, max_stations=2, max_rooms=2)) == 2
+
+
 def test_ceiling_looks_spread_over_the_whole_block_under_their_cap():
     rng = np.random.default_rng(4)
     floor = np.c_[rng.uniform(0, 16, 40000), rng.uniform(0, 4, 40000), np.zeros(40000)]

@@ -262,9 +262,12 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         looks, stations = initial_looks(xyz[in_block], lo, hi, self.doc["site"]["floor_z"], self.doc["site"]["ceiling_z"],
                                         self.sim, width=L.image_width, height=L.image_height, fov_deg=L.fov_deg,
                                         around=L.looks_around, up_looks=L.looks_up, max_stations=L.max_stations,
-                                        ceiling=L.ceiling_looks > 0, max_ceiling_looks=L.ceiling_looks)
-        self.doc["site"]["walls"] = site_walls(xyz[in_block], self.doc["site"]["floor_z"], self.doc["site"]["ceiling_z"])
-        self.doc["site"]["stations"] = stations
+                                        ceiling=L.ceiling_looks > 0, ceiling_per_station=L.ceiling_looks)
+        site = self.doc["site"]
+        site["walls"] = site_walls(xyz[in_block], site["floor_z"], site["ceiling_z"])
+        site["stations"] = stations
+        n_stations = sum(1 for s in stations if "clearance_m" in s)
+        self.doc["view_budget"] = min(L.max_views, L.views_per_station * max(L.max_stations, n_stations))
         for cam in looks:
             self._enqueue("initial", cam, reason="initial look covering the target block")
         self.imap = InstanceMap(len(xyz))
@@ -280,6 +283,13 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         self.doc["pending"].append({"id": vid, "kind": kind, "camera": camera_dict(cam), "reason": reason,
                                     "target_key": target_key, "operation": operation, "questions": questions or []})
 
+    @property
+    def view_budget(self) -> int:
+        """Views this job may render: views_per_station for each station its block needed (at least
+        max_stations of them), never more than max_views."""
+        L = self.loop
+        return int(self.doc.get("view_budget", min(L.max_views, L.views_per_station * L.max_stations)))
+
     def _cam_cloud(self, cam: Camera) -> dict:
         """A splat-frame camera as the cloud-frame camera dict (K, world_to_camera, width, height)."""
         return {"width": cam.width, "height": cam.height, "K": [list(r) for r in cam.K],
@@ -291,8 +301,8 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
             self.doc["phase"] = "reason"
             return
         spec = self.doc["pending"][0]
-        if len(self.doc["views"]) >= self.loop.max_views:
-            self.trace("view_skipped", f"view {spec['id']} not rendered: the job reached max_views={self.loop.max_views}",
+        if len(self.doc["views"]) >= self.view_budget:
+            self.trace("view_skipped", f"view {spec['id']} not rendered: the job spent its {self.view_budget} views",
                        view=spec["id"], target_key=spec["target_key"])
             self.doc["pending"] = []
             self.doc["phase"] = "reason"
@@ -572,8 +582,8 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
             return self._stop(f"round limit {L.max_rounds} reached", self._settle_again())
         n_ops = self._plan_operations(res, crit)
         if n_ops == 0:
-            if len(self.doc["views"]) >= L.max_views:
-                return self._stop(f"view budget spent (max_views={L.max_views}) with targets still open",
+            if len(self.doc["views"]) >= self.view_budget:
+                return self._stop(f"view budget spent ({self.view_budget} views) with targets still open",
                                   self._settle_again())
             return self._stop(f"no operation left to try: every open target used its N_max={L.n_max} operations",
                               self._settle_again())

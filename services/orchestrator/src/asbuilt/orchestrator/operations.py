@@ -35,7 +35,7 @@ class OperationPlanning:
         """Turn the reasoner's operations, the ambiguous instances and the uncovered regions into views."""
         L = self.loop
         targets = self.doc["targets"]
-        budget = L.max_views - len(self.doc["views"])
+        budget = self.view_budget - len(self.doc["views"])
         candidates: list[dict] = []
         covered_keys = set()
         for op in sorted(res.operations, key=lambda o: o.priority):

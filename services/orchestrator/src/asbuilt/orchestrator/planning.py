@@ -44,13 +44,16 @@ def _open_areas(cells: np.ndarray, min_cells: float) -> np.ndarray:
 def free_stations(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, eye_z: float, *, cell_m: float = 0.1,
                   slab_m: float = 0.6, min_clearance_m: float = 0.6, relative_clearance: float = 0.5,
                   min_points_per_cell: int = 3, max_stations: int = 6, reach_m: float = 6.0,
-                  min_area_m2: float = 2.0) -> list[tuple[np.ndarray, float]]:
+                  min_area_m2: float = 2.0, max_rooms: int = 16,
+                  room_clearance_m: float = 1.0) -> list[tuple[np.ndarray, float]]:
     """Camera stations (x, y, eye_z) with their clearance (m): greedy maxima of the 2D distance to the nearest
     scan point in the horizontal slab eye_z ± slab_m (cells with fewer than `min_points_per_cell` points are
     stray returns, not obstacles; the block border counts as occupied). A station needs min_clearance_m and
     at least `relative_clearance` of the best station's clearance. Open areas of at least `min_area_m2` that no
     earlier station sees (line of sight within `reach_m`: a room behind a wall, not the shadow of a column)
-    are served first, so each room gets a station before any room gets a second one.
+    are served first, so each room gets a station before any room gets a second one; past max_stations, only
+    such unseen rooms with room_clearance_m get one (up to max_rooms stations in all), so no room of a large
+    block goes unvisited while a gap behind a row of cubicles does not count as a room.
 
     xyz (N, 3) cloud-frame metres; lo, hi (3,) block corners. Returns them in the order chosen."""
     shape = np.maximum(1, np.ceil((hi[:2] - lo[:2]) / cell_m).astype(int))
@@ -68,11 +71,14 @@ def free_stations(xyz: np.ndarray, lo: np.ndarray, hi: np.ndarray, eye_z: float,
     ii, jj = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
 
     def floor_ok(c: float) -> bool:
-        return c >= min_clearance_m and not (stations and c < relative_clearance * stations[0][1])
+        need = min_clearance_m if len(stations) < max_stations else max(min_clearance_m, room_clearance_m)
+        return c >= need and not (stations and c < relative_clearance * stations[0][1])
 
-    for _ in range(max_stations):
+    while len(stations) < max(max_stations, max_rooms):
         d = np.where(taken | seen | ~_open_areas(~seen & (dist >= min_clearance_m), min_area_m2 / cell_m**2), 0.0, dist)
         if not floor_ok(float(d.max())):
+            if len(stations) >= max_stations:
+                break
             d = np.where(taken, 0.0, dist)
         k = int(np.argmax(d))
         i, j = np.unravel_index(k, shape)
@@ -170,9 +176,9 @@ cutting off its far end): ceiling fixtures (lights, vents, sprinkler heads) seen
 
 def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z: float, ceiling_z: float,
                   sim: Similarity, *, width: int, height: int, fov_deg: float, around: int, up_looks: int,
-                  max_stations: int, ceiling: bool = False, max_ceiling_looks: int = 12) -> tuple[list[Camera], list[dict]]:
+                  max_stations: int, ceiling: bool = False, ceiling_per_station: int = 4) -> tuple[list[Camera], list[dict]]:
     """The initial looks of a job and the stations they come from (with `ceiling`, also the straight-up
-    looks of `ceiling_looks`); falls back to `cameras.initial_looks`
+    looks of `ceiling_looks`, ceiling_per_station of them for each station); falls back to `cameras.initial_looks`
     around the block when it has no free interior space (a scan of an object from outside)."""
     eye_z = floor_z + 0.55 * (ceiling_z - floor_z)
     stations = free_stations(xyz_block, lo, hi, eye_z, max_stations=max_stations)
@@ -184,7 +190,7 @@ def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z
         info.append({"eye": eye.tolist(), "clearance_m": clearance, "looks": len(cams)})
     if looks and ceiling:
         up_cams, up_info = ceiling_looks(xyz_block, lo, hi, floor_z, ceiling_z, sim, width, height, fov_deg,
-                                         max_looks=max_ceiling_looks)
+                                         max_looks=ceiling_per_station * len(stations))
         looks.extend(up_cams)
         info.extend({"mode": "ceiling", **u, "looks": 1} for u in up_info)
     if not looks:

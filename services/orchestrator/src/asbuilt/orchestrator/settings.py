@@ -35,8 +35,11 @@ class LoopSettings(BaseModel):
     looks_up: int = Field(0, ge=0, le=8, description="initial looks per station tilted toward the ceiling")
     max_stations: int = Field(2, ge=1, le=32, description="most camera stations for the initial looks (each room "
                                                         "out of sight of the others gets one first)")
-    ceiling_looks: int = Field(8, ge=0, le=64, description="most initial looks straight up at the ceiling (0: none)")
-    max_views: int = Field(32, ge=1, le=1000, description="hard cap on rendered views per job")
+    ceiling_looks: int = Field(4, ge=0, le=64, description="most initial looks straight up at the ceiling per "
+                                                         "station (0: none)")
+    views_per_station: int = Field(16, ge=1, le=1000, description="rendered views a job may spend per station of its "
+                                                                "initial looks (a block of more rooms gets more)")
+    max_views: int = Field(96, ge=1, le=1000, description="hard cap on rendered views per job")
     max_rounds: int = Field(8, ge=1, le=100, description="most reasoning rounds")
     render_normals: bool = Field(True, description="render per-Gaussian normals and send them to the segmenter")
     point_tol_m: float = Field(0.05, gt=0.0, description="depth tolerance (m) when assigning scan points to pixels")
@@ -154,8 +157,9 @@ class OrchestratorSettings(ServiceSettings):
     looks_around: int = Field(4, ge=1, le=16)
     looks_up: int = Field(0, ge=0, le=8)
     max_stations: int = Field(2, ge=1, le=32)
-    ceiling_looks: int = Field(8, ge=0, le=64)
-    max_views: int = Field(32, ge=1, le=1000)
+    ceiling_looks: int = Field(4, ge=0, le=64)
+    views_per_station: int = Field(16, ge=1, le=1000)
+    max_views: int = Field(96, ge=1, le=1000)
     n_max: int = Field(5, ge=0, le=50)
     coverage_threshold: float = Field(0.95, ge=0.0, le=1.0)
 
@@ -169,6 +173,7 @@ class OrchestratorSettings(ServiceSettings):
             looks_up=self.looks_up,
             max_stations=self.max_stations,
             ceiling_looks=self.ceiling_looks,
+            views_per_station=self.views_per_station,
             max_views=self.max_views,
             n_max=self.n_max,
             coverage_threshold=self.coverage_threshold,
