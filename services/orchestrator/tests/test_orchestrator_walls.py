@@ -1,5 +1,5 @@
 """Walls and pipes through them on constructed scan points: the block's wall planes, a thinly scanned one among
-them; a run cut where a wall stands around it, not at a plane a ceiling alone spans, and kept apart there by the
+them, and the stretch each is scanned along; a run cut where a wall stands around it, not at a plane a ceiling alone spans, and kept apart there by the
 steps that join pipe pieces."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.loop import site_walls
+from asbuilt.orchestrator.loop import site_walls, wall_spans, walls_beside
 from asbuilt.orchestrator.pipes import absorb_pipe_pieces, grow_along_axes
 from asbuilt.orchestrator.walls import cut_at_walls, wall_crossings
 
@@ -124,3 +124,23 @@ def test_the_far_face_of_a_wall_between_two_rooms_is_a_wall_but_a_leaf_beside_a_
     walls = np.asarray(site_walls(np.vstack(rooms + [far_face, leaf]), 0.0, h), float)
     at = sorted(round(abs(float(w[3])), 2) for w in walls if abs(w[0]) > 0.99)
     assert at == [0.0, 5.0, 5.12, 9.9], at
+
+
+def test_a_row_of_fronts_spans_its_room_only_and_a_plate_past_it_is_not_set_into_it():
+    h = 2.6
+    block = [_rect(30000, (0, 12), (0, 5), (0, 0)), _rect(30000, (0, 12), (0, 5), (h, h)),
+             _rect(6000, (0, 12), (0, 0), (0, h)), _rect(6000, (0, 12), (5, 5), (0, h)),
+             _rect(3000, (0, 0), (0, 5), (0, h)), _rect(3000, (6, 6), (0, 5), (0, h)),
+             _rect(3000, (12, 12), (0, 5), (0, h))]
+    fronts = _rect(4000, (6.5, 11.5), (3.9, 3.9), (0.15, 2.0))
+    walls = np.array([[0, 1, 0, 0], [0, 1, 0, -5], [1, 0, 0, 0], [1, 0, 0, -6], [1, 0, 0, -12], [0, 1, 0, -3.9]], float)
+    spans = wall_spans(np.vstack(block + [fronts]), walls, 0.0, h)
+    lo, hi = sorted(spans[-1])
+    assert 6.4 < abs(lo) < 6.7 and 11.3 < abs(hi) < 11.6, f"the fronts' row, not the walls crossing its line: {spans[-1]}"
+    assert abs(spans[0][1] - spans[0][0]) > 11.5, "a wall along the whole block spans it"
+    plate = _rect(300, (1.0, 2.0), (3.99, 3.99), (0.15, 2.0))
+    beside = walls_beside(walls, spans, plate)
+    assert not any(np.allclose(w, walls[-1]) for w in beside), "the plate in the other room stands clear of the row"
+    assert any(np.allclose(w, walls[1]) for w in beside) and len(beside) == len(walls) - 1
+    assert len(walls_beside(walls, spans, _rect(300, (8.0, 9.0), (3.99, 3.99), (0.15, 2.0)))) == len(walls)
+    assert len(walls_beside(walls, None, plate)) == len(walls), "a job planned without spans keeps every wall"

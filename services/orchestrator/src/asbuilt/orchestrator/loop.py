@@ -265,6 +265,7 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
                                         ceiling=L.ceiling_looks > 0, ceiling_per_station=L.ceiling_looks)
         site = self.doc["site"]
         site["walls"] = site_walls(xyz[in_block], site["floor_z"], site["ceiling_z"])
+        site["wall_spans"] = wall_spans(xyz[in_block], np.asarray(site["walls"]), site["floor_z"], site["ceiling_z"])
         site["stations"] = stations
         n_stations = sum(1 for s in stations if "clearance_m" in s)
         self.doc["view_budget"] = min(L.max_views, L.views_per_station * max(L.max_stations, n_stations))
@@ -456,10 +457,10 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
         from asbuilt.core.features import segment_features
 
         site = self.doc["site"]
-        walls = self._site_walls()
         xyz = self.scene.xyz
         q = xyz[pts]
         q = q[np.isfinite(q).all(axis=1)]
+        walls = walls_beside(self._site_walls(), site.get("wall_spans"), q)
         box = None
         if len(q):
             lo, hi = q.min(axis=0) - BOX_GROW_M, q.max(axis=0) + BOX_GROW_M
@@ -689,6 +690,45 @@ def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float |
         keep[inl] = False
         pts = pts[keep]
     return walls
+
+
+def wall_spans(xyz: np.ndarray, walls: np.ndarray, floor_z: float, ceiling_z: float, *, dist_m: float = 0.03,
+               band_m: float = 0.05) -> list[list[float]]:
+    """Where each (W, 4) wall plane is scanned along its length: the 0.5th-99.5th percentiles (metres) of its
+    (N, 3) block points within dist_m, band_m clear of the floor and ceiling and of the walls across it, along
+    the plane's horizontal direction (`along_wall`); [None, None] (unbounded) for a plane with no such point. A
+    row of cubicle fronts taken for a wall spans its room only, not the rooms beside it on the same line."""
+    xyz = xyz[np.isfinite(xyz).all(axis=1)]
+    mid = xyz[(xyz[:, 2] > floor_z + band_m) & (xyz[:, 2] < ceiling_z - band_m)]
+    walls = np.asarray(walls, float).reshape(-1, 4)
+    dist = np.abs(mid @ walls[:, :3].T + walls[:, 3])
+    out = []
+    for k, w in enumerate(walls):
+        across = np.abs(walls[:, :3] @ w[:3]) < 0.9
+        on = (dist[:, k] <= dist_m) & ~(dist[:, across] <= band_m).any(axis=1)
+        u = mid[on] @ along_wall(w)
+        out.append([float(v) for v in np.percentile(u, [0.5, 99.5])] if len(u) else [None, None])
+    return out
+
+
+def along_wall(wall: np.ndarray) -> np.ndarray:
+    """(3,) unit horizontal direction in a vertical wall plane (a, b, c, d)."""
+    u = np.cross(np.asarray(wall[:3], float), [0.0, 0.0, 1.0])
+    return u / max(float(np.linalg.norm(u)), 1e-12)
+
+
+def walls_beside(walls: np.ndarray, spans: list | None, pts: np.ndarray, margin_m: float = 0.3) -> np.ndarray:
+    """The (W, 4) walls whose scanned span (`wall_spans`, grown by margin_m) overlaps the stretch of the (K, 3)
+    points along them: the walls a segment could stand against or be set into."""
+    walls = np.asarray(walls, float).reshape(-1, 4)
+    if spans is None or len(spans) != len(walls) or not len(pts):
+        return walls
+    keep = []
+    for w, (a, b) in zip(walls, spans):
+        u = pts @ along_wall(w)
+        keep.append(bool(u.max() >= (a if a is not None else -math.inf) - margin_m
+                         and u.min() <= (b if b is not None else math.inf) + margin_m))
+    return walls[np.asarray(keep, bool)]
 
 
 def _lone_wall(plane: np.ndarray, inliers: np.ndarray, walls: list[list[float]], floor_z, ceiling_z,
