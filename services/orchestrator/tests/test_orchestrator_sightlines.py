@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Similarity
-from asbuilt.orchestrator.planning import ceiling_looks, free_stations, visible_cells
+from asbuilt.orchestrator.planning import ceiling_looks, free_stations, initial_looks, visible_cells
 from asbuilt.orchestrator.sightlines import Occupancy, clear_eye
 
 
@@ -94,3 +94,19 @@ def test_clear_eye_keeps_a_free_sightline_and_moves_one_behind_a_wall():
     boxed = np.concatenate([xyz, _wall(rng, 7.0, 8.0, 1.5, 2.5, 30000)])
     inside = Occupancy(boxed)
     assert clear_eye(inside, behind, np.array([7.5, 2.0, 1.3]), 0.05) is None
+
+
+def test_a_block_with_one_station_still_gets_the_ceiling_looks_of_max_stations():
+    rng = np.random.default_rng(7)
+    parts = [_wall(rng, 0.0, 5.5, -0.05, 0.0, 20000), _wall(rng, 0.0, 5.5, 4.0, 4.05, 20000),
+             _wall(rng, -0.05, 0.0, 0.0, 4.0, 8000), _wall(rng, 5.5, 5.55, 0.0, 4.0, 8000),
+             np.c_[rng.uniform(0, 5.5, 30000), rng.uniform(0, 4, 30000), np.zeros(30000)],
+             np.c_[rng.uniform(0, 5.5, 30000), rng.uniform(0, 4, 30000), np.full(30000, 2.6)]]
+    xyz = np.concatenate(parts)
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    looks, info = initial_looks(xyz, lo, hi, 0.0, 2.6, Similarity.identity(), width=320, height=240, fov_deg=90.0,
+                                around=4, up_looks=0, max_stations=2, ceiling=True, ceiling_per_station=4)
+    stations = [i for i in info if "clearance_m" in i]
+    ups = [i for i in info if i.get("mode") == "ceiling"]
+    assert len(stations) == 1, "the room's far ends lack the clearance of a second station"
+    assert 4 < len(ups) <= 8, f"the ceiling grid is capped at max_stations x 4 looks, got {len(ups)}"

@@ -178,7 +178,8 @@ def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z
                   sim: Similarity, *, width: int, height: int, fov_deg: float, around: int, up_looks: int,
                   max_stations: int, ceiling: bool = False, ceiling_per_station: int = 4) -> tuple[list[Camera], list[dict]]:
     """The initial looks of a job and the stations they come from (with `ceiling`, also the straight-up
-    looks of `ceiling_looks`, ceiling_per_station of them for each station); falls back to `cameras.initial_looks`
+    looks of `ceiling_looks`, ceiling_per_station of them for each station, at least max_stations); falls back
+    to `cameras.initial_looks`
     around the block when it has no free interior space (a scan of an object from outside)."""
     eye_z = floor_z + 0.55 * (ceiling_z - floor_z)
     stations = free_stations(xyz_block, lo, hi, eye_z, max_stations=max_stations)
@@ -190,7 +191,7 @@ def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z
         info.append({"eye": eye.tolist(), "clearance_m": clearance, "looks": len(cams)})
     if looks and ceiling:
         up_cams, up_info = ceiling_looks(xyz_block, lo, hi, floor_z, ceiling_z, sim, width, height, fov_deg,
-                                         max_looks=ceiling_per_station * len(stations))
+                                         max_looks=ceiling_per_station * max(max_stations, len(stations)))
         looks.extend(up_cams)
         info.extend({"mode": "ceiling", **u, "looks": 1} for u in up_info)
     if not looks:
