@@ -747,7 +747,7 @@ def test_a_valve_past_a_runs_end_between_it_and_a_stub_nobody_holds_still_bulges
     assert inline_bulges(imap, pts, ceiling, past_m=0.0) == [], "within the run's own length there is no bulge"
 
 
-def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it():
+def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it_and_not_at_a_level_layer():
     from asbuilt.orchestrator.plates import hidden_plates
 
     fronts = [_plate([x, 1.52, 0.1], [0.88, 0, 0], [0, 0, 1.8], step=0.06) for x in (0.0, 0.92)]
@@ -759,6 +759,11 @@ def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it():
     normals = np.repeat([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], [len(row), len(wall), len(side)], axis=0)
     hidden = hidden_plates(means, normals, seen, row)
     assert len(hidden) == 1 and np.allclose(hidden[0][:, 0], 0.9, atol=0.01), "only the side is unseen by the scan"
+    layer = np.c_[RNG.uniform(0.0, 0.85, 400), RNG.uniform(1.05, 1.45, 400), RNG.uniform(0.44, 0.46, 400)]
+    level = hidden_plates(np.vstack([means, layer]), np.vstack([normals, np.tile([1.0, 0.0, 0.0], (400, 1))]),
+                          seen, row)
+    assert len(level) == 1 and np.allclose(level[0][:, 0], 0.9, atol=0.01), \
+        "upright Gaussians lying at one height in the cubicle make a level plane, no plate that cuts the fronts"
     assert resegment_plates(imap, row) == [], "a row of fronts with a joint under the scan's spacing reads as one"
     resegment_plates(imap, row, hidden=hidden)
     assert _matched(imap, _truth(fronts)) == 2

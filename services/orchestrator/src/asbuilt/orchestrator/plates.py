@@ -76,8 +76,9 @@ def hidden_plates(means: np.ndarray, normals: np.ndarray, xyz: np.ndarray, aroun
     """Plates the splat holds and the scan did not see (a cubicle side behind a row of fronts, every scan ray
     stopped by the fronts): the splat's Gaussian means (M, 3) with unit normals (M, 3), both in the cloud frame,
     inside the box of the (K, 3) `around` points grown by margin_m, upright (|normal_z| < upright) and farther
-    than hidden_m from every (N, 3) scan point xyz, cut into `plates` of at least min_gaussians. Metres; returns
-    (G, 3) arrays of Gaussian means, one per plate."""
+    than hidden_m from every (N, 3) scan point xyz, cut into `plates` of at least min_gaussians whose plane is
+    upright too (upright Gaussians scattered through a cubicle at one height lie in a level plane that would cut
+    every front across). Metres; returns (G, 3) arrays of Gaussian means, one per plate."""
     from scipy.spatial import cKDTree
 
     if not len(around) or not len(means):
@@ -89,7 +90,8 @@ def hidden_plates(means: np.ndarray, normals: np.ndarray, xyz: np.ndarray, aroun
     hid = cand[cKDTree(xyz).query(means[cand], k=1)[0] > hidden_m]
     if len(hid) < min_gaussians:
         return []
-    return [means[hid[q]] for q in plates(means[hid], PlateSettings(min_points=min_gaussians))]
+    found = [means[hid[q]] for q in plates(means[hid], PlateSettings(min_points=min_gaussians))]
+    return [g for g in found if abs(float(fit_plane(g)[1][2])) < upright]
 
 
 def cut_at_abutments(points: np.ndarray, pieces: list[np.ndarray], cutters: list[np.ndarray],
