@@ -759,7 +759,8 @@ def test_a_row_of_fronts_is_cut_where_a_side_only_the_splat_holds_abuts_it_and_n
     normals = np.repeat([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], [len(row), len(wall), len(side)], axis=0)
     hidden = hidden_plates(means, normals, seen, row)
     assert len(hidden) == 1 and np.allclose(hidden[0][:, 0], 0.9, atol=0.01), "only the side is unseen by the scan"
-    layer = np.c_[RNG.uniform(0.0, 0.85, 400), RNG.uniform(1.05, 1.45, 400), RNG.uniform(0.44, 0.46, 400)]
+    rng = np.random.default_rng(5)
+    layer = np.c_[rng.uniform(0.0, 0.85, 400), rng.uniform(1.05, 1.45, 400), rng.uniform(0.44, 0.46, 400)]
     level = hidden_plates(np.vstack([means, layer]), np.vstack([normals, np.tile([1.0, 0.0, 0.0], (400, 1))]),
                           seen, row)
     assert len(level) == 1 and np.allclose(level[0][:, 0], 0.9, atol=0.01), \
