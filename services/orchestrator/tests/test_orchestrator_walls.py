@@ -1,6 +1,6 @@
 """Walls and pipes through them on constructed scan points: the block's wall planes, a thinly scanned one among
-them, and the stretch each is scanned along; a run cut where a wall stands around it, not at a plane a ceiling alone spans, and kept apart there by the
-steps that join pipe pieces."""
+them, and the stretch each is scanned along; a run cut where a wall stands around it, not at a plane a ceiling
+alone spans, and kept apart there by the steps that join pipe pieces."""
 
 from __future__ import annotations
 
@@ -136,7 +136,7 @@ def test_a_row_of_fronts_spans_its_room_only_and_a_plate_past_it_is_not_set_into
     walls = np.array([[0, 1, 0, 0], [0, 1, 0, -5], [1, 0, 0, 0], [1, 0, 0, -6], [1, 0, 0, -12], [0, 1, 0, -3.9]], float)
     spans = wall_spans(np.vstack(block + [fronts]), walls, 0.0, h)
     lo, hi = sorted(spans[-1])
-    assert 6.4 < abs(lo) < 6.7 and 11.3 < abs(hi) < 11.6, f"the fronts' row, not the walls crossing its line: {spans[-1]}"
+    assert 6.4 < abs(lo) < 6.7 and 11.3 < abs(hi) < 11.6, f"the fronts' row, not the walls across: {spans[-1]}"
     assert abs(spans[0][1] - spans[0][0]) > 11.5, "a wall along the whole block spans it"
     plate = _rect(300, (1.0, 2.0), (3.99, 3.99), (0.15, 2.0))
     beside = walls_beside(walls, spans, plate)

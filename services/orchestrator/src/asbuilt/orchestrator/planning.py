@@ -176,7 +176,8 @@ cutting off its far end): ceiling fixtures (lights, vents, sprinkler heads) seen
 
 def initial_looks(xyz_block: np.ndarray, lo: np.ndarray, hi: np.ndarray, floor_z: float, ceiling_z: float,
                   sim: Similarity, *, width: int, height: int, fov_deg: float, around: int, up_looks: int,
-                  max_stations: int, ceiling: bool = False, ceiling_per_station: int = 4) -> tuple[list[Camera], list[dict]]:
+                  max_stations: int, ceiling: bool = False,
+                  ceiling_per_station: int = 4) -> tuple[list[Camera], list[dict]]:
     """The initial looks of a job and the stations they come from (with `ceiling`, also the straight-up
     looks of `ceiling_looks`, ceiling_per_station of them for each station, at least max_stations); falls back
     to `cameras.initial_looks`
