@@ -754,10 +754,9 @@ def _fills_plane(inliers: np.ndarray, n: np.ndarray, *, cell_m: float = 0.25, sh
     """Whether a plane's (K, 3) metre inliers cover its outline as a wall's face does (share of the cell_m cells
     of their bounding rectangle in the plane hold a point), not as the pipes and fixtures along a wall do (lines
     and blobs that a plane happens to pass through)."""
-    u = np.cross(n, [0.0, 0.0, 1.0])
-    if np.linalg.norm(u) < 1e-6:
+    if np.linalg.norm(np.cross(n, [0.0, 0.0, 1.0])) < 1e-6:
         return False
-    uv = np.c_[inliers @ (u / np.linalg.norm(u)), inliers[:, 2]]
+    uv = np.c_[inliers @ along_wall(n), inliers[:, 2]]
     cells = np.floor((uv - uv.min(axis=0)) / cell_m).astype(int)
     shape = cells.max(axis=0) + 1
     return len(np.unique(cells[:, 0] * shape[1] + cells[:, 1])) >= share * int(shape[0]) * int(shape[1])
