@@ -587,6 +587,63 @@ def test_a_riser_an_unknown_mask_took_with_its_wall_is_tried_as_an_object_and_as
     assert set(job.imap.owner[riser].tolist()) == {door}, "a named instance is not an unknown's part"
 
 
+def _lines_in_a_sheet(tmp_path, label, *, round_m=0.0, one=False):
+    """A job whose scan is the floor, a wall patch at x = 3 and five plumb lines 9 cm apart in the plane x = 2
+    (with round_m, each a pipe of that radius facing -x), each line one instance named `label` (with `one`, the
+    lines and the wall patch one instance): (job, xyz, line ids, line indices)."""
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    rng = np.random.default_rng(7)
+    z = np.arange(0.2, 2.0, 0.04)
+    arc = np.linspace(np.pi / 2, 3 * np.pi / 2, 5) if round_m else np.zeros(1)
+    lines = [np.array([[2.0 + round_m * np.cos(t), y + round_m * np.sin(t), h] for h in z for t in arc])
+             + rng.normal(0, 0.001, (len(z) * len(arc), 3)) for y in 1.0 + 0.09 * np.arange(5)]
+    wall = np.array([[3.0, y, h] for y in np.arange(0.8, 1.6, 0.04) for h in np.arange(0.2, 2.0, 0.08)])
+    floor = box[box[:, 2] < 0.1]
+    xyz = np.vstack([floor, *lines, wall])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.doc["site"]["walls"] = [[1.0, 0.0, 0.0, -3.0]]
+    job.imap = InstanceMap(len(xyz))
+    ends = len(floor) + np.cumsum([0] + [len(line) for line in lines])
+    idx = [np.arange(a, b) for a, b in zip(ends[:-1], ends[1:])]
+    if one:
+        held, _ = job.imap.add_observation(np.arange(len(floor), len(xyz)), Evidence(0, 0, 0.9, label, 0.6, 1))
+        return job, xyz, [held] * len(lines), idx
+    ids = [job.imap.add_observation(k, Evidence(0, m, 0.9, label, 0.84, len(k)))[0] for m, k in enumerate(idx)]
+    return job, xyz, ids, idx
+
+
+def test_pipes_lying_as_scan_lines_in_one_thin_sheet_become_one_unnamed_instance_or_the_object_named(tmp_path):
+    job, xyz, ids, lines = _lines_in_a_sheet(tmp_path, "pipe")
+    job.ports = _FixedAnswers([("unknown", 0.6)])
+    job._pipe_sheets()
+    (sheet,) = set(job.imap.owner[np.concatenate(lines)].tolist())
+    assert sheet not in ids and job.imap.instances[sheet].label == "unknown"
+    assert job.imap.instances[sheet].views == [0], "the lines' observations stay with the sheet"
+    job, xyz, ids, lines = _lines_in_a_sheet(tmp_path / "b", "pipe")
+    job.ports = _FixedAnswers([("partition", 0.95)])
+    job._pipe_sheets()
+    (sheet,) = set(job.imap.owner[np.concatenate(lines)].tolist())
+    assert job.imap.instances[sheet].label == "partition"
+    job, xyz, ids, lines = _lines_in_a_sheet(tmp_path / "c", "pipe", round_m=0.02)
+    job.ports = _FixedAnswers([("partition", 0.95)])
+    job._pipe_sheets()
+    assert [set(job.imap.owner[k].tolist()) for k in lines] == [{i} for i in ids], "round pipes side by side stay"
+
+
+def test_an_unknowns_parts_lying_in_one_thin_sheet_are_asked_about_together_and_never_as_pipes(tmp_path):
+    job, xyz, ids, lines = _lines_in_a_sheet(tmp_path, "unknown", one=True)
+    job.ports = _FixedAnswers([("pipe", 0.95)] * 5)
+    job._unknown_parts()
+    assert job.ports.script == [("pipe", 0.95)] * 4, "one question for the sheet"
+    assert set(job.imap.owner[np.concatenate(lines)].tolist()) == {ids[0]}, "the sheet named a pipe: refused"
+    job, xyz, ids, lines = _lines_in_a_sheet(tmp_path / "b", "unknown", one=True)
+    job.ports = _FixedAnswers([("partition", 0.95)])
+    job._unknown_parts()
+    (sheet,) = set(job.imap.owner[np.concatenate(lines)].tolist())
+    assert job.imap.instances[sheet].label == "partition"
+
+
 @pytest.mark.parametrize("converged, settles", [(True, 1), (False, 2)])
 def test_a_job_stopping_with_targets_open_settles_its_instances_once_more_but_a_converged_one_does_not(
         tmp_path, monkeypatch, converged, settles):

@@ -10,6 +10,10 @@ from .lifting import (Evidence, join_sanitary_pieces, merge_compact_fragments, m
                       split_pipes_at_junctions)
 from .settings import DEVICES
 
+SHEET_RMS_M = 0.004
+"""Widest RMS off their common plane (metres) of an unknown's parts taken as the scan lines of one thin sheet: a
+plate's lines fit within 2 mm, parallel pipes side by side 5 mm or more (their round faces)."""
+
 
 class GeometricSteps:
     """The geometric steps of a `SegmentJob` (it provides doc, loop, imap, scene, sim, inputs, trace, _relabel,
@@ -80,6 +84,7 @@ class GeometricSteps:
         if joined:
             self.trace("merge_fragments", f"gave {len(joined)} 'pipes' lying in a partition's plane and touching it to "
                        "that plate (a strip of a screen seen at a grazing angle)", pairs=[list(p) for p in joined])
+        self._pipe_sheets()
         joined = merge_compact_fragments(self.imap, self.scene.xyz)
         if joined:
             self.trace("merge_fragments", f"joined {len(joined)} touching fragments of one compact fixture",
@@ -89,6 +94,39 @@ class GeometricSteps:
             self.trace("merge_fragments", f"joined {len(joined)} small pieces named basin or urinal to the fixture of "
                        "the other kind that they touch and fit (a urinal's rim seen alone and named a basin)",
                        pairs=[list(p) for p in joined])
+
+    def _pipe_sheets(self) -> None:
+        """Pipes lying three or more together in one thin upright sheet (`surfaces.plate_groups`, SHEET_RMS_M) are
+        the scan lines of a plate seen at a grazing angle (a cubicle side seen along its face), not pipes: each
+        sheet is tried as one object (`_candidates`, neither pipe nor surface) and, when the VLM does not name it
+        with confidence, stays one instance whose observations count as unnamed."""
+        from .lifting import Evidence, Instance
+        from .surfaces import SURFACES, plate_groups
+
+        assert self.imap is not None
+        ids = sorted(i for i, inst in self.imap.instances.items() if inst.label == "pipe")
+        sheets = plate_groups(self.scene.xyz, [self.imap.points_of(i) for i in ids], rms_m=SHEET_RMS_M,
+                              group_spread_m=0.1, min_members=3)
+        if not sheets:
+            return
+        tried, kept = self._candidates(sheets, "scan lines of one thin upright sheet, named pipes one by one",
+                                       set(SURFACES) | {"pipe"})
+        unnamed = []
+        for sheet in sheets:
+            owners = sorted({int(o) for o in self.imap.owner[sheet] if o >= 0 and o not in kept})
+            if not owners:
+                continue
+            new = self.imap.next_id
+            self.imap.next_id += 1
+            seen = [e for o in owners for e in self.imap.instances[o].evidence]
+            self.imap.instances[new] = Instance(new, [Evidence(**{**e.to_dict(), "label": "unknown"}) for e in seen])
+            for o in owners:
+                self.imap.owner[self.imap.points_of(o)] = new
+                del self.imap.instances[o]
+            unnamed.append(new)
+        self.trace("merge_fragments", f"{len(sheets)} groups of three or more 'pipes' lay in one thin upright sheet "
+                   f"(a plate's scan lines); the VLM named {len(kept)} as one object, {len(unnamed)} stay unnamed",
+                   candidates=tried, kept=kept, unnamed=unnamed)
 
     def _assemble_pieces(self) -> None:
         """Pieces lying in a window's, door's or light's outline joined to it, openings trimmed to the wall and filled
@@ -318,19 +356,29 @@ class GeometricSteps:
     def _unknown_parts(self) -> None:
         """The parts of an unknown instance standing off the site's surfaces (`surfaces.off_surface_parts`: a pipe
         or a fixture a mask took with the wall or ceiling around it) tried as objects of their own (`_candidates`,
-        not as a surface); the rest stays unknown. An instance is asked about again only when its points changed
-        (doc["unknown_parts"])."""
-        from .surfaces import SURFACES, off_surface_parts
+        not as a surface); the rest stays unknown. Parts that lie three or more together in one thin upright sheet
+        (`surfaces.plate_groups`, SHEET_RMS_M) are the scan lines of a plate seen at a grazing angle, not pipes:
+        they are tried together as one object, neither surface nor pipe, and never one by one. An instance is asked
+        about again only when its points changed (doc["unknown_parts"])."""
+        from .surfaces import SURFACES, off_surface_parts, plate_groups
 
         planes = self._site_planes()
-        groups = []
+        parts = []
         for _, _, idx in self._doubtful_to_ask("unknown_parts", unknown=True):
-            groups.extend(idx[part] for part in off_surface_parts(self.scene.xyz[idx], planes))
-        tried, kept = self._candidates(groups, "a part of an unknown instance standing off the surfaces",
-                                       set(SURFACES))
+            parts.extend(idx[part] for part in off_surface_parts(self.scene.xyz[idx], planes))
+        sheets = plate_groups(self.scene.xyz, parts, rms_m=SHEET_RMS_M, group_spread_m=0.1, min_members=3)
+        in_sheet = np.zeros(len(self.scene.xyz), bool)
+        for sheet in sheets:
+            in_sheet[sheet] = True
+        tried, kept = self._candidates(sheets, "scan lines of one upright sheet inside an unknown instance",
+                                       set(SURFACES) | {"pipe"})
+        more = self._candidates([p for p in parts if not in_sheet[p].any()],
+                                "a part of an unknown instance standing off the surfaces", set(SURFACES))
+        tried, kept = tried + more[0], kept + more[1]
         if tried:
-            self.trace("surfaces", f"{len(tried)} parts of unknown instances stood off the walls, floor and ceiling; "
-                       f"the VLM named {len(kept)} of them with confidence", candidates=tried, kept=kept)
+            self.trace("surfaces", f"{len(tried)} parts of unknown instances stood off the walls, floor and ceiling "
+                       f"({len(sheets)} sheets of scan lines among them); the VLM named {len(kept)} of them with "
+                       "confidence", candidates=tried, kept=kept)
 
     def _hidden_runs(self) -> None:
         """Straight runs standing alone off the surfaces among points a wall, floor or ceiling, an unknown or nobody

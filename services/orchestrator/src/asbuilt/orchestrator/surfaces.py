@@ -173,12 +173,12 @@ def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int 
 
 def plate_groups(xyz: np.ndarray, parts: list[np.ndarray], *, min_points: int = 15, gap_m: float = 0.35,
                  rms_m: float = 0.01, upright_nz: float = 0.2, min_spread_m: float = 0.05,
-                 group_spread_m: float | None = None) -> list[np.ndarray]:
+                 group_spread_m: float | None = None, min_members: int = 2) -> list[np.ndarray]:
     """Point sets (index arrays into xyz (N, 3) metres) grouped where they lie in one upright plate: two within
     gap_m of each other whose points together fit a plane within rms_m (RMS) with a normal within upright_nz of
-    level and spread at least min_spread_m (RMS) across their line (`upright_plate`). Groups of two sets or more
-    and at least min_points points in all, whose points all together spread group_spread_m across their line
-    when that is given (lines close side by side pair up, the plate they make must be wide)."""
+    level and spread at least min_spread_m (RMS) across their line (`upright_plate`). Groups of min_members sets
+    or more and at least min_points points in all, whose points all together spread group_spread_m across their
+    line when that is given (lines close side by side pair up, the plate they make must be wide)."""
     from scipy.spatial import cKDTree
 
     if len(parts) < 2:
@@ -200,7 +200,7 @@ def plate_groups(xyz: np.ndarray, parts: list[np.ndarray], *, min_points: int = 
     out = []
     for members in groups.values():
         idx = np.concatenate([parts[k] for k in members])
-        if len(members) >= 2 and len(idx) >= min_points and (group_spread_m is None or upright_plate(
+        if len(members) >= min_members and len(idx) >= min_points and (group_spread_m is None or upright_plate(
                 xyz[idx], rms_m=rms_m, upright_nz=upright_nz, min_spread_m=group_spread_m) is not None):
             out.append(idx)
     return out
