@@ -524,6 +524,18 @@ def test_a_riser_a_mask_took_with_its_wall_as_a_doubtful_door_is_tried_as_a_pipe
     assert job.doc["weak_runs"] == {str(door): len(job.imap.points_of(door))}
 
 
+def test_a_riser_in_a_door_named_strongly_enough_to_report_but_in_doubt_is_tried_as_a_pipe(tmp_path):
+    job, xyz, door, riser = _riser_with_wall(tmp_path, "door", 0.75)
+    job.ports = _FixedAnswers([("pipe", 0.95)])
+    job._weak_runs(job._site_planes())
+    (pipe,) = set(job.imap.owner[riser].tolist())
+    assert pipe != door and job.imap.instances[pipe].label == "pipe"
+    job, xyz, basin, riser = _riser_with_wall(tmp_path / "b", "basin", 0.75)
+    job.ports = _FixedAnswers([("pipe", 0.95)])
+    job._weak_runs(job._site_planes())
+    assert set(job.imap.owner[riser].tolist()) == {basin}, "only doors, windows and partitions in doubt are asked"
+
+
 def test_the_runs_of_a_door_named_surely_are_not_asked_about(tmp_path):
     job, xyz, door, riser = _riser_with_wall(tmp_path, "door", 0.95)
     job.ports = _FixedAnswers([("pipe", 0.95)])

@@ -314,10 +314,10 @@ class GeometricSteps:
             self.trace("surfaces", f"{len(tried)} patches of the walls and ceiling hold dark slots; the VLM named "
                        f"{len(kept)} a grille", candidates=tried, kept=kept)
 
-    def _doubtful_to_ask(self, memo: str, *, unknown: bool = False):
+    def _doubtful_to_ask(self, memo: str, *, unknown: bool = False, doubtful: tuple[str, ...] = ()):
         """(id, instance, point indices) of the instances named too weakly to report (not a surface, pipe or
-        unknown), or with `unknown` of the unknown instances, whose points changed since a step last asked about
-        them, recorded per step in doc[memo]."""
+        unknown), or named one of `doubtful` under label_prob_min, or with `unknown` of the unknown instances,
+        whose points changed since a step last asked about them, recorded per step in doc[memo]."""
         from .results import too_weak_to_report
         from .surfaces import SURFACES
 
@@ -327,7 +327,9 @@ class GeometricSteps:
             if unknown:
                 if inst.label != "unknown":
                     continue
-            elif inst.label in (*SURFACES, "pipe", "unknown") or not too_weak_to_report(inst, self.loop):
+            elif inst.label in (*SURFACES, "pipe", "unknown") or not (
+                    too_weak_to_report(inst, self.loop)
+                    or (inst.label in doubtful and inst.probability < self.loop.label_prob_min)):
                 continue
             idx = self.imap.points_of(inst_id)
             if asked.get(str(inst_id)) != len(idx):
@@ -816,14 +818,15 @@ class GeometricSteps:
             self._relabel_doubtful_runs(runs)
 
     def _weak_runs(self, planes: np.ndarray) -> None:
-        """Instances named too weakly to report that are a pipe run and the wall behind it (`pipes.run_pieces`: a
-        riser a mask took with the wall as a doubtful door or partition) have their runs tried as pipes on their
-        own points (`_candidates`, from label_prob_min); the rest stays with the instance. An instance is asked
-        about again only when its points changed (doc["weak_runs"])."""
+        """Instances named too weakly to report, and doors, windows and partitions named under label_prob_min, that
+        are a pipe run and the wall behind it (`pipes.run_pieces`: a riser a mask took with the wall as a doubtful
+        door or partition) have their runs tried as pipes on their own points (`_candidates`, from
+        label_prob_min); the rest stays with the instance. An instance is asked about again only when its points
+        changed (doc["weak_runs"])."""
         from .pipes import run_pieces
 
         groups = []
-        for _, _, idx in self._doubtful_to_ask("weak_runs"):
+        for _, _, idx in self._doubtful_to_ask("weak_runs", doubtful=("door", "window", "partition")):
             groups.extend(idx[r] for r in run_pieces(self.scene.xyz[idx], planes)
                           if len(r) >= self.loop.min_instance_points)
         tried, kept = self._candidates(groups, "straight runs in an instance named too weakly to report",
