@@ -113,6 +113,22 @@ def test_a_wall_its_windows_leave_few_points_on_is_a_wall_but_cubicle_fronts_and
         "a wall that holds under 1% of the block (hidden behind cubicles of a large block) is still a wall"
 
 
+def test_a_well_scanned_row_of_cubicle_fronts_below_the_ceiling_is_not_a_wall_but_a_wall_with_windows_is():
+    rng = np.random.default_rng(5)
+    h = 2.7
+    room = [rng.uniform((0, 0, 0), (6, 4, 0), (16000, 3)), rng.uniform((0, 0, h), (6, 4, h), (16000, 3)),
+            rng.uniform((0, 0, 0), (6, 0, h), (4000, 3)), rng.uniform((6, 0, 0), (6, 4, h), (4000, 3))]
+    glazed = rng.uniform((0, 4, 0), (6, 4, h), (4000, 3))
+    glazed = glazed[~((glazed[:, 2] > 0.9) & (glazed[:, 2] < 2.2) & (np.abs(glazed[:, 0] % 2 - 1) < 0.7))]
+    fronts = rng.uniform((1, 2.5, 0.15), (5, 2.5, 2.05), (4000, 3))
+    pts = np.vstack(room + [glazed, fronts])
+    assert any(abs(w[1]) > 0.99 and 2.4 < abs(w[3]) < 2.6 for w in site_walls(pts)), \
+        "without the heights a plane holding over 2% of the block is a wall"
+    walls = site_walls(pts, 0.0, h)
+    assert not any(abs(w[1]) > 0.99 and 2.4 < abs(w[3]) < 2.6 for w in walls), "the fronts stand below the ceiling"
+    assert any(abs(w[1]) > 0.99 and abs(w[3]) > 3.9 for w in walls), "the glazed wall reaches the ceiling"
+
+
 def test_the_far_face_of_a_wall_between_two_rooms_is_a_wall_but_a_leaf_beside_a_wall_is_not():
     h = 3.0
     rooms = [_rect(20000, (0, 9.9), (0, 4), (0, 0)), _rect(20000, (0, 9.9), (0, 4), (h, h)),

@@ -667,7 +667,8 @@ def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float |
     plane holding only low_share..min_share is a wall too when its points reach within reach_m of the floor and
     head_m of the ceiling and it lies apart_m or more from every parallel wall found, or face_m apart from one (the
     other face of a wall between two rooms): a wall its windows leave few points on, where a row of cubicle fronts
-    stands off the floor and a door leaf or pipes lie beside another wall."""
+    stands off the floor and a door leaf or pipes lie beside another wall. Any plane must reach up to the ceiling
+    (`_reaches_ceiling`): a row of cubicle fronts below it holds over 2% of a small block's points."""
     from asbuilt.core.planes import ransac_plane
 
     pts = xyz[np.isfinite(xyz).all(axis=1)]
@@ -682,7 +683,7 @@ def site_walls(xyz: np.ndarray, floor_z: float | None = None, ceiling_z: float |
         plane, inl = ransac_plane(pts, dist_m, seed=k)
         if len(inl) < fewest:
             break
-        upright = abs(float(plane[2])) < 0.2
+        upright = abs(float(plane[2])) < 0.2 and _reaches_ceiling(pts[inl], floor_z, ceiling_z)
         if upright and (len(inl) >= min_share * n0
                         or _lone_wall(plane, pts[inl], walls, floor_z, ceiling_z, reach_m, head_m, apart_m, face_m)):
             walls.append([float(v) for v in plane])
@@ -729,6 +730,18 @@ def walls_beside(walls: np.ndarray, spans: list | None, pts: np.ndarray, margin_
         keep.append(bool(u.max() >= (a if a is not None else -math.inf) - margin_m
                          and u.min() <= (b if b is not None else math.inf) + margin_m))
     return walls[np.asarray(keep, bool)]
+
+
+def _reaches_ceiling(inliers: np.ndarray, floor_z: float | None, ceiling_z: float | None, *, band_m: float = 0.05,
+                     head_m: float = 0.6, share: float = 0.05) -> bool:
+    """Whether a vertical plane's (K, 3) metre inliers reach up to the ceiling as a wall's do: of those clear of the
+    floor and ceiling by band_m, at least `share` lie within head_m of the ceiling (a wall's face 0.08-0.36 of them, a
+    row of cubicle fronts or a door leaf standing below it 0.00-0.03). True when the heights are not known."""
+    if floor_z is None or ceiling_z is None:
+        return True
+    z = inliers[:, 2]
+    mid = z[(z > floor_z + band_m) & (z < ceiling_z - band_m)]
+    return bool(len(mid)) and float((mid > ceiling_z - head_m).mean()) >= share
 
 
 def _lone_wall(plane: np.ndarray, inliers: np.ndarray, walls: list[list[float]], floor_z, ceiling_z,
