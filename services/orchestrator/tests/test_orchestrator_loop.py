@@ -656,6 +656,39 @@ def test_an_unknowns_parts_lying_in_one_thin_sheet_are_asked_about_together_and_
     assert job.imap.instances[sheet].label == "partition"
 
 
+def _unknown_corner(tmp_path, *, side=True):
+    """A job whose scan is the floor and a cubicle row's corner, a front in y = 2 and (with `side`) a side in
+    x = 2 behind it, 0.15-2.0 m up, one instance named unknown: (job, front indices, side indices)."""
+    job, box, cam, events = _job(tmp_path, coverage=0.0)
+    _view_png(job)
+    rng = np.random.default_rng(3)
+    front = rng.uniform((1.0, 2.0, 0.15), (2.0, 2.0, 2.0), (900, 3))
+    back = rng.uniform((2.0, 2.0, 0.15), (2.0, 3.4, 2.0), (1200 if side else 0, 3))
+    floor = box[box[:, 2] < 0.1]
+    xyz = np.vstack([floor, front, back])
+    job._scene = SceneCache(cloud=PointCloud(xyz=xyz, rgb=np.full((len(xyz), 3), 200, np.uint8)))
+    job.imap = InstanceMap(len(xyz))
+    n = len(floor)
+    job.imap.add_observation(np.arange(n, len(xyz)), Evidence(0, 0, 0.9, "unknown", 0.6, len(xyz) - n))
+    return job, np.arange(n, n + len(front)), np.arange(n + len(front), len(xyz))
+
+
+def test_the_plates_of_an_unknown_cubicle_corner_are_tried_as_objects_and_a_single_plate_is_not(tmp_path):
+    job, front, side = _unknown_corner(tmp_path)
+    job.ports = _FixedAnswers([("partition", 0.95), ("partition", 0.95)])
+    job._unknown_plates()
+    owners = [np.bincount(job.imap.owner[k]).argmax() for k in (front, side)]
+    assert all((job.imap.owner[k] == o).mean() > 0.95 for k, o in zip((front, side), owners))
+    assert owners[0] != owners[1] and {job.imap.instances[o].label for o in owners} == {"partition"}
+    job.ports = _FixedAnswers([("partition", 0.95)])
+    job._unknown_plates()
+    assert job.ports.script == [("partition", 0.95)], "asked once per change of its points"
+    job, front, side = _unknown_corner(tmp_path / "b", side=False)
+    job.ports = _FixedAnswers([("partition", 0.95)])
+    job._unknown_plates()
+    assert job.ports.script == [("partition", 0.95)], "one plate alone is not cut out of itself"
+
+
 @pytest.mark.parametrize("converged, settles", [(True, 1), (False, 2)])
 def test_a_job_stopping_with_targets_open_settles_its_instances_once_more_but_a_converged_one_does_not(
         tmp_path, monkeypatch, converged, settles):

@@ -70,6 +70,25 @@ def plates(points: np.ndarray, s: PlateSettings = PlateSettings()) -> list[np.nd
     return out
 
 
+def standing_plates(points: np.ndarray, planes: np.ndarray, *, min_points: int = 100, upright_nz: float = 0.2,
+                    on_plane_m: float = 0.02, whole: float = 0.8) -> list[np.ndarray]:
+    """The upright plates (`plates`, index arrays into the (N, 3) metre points, min_points each) standing off
+    every site plane (P, 4) (median distance over on_plane_m) when the points are more than one plate: two or more
+    of them, or one holding under `whole` of the points (a mask over a cubicle row's corner: two fronts and the
+    side behind them). [] when the points are one plate or none."""
+    from .recut import plane_distance
+
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    found = []
+    for q in plates(points, PlateSettings(min_points=min_points)):
+        n = fit_plane(points[q])[1]
+        if abs(float(n[2])) < upright_nz and float(np.median(plane_distance(points[q], planes))) > on_plane_m:
+            found.append(q)
+    if len(found) >= 2 or (found and len(found[0]) < whole * len(points)):
+        return found
+    return []
+
+
 def hidden_plates(means: np.ndarray, normals: np.ndarray, xyz: np.ndarray, around: np.ndarray, *,
                   margin_m: float = 0.5, hidden_m: float = 0.03, upright: float = 0.3,
                   min_gaussians: int = 60) -> list[np.ndarray]:

@@ -60,6 +60,7 @@ class GeometricSteps:
         self._surface_handover()
         self._surface_grilles()
         self._crop_weak_fixtures()
+        self._unknown_plates()
         self._unknown_parts()
         self._hidden_runs()
         self._free_pieces()
@@ -354,6 +355,25 @@ class GeometricSteps:
             self.trace("surfaces", f"cropped a weakly named {inst.label} to its part off the surface; the VLM "
                        f"{'named it so with confidence' if kept else 'did not confirm it'}", instance=inst_id,
                        candidates=tried, kept=kept)
+
+    def _unknown_plates(self) -> None:
+        """The upright plates standing off the site's surfaces in an unknown instance that is more than one plate
+        (`plates.standing_plates`: a mask over a cubicle row's corner, two fronts and the side behind them, named
+        nothing for its L shape) tried as objects of their own (`_candidates`, neither surface nor pipe); the rest
+        stays unknown. An instance is asked about again only when its points changed (doc["unknown_plates"])."""
+        from .plates import standing_plates
+        from .surfaces import SURFACES
+
+        planes = self._site_planes()
+        groups = []
+        for _, _, idx in self._doubtful_to_ask("unknown_plates", unknown=True):
+            groups.extend(idx[q] for q in standing_plates(self.scene.xyz[idx], planes))
+        tried, kept = self._candidates(groups, "an upright plate of an unknown instance holding several",
+                                       set(SURFACES) | {"pipe"})
+        if tried:
+            self.trace("plates", f"{len(tried)} upright plates stood off the surfaces in unknown instances holding "
+                       f"more than one; the VLM named {len(kept)} of them with confidence", candidates=tried,
+                       kept=kept)
 
     def _unknown_parts(self) -> None:
         """The parts of an unknown instance standing off the site's surfaces (`surfaces.off_surface_parts`: a pipe
