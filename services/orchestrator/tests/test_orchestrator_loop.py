@@ -508,12 +508,17 @@ def _riser_with_wall(tmp_path, label, probability):
     return job, xyz, held, np.arange(n, n + len(riser))
 
 
-def test_a_riser_a_mask_took_with_its_wall_as_a_doubtful_door_is_tried_as_a_pipe_and_asked_about_once(tmp_path):
-    job, xyz, door, riser = _riser_with_wall(tmp_path, "door", 0.5)
+def _answered_pipe(job, riser, held):
+    """Runs the weak-run search with the VLM naming the riser a pipe; asserts the riser leaves `held` as a pipe."""
     job.ports = _FixedAnswers([("pipe", 0.95)])
     job._weak_runs(job._site_planes())
     (pipe,) = set(job.imap.owner[riser].tolist())
-    assert pipe != door and job.imap.instances[pipe].label == "pipe"
+    assert pipe != held and job.imap.instances[pipe].label == "pipe"
+
+
+def test_a_riser_a_mask_took_with_its_wall_as_a_doubtful_door_is_tried_as_a_pipe_and_asked_about_once(tmp_path):
+    job, xyz, door, riser = _riser_with_wall(tmp_path, "door", 0.5)
+    _answered_pipe(job, riser, door)
     assert set(job.imap.owner[riser[-1] + 1:].tolist()) == {door}, "the wall patch stays with the door"
     job, xyz, door, riser = _riser_with_wall(tmp_path / "b", "door", 0.5)
     job.ports = _FixedAnswers([("door", 0.95)])
@@ -526,10 +531,7 @@ def test_a_riser_a_mask_took_with_its_wall_as_a_doubtful_door_is_tried_as_a_pipe
 
 def test_a_riser_in_a_door_named_strongly_enough_to_report_but_in_doubt_is_tried_as_a_pipe(tmp_path):
     job, xyz, door, riser = _riser_with_wall(tmp_path, "door", 0.75)
-    job.ports = _FixedAnswers([("pipe", 0.95)])
-    job._weak_runs(job._site_planes())
-    (pipe,) = set(job.imap.owner[riser].tolist())
-    assert pipe != door and job.imap.instances[pipe].label == "pipe"
+    _answered_pipe(job, riser, door)
     job, xyz, basin, riser = _riser_with_wall(tmp_path / "b", "basin", 0.75)
     job.ports = _FixedAnswers([("pipe", 0.95)])
     job._weak_runs(job._site_planes())
