@@ -124,6 +124,22 @@ def test_a_patch_of_the_ceiling_named_light_goes_back_to_it_and_a_luminaire_prou
     assert dim_lights(framed, flush, rgb) == {}, "a dark frame round a bright diffuser is a luminaire"
 
 
+def test_a_patch_a_little_brighter_than_a_shaded_ceiling_goes_back_to_it_and_a_lit_diffuser_stays():
+    pts, ceiling, light_a, _ = _scene()
+    flush = pts.copy()
+    flush[light_a, 2] = CEILING_Z + RNG.normal(0, 0.003, len(light_a))
+    rgb = np.full((len(pts), 3), 220, np.uint8)
+    shade = np.clip(RNG.normal(220, 15, len(ceiling)), 0, 255).astype(np.uint8)
+    rgb[ceiling] = shade[:, None]
+    rgb[light_a] = np.clip(RNG.normal(223, 15, len(light_a)), 0, 255).astype(np.uint8)[:, None]
+    imap = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
+    ceiling_id, a_id = int(imap.owner[ceiling[0]]), int(imap.owner[light_a[0]])
+    assert dim_lights(imap, flush, rgb) == {a_id: ceiling_id}, "3 levels over a ceiling shaded ±15: a patch of it"
+    rgb[light_a] = np.clip(RNG.normal(240, 8, len(light_a)), 0, 255).astype(np.uint8)[:, None]
+    lit = _map(len(pts), [(ceiling, "ceiling"), (light_a, "light")])
+    assert dim_lights(lit, flush, rgb) == {}, "20 levels over the shaded ceiling: a lit diffuser flush with it"
+
+
 def _upright(x0, x1, z0, z1, y, step=0.03, noise=0.003):
     """Scan points on an upright rectangle in the plane y (metres), x in [x0, x1), z in [z0, z1)."""
     x, z = np.meshgrid(np.arange(x0, x1, step), np.arange(z0, z1, step))

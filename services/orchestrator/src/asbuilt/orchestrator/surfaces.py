@@ -273,16 +273,18 @@ def free_with_pieces(imap, xyz: np.ndarray, clusters: list[np.ndarray], pieces: 
 
 
 def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, float] = (0.05, 0.3),
-               level_m: float = 0.05, min_ring: int = 20, darker: float = 0.5 / 255,
+               level_m: float = 0.05, min_ring: int = 20, darker: float = 0.5 / 255, shading: float = 0.25,
                in_plane_m: float = 0.02) -> dict[int, int]:
     """Luminaires lying in the ceiling's plane and no brighter than the ceiling around them are patches of it: a
     light instance whose median height lies within in_plane_m of that of the ceiling-owned points in the band
     ring_m outside its plan outline and within level_m of its height (at least min_ring of them; a luminaire
     stands proud of the ceiling or is recessed into it, 3-5 cm, while a patch of the ceiling named a light was seen
     up to 1.5 cm under the ceiling points around it), whose median brightness (max of R, G, B in 0..1) is no
-    more than `darker` above the band's and whose brightest tenth is no brighter than the band's either (a lit
-    diffuser flush with the ceiling stays a luminaire), gives its points to the ceiling instance holding most of
-    that band. xyz (N, 3) metres, rgb (N, 3) uint8; returns {light: ceiling}."""
+    more above the band's than the larger of `darker` and `shading` times the band's standard deviation (the
+    ceiling's own shading, 13-20 levels of 255 on a scan: a patch of it is seen 1-3 levels brighter than the band
+    around) and whose brightest tenth is no more above the band's either (a lit diffuser flush with the ceiling
+    stays a luminaire), gives its points to the ceiling instance holding most of that band. xyz (N, 3) metres,
+    rgb (N, 3) uint8; returns {light: ceiling}."""
     ceilings = [i for i, inst in imap.instances.items() if inst.label == "ceiling"]
     on_ceiling = np.nonzero(np.isin(imap.owner, ceilings))[0]
     lights = [i for i, inst in imap.instances.items() if inst.label == "light"]
@@ -301,9 +303,10 @@ def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, f
         band = on_ceiling[(out_by > ring_m[0]) & (out_by < ring_m[1]) & (np.abs(q[:, 2] - z) < level_m)]
         if len(band) < min_ring or abs(float(np.median(xyz[band, 2])) - z) > in_plane_m:
             continue
-        if float(np.median(value[idx])) > float(np.median(value[band])) + darker:
+        margin = max(darker, shading * float(value[band].std()))
+        if float(np.median(value[idx])) > float(np.median(value[band])) + margin:
             continue
-        if float(np.percentile(value[idx], 90)) > float(np.percentile(value[band], 90)) + darker:
+        if float(np.percentile(value[idx], 90)) > float(np.percentile(value[band], 90)) + margin:
             continue
         out[i] = _hand_back(imap, i, idx, band)
     return out
