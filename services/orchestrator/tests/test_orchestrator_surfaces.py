@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_doors, free_clusters, free_with_pieces,
+from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_in_walls, free_clusters, free_with_pieces,
                                            off_surface_candidates, off_surface_parts, plate_groups, plate_rests,
                                            plate_strips, reclaim_off_surface, slotted_patches, trim_to_grilles)
 
@@ -208,9 +208,25 @@ def test_a_door_lying_flat_in_the_wall_face_goes_back_to_the_wall_and_one_set_in
         pts = np.vstack([face[~opening], leaf, frame])
         n_face = int((~opening).sum())
         imap = _map(len(pts), [(np.arange(n_face), "wall"), (np.arange(n_face, len(pts)), "door")])
-        got = flat_doors(imap, pts, walls)
+        got = flat_in_walls(imap, pts, walls)
         assert bool(got) == back, (leaf_y, framed)
         assert (len(set(imap.owner.tolist())) == 1) == back
+
+
+def test_a_partition_lying_in_the_wall_face_goes_back_to_it_and_a_panel_against_the_wall_or_across_it_stays():
+    walls = np.array([[0.0, 1.0, 0.0, 0.0]])
+    face = _upright(0.0, 4.0, 0.0, 2.6, 0.0)
+    strip = (face[:, 0] > 1.0) & (face[:, 0] < 1.3) & (face[:, 2] > 0.3) & (face[:, 2] < 1.8)
+    against = _upright(2.0, 2.9, 0.2, 1.9, 0.025)
+    across = _upright(0.3, 1.8, 0.2, 1.9, 0.0)[:, [1, 0, 2]] + [3.5, 0.0, 0.0]
+    pts = np.vstack([face[~strip], face[strip], against, across])
+    cut = np.cumsum([int((~strip).sum()), int(strip.sum()), len(against), len(across)])
+    imap = _map(len(pts), [(np.arange(cut[0]), "wall"), (np.arange(cut[0], cut[1]), "partition"),
+                           (np.arange(cut[1], cut[2]), "partition"), (np.arange(cut[2], cut[3]), "partition")])
+    wall, strip_id, against_id, across_id = (int(imap.owner[i]) for i in (0, cut[0], cut[1], cut[2]))
+    assert flat_in_walls(imap, pts, walls) == {strip_id: wall}, "only the strip of the wall's own face"
+    assert imap.instances[against_id].label == "partition" and imap.instances[across_id].label == "partition"
+    assert flat_in_walls(imap, pts, walls, labels=("door",)) == {}
 
 
 

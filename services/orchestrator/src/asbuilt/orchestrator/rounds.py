@@ -174,12 +174,12 @@ class GeometricSteps:
     def _cut_branches_and_walls(self) -> None:
         """Runs cut where a thin branch leaves them and where they pass through a wall; stripes on a surface given
         back to it; unknowns labelled again and their cores tried; windows standing on the floor tried whole;
-        fixtures grown; dim lights and flat doors given back; collinear pieces bridged; stubs beyond end valves and
-        plumb columns cut off as pipes."""
+        fixtures grown; dim lights, flat doors and flat partitions given back; collinear pieces bridged; stubs
+        beyond end valves and plumb columns cut off as pipes."""
         from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
         from .recut import grow_fixtures
         from .stubs import stubs_beyond_devices
-        from .surfaces import dim_lights, flat_doors
+        from .surfaces import dim_lights, flat_in_walls
         from .walls import cut_at_walls
 
         assert self.imap is not None
@@ -208,10 +208,10 @@ class GeometricSteps:
         if back:
             self.trace("surfaces", f"gave {len(back)} 'lights' lying in the ceiling's plane, no brighter than the "
                        "ceiling around them, back to the ceiling", pairs=[[k, v] for k, v in back.items()])
-        back = flat_doors(self.imap, self.scene.xyz, self._site_walls())
+        back = flat_in_walls(self.imap, self.scene.xyz, self._site_walls())
         if back:
-            self.trace("surfaces", f"gave {len(back)} 'doors' lying flat in their wall's face (no leaf set back "
-                       "or standing proud, no frame standing out) back to the wall",
+            self.trace("surfaces", f"gave {len(back)} 'doors' and 'partitions' lying flat in their wall's face (no "
+                       "leaf set back or standing proud, no frame standing out) back to the wall",
                        pairs=[[k, v] for k, v in back.items()])
         bridged = bridge_runs(self.imap, self.scene.xyz, planes, known_joints=tees)
         if bridged:

@@ -408,21 +408,23 @@ def _hand_back(imap, inst_id: int, idx: np.ndarray, around: np.ndarray) -> int:
     return host
 
 
-def flat_doors(imap, xyz: np.ndarray, walls: np.ndarray, *, face_m: float = 0.01, relief_m: float = 0.02,
-               relief_share: float = 0.01, min_relief: int = 10, ring_m: float = 0.3) -> dict[int, int]:
-    """Doors lying flat in their wall's face are patches of that wall: a door instance whose points' median
-    distance from the nearest of the (W, 4) wall planes is within face_m and that has fewer than
+def flat_in_walls(imap, xyz: np.ndarray, walls: np.ndarray, *, labels: tuple[str, ...] = ("door", "partition"),
+                  face_m: float = 0.01, relief_m: float = 0.02, relief_share: float = 0.01, min_relief: int = 10,
+                  ring_m: float = 0.3) -> dict[int, int]:
+    """Doors and partitions (`labels`) lying flat in a wall's face are patches of that wall: an instance whose
+    points' median distance from the nearest of the (W, 4) wall planes is within face_m and that has fewer than
     max(min_relief, relief_share of its points) more than relief_m off it (no leaf set back in its frame or
-    standing proud of it, no frame standing out around it) gives its points to the wall instance holding most of
-    the wall's face points within ring_m of the door's box. xyz (N, 3) metres; returns {door: wall}."""
+    standing proud of it, no frame standing out around it; a panel against a wall shows its face 2 cm or more off
+    the wall's) gives its points to the wall instance holding most of the wall's face points within ring_m of its
+    box. xyz (N, 3) metres; returns {instance: wall}."""
     walls = np.asarray(walls, float).reshape(-1, 4)
     faces = [i for i, inst in imap.instances.items() if inst.label == "wall"]
-    doors = [i for i, inst in imap.instances.items() if inst.label == "door"]
-    if not len(walls) or not faces or not doors:
+    held = [i for i, inst in imap.instances.items() if inst.label in labels]
+    if not len(walls) or not faces or not held:
         return {}
     on_wall = np.nonzero(np.isin(imap.owner, faces))[0]
     out: dict[int, int] = {}
-    for i in doors:
+    for i in held:
         idx = imap.points_of(i)
         if not len(idx):
             continue
