@@ -221,12 +221,13 @@ def test_a_partition_lying_in_the_wall_face_goes_back_to_it_and_a_panel_against_
     across = _upright(0.3, 1.8, 0.2, 1.9, 0.0)[:, [1, 0, 2]] + [3.5, 0.0, 0.0]
     pts = np.vstack([face[~strip], face[strip], against, across])
     cut = np.cumsum([int((~strip).sum()), int(strip.sum()), len(against), len(across)])
-    imap = _map(len(pts), [(np.arange(cut[0]), "wall"), (np.arange(cut[0], cut[1]), "partition"),
-                           (np.arange(cut[1], cut[2]), "partition"), (np.arange(cut[2], cut[3]), "partition")])
+    spans = [(np.arange(cut[0]), "wall"), (np.arange(cut[0], cut[1]), "partition"),
+             (np.arange(cut[1], cut[2]), "partition"), (np.arange(cut[2], cut[3]), "partition")]
+    imap = _map(len(pts), spans)
     wall, strip_id, against_id, across_id = (int(imap.owner[i]) for i in (0, cut[0], cut[1], cut[2]))
+    assert flat_in_walls(_map(len(pts), spans), pts, walls, labels=("door",)) == {}, "only the labels asked"
     assert flat_in_walls(imap, pts, walls) == {strip_id: wall}, "only the strip of the wall's own face"
     assert imap.instances[against_id].label == "partition" and imap.instances[across_id].label == "partition"
-    assert flat_in_walls(imap, pts, walls, labels=("door",)) == {}
 
 
 
