@@ -9,6 +9,7 @@ from asbuilt.core.errors import InputError
 from asbuilt.core.features import segment_features
 from asbuilt.core.messages.vlm import DEFAULT_VOCABULARY, LabelMasksTask, check_answer
 from asbuilt.vlm_worker.heuristic import MODEL, HeuristicBackend
+from asbuilt.vlm_worker.rules_labels import category_scores
 
 FLOOR, CEILING = 0.0, 3.0
 WALLS = [[0.0, 1.0, 0.0, -2.0], [1.0, 0.0, 0.0, -4.0]]
@@ -398,3 +399,32 @@ def test_part_of_a_urinal_screen_off_its_wall_is_a_confident_partition_but_a_rev
     assert not _confident(backend, reveal, "partition")
     bowl = _features(ellipsoid(rng, [1.25, 1.8, 0.75], [0.15, 0.18, 0.3], n=300), WHITE)
     assert _label(backend, bowl)[0] != "partition"
+
+
+def scan_line(rng, x, y, z0, z1, step=0.045, noise=0.004):
+    """A plumb line of scan points every `step` metres from z0 to z1 at (x, y): a plate scanned along its edge."""
+    z = np.arange(z0, z1 + 1e-9, step)
+    return np.column_stack([x + rng.normal(0, noise, len(z)), y + rng.normal(0, noise, len(z)), z])
+
+
+def test_a_panel_edge_on_out_in_the_room_is_a_confident_partition_but_a_riser_or_a_leaf_at_a_wall_is_not(backend):
+    rng = np.random.default_rng(41)
+    assert _confident(backend, _features(scan_line(rng, 2.5, 1.0, 0.2, 2.0), (60, 80, 150)), "partition")
+    assert not _confident(backend, _features(scan_line(rng, 2.5, 1.0, 0.2, 1.1), (60, 80, 150)), "partition")
+    riser = _features(cylinder(rng, [3.93, 1.0, 0.2], [3.93, 1.0, 2.0], 0.02, n=200), GREY)
+    assert not _confident(backend, riser, "partition")
+    assert not _confident(backend, _features(scan_line(rng, 2.5, 1.0, 0.0, 2.0), GREY), "partition")
+    assert not _confident(backend, _features(scan_line(rng, 2.5, 1.0, 0.2, 2.9), GREY), "partition")
+    at_wall = _features(scan_line(rng, 2.5, 1.98, 0.2, 1.7), (175, 129, 83))
+    assert not _confident(backend, at_wall, "partition"), "an open door leaf edge-on, its foot unseen"
+
+
+def test_a_narrow_strip_of_a_urinal_screen_is_a_partition_and_a_wide_flat_screen_is_no_pipe(backend):
+    rng = np.random.default_rng(43)
+    strip = _features(plane(rng, [1.0, 2.0 - 0.25, 0.93], [0, 1, 0], [0, 0, 1], 0.11, 0.8, n=20), (200, 200, 205))
+    assert _confident(backend, strip, "partition")
+    lines = np.concatenate([plane(rng, [1.0, 2.0 - 0.28, z], [0, 1, 0], [0, 0, 1], 0.35, 0.01, n=12)
+                            for z in np.arange(0.5, 1.36, 0.09)])
+    screen = _features(lines, (200, 200, 205))
+    assert _label(backend, screen)[0] == "partition"
+    assert category_scores(screen)["pipe"] < 0.05

@@ -207,24 +207,28 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         * across_wall
     )
     # Part of a urinal screen (its lower or wall-side stretch unseen): a flat upright plate across a wall and within
-    # a screen's depth of it, 12-90 cm deep, mounted 0.3-0.7 m up and ending by 1.45 m; no urinal bowl is flat,
+    # a screen's depth of it, 9-90 cm deep, mounted 0.3-0.7 m up and ending by 1.45 m; no urinal bowl is flat,
     # no window reveal ends that low, a cubicle panel stands lower.
     across_near = ramp(angle, 60.0, 75.0) * _near_wall(f, 0.3, 0.45, 0.0) if angle is not None else 0.0
     screen_part = (
-        is_v * flat * trap(vs, 0.4, 0.5, 1.1, 1.3) * trap(hs, 0.1, 0.15, 0.7, 0.9)
+        is_v * flat * trap(vs, 0.4, 0.5, 1.1, 1.3) * trap(hs, 0.06, 0.09, 0.7, 0.9)
         * trap(hf, 0.25, 0.35, 0.65, 0.8) * low(top, 1.4, 1.5) * across_near * (0.0 if on_wall else 1.0)
     )
     # Seen edge-on, a cubicle panel or a urinal screen is a 2-3 cm upright bar ending at its plate's height,
-    # above the floor and well below the ceiling: partial partition evidence, and no pipe. A bar standing a few
+    # above the floor and well below the ceiling: partition evidence, and no pipe. A bar standing a few
     # centimetres off a wall, parallel to it, is a riser on its clips: a panel's edge is either far out in the
-    # room or against the wall it abuts.
+    # room or against the wall it abuts. Seen whole and out in the room (6-12 cm clear of every wall), a panel's
+    # edge (1.5-1.95 m tall, raised 0.1-0.35 m) is as sure as its face: no pipe, door or frame stands free of
+    # floor, ceiling and walls over that height (an open door leaf seen edge-on stands at its wall, its foot
+    # often unseen); a screen's shorter edge, and a panel's at a wall, stay partial evidence.
     upright = 1.0 if f.get("axis_orientation") == "vertical" else 0.0
     stand_off = trap(_get(f, "wall_distance_m"), 0.03, 0.045, 0.15, 0.25) if "wall_distance_m" in f else 0.0
-    edge = upright * low(hs, 0.04, 0.07) * ramp(bc, 0.4, 0.6) * (1.0 - stand_off) * max(
-        trap(hf, 0.05, 0.1, 0.35, 0.5) * trap(vs, 1.2, 1.5, 1.95, 2.1),
-        trap(hf, 0.25, 0.35, 0.65, 0.8) * trap(vs, 0.6, 0.75, 1.1, 1.3),
-    )
-    s["partition"] = max(cubicle, screen, 0.7 * edge, 0.92 * screen_part)
+    in_room = ramp(_get(f, "wall_distance_m"), 0.06, 0.12) if "wall_distance_m" in f else 1.0
+    bar_edge = upright * low(hs, 0.04, 0.07) * ramp(bc, 0.4, 0.6) * (1.0 - stand_off)
+    panel_edge = bar_edge * trap(hf, 0.05, 0.1, 0.35, 0.5) * trap(vs, 1.2, 1.5, 1.95, 2.1)
+    screen_edge = bar_edge * trap(hf, 0.25, 0.35, 0.65, 0.8) * trap(vs, 0.6, 0.75, 1.1, 1.3)
+    edge = max(panel_edge, screen_edge)
+    s["partition"] = max(cubicle, screen, 0.7 * edge, 0.92 * panel_edge * in_room, 0.92 * screen_part)
     not_plate = low(_get(f, "planarity"), 0.85, 0.95)
     # Wall-hung sanitary ware reaches up to its depth off the wall (a urinal bowl ~0.35 m, a basin ~0.5 m), so a
     # view of its front edge alone is still near the wall.
@@ -281,7 +285,12 @@ def category_scores(f: dict[str, Any]) -> dict[str, float]:
         * (1.0 if f.get("touches_pipe") else 0.0) * ramp(bc, 0.04, 0.08) * low(bc, 0.6, 0.9)
     )
     bar = max(max(pipe_fit, section) * ramp(length, 0.05, 0.12), 0.95 * thin_run, 0.95 * drop) * (1.0 - 0.7 * hugs_wall)
-    s["pipe"] = (1.0 - 0.8 * edge) * (1.0 - 0.5 * fixture) * max(bar, 0.6 * service_run)
+    # A very flat plate 6-10 cm wide or more, nearly all its points on one plane, is a screen or a panel, whatever
+    # circle a strip of it fits: the visible arc of a pipe that wide is deeper (a pipe with its hanger rods spans as
+    # wide a plane, but most of its points lie off it, on the pipe's round).
+    wide_plate = (ramp(_get(f, "planarity"), 0.88, 0.95) * ramp(_get(f, "plane_inlier_fraction"), 0.85, 0.95)
+                  * ramp(e2, 0.06, 0.1))
+    s["pipe"] = (1.0 - edge) * (1.0 - wide_plate) * (1.0 - 0.5 * fixture) * max(bar, 0.6 * service_run)
     end_d = _get(f, "pipe_end_distance_m")
     at_end = low(end_d, 0.15, 0.3) if end_d is not None else 0.7
     not_pipe = low(_get(f, "cylindricity"), 0.7, 0.9)
