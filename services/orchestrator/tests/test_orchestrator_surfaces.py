@@ -1,6 +1,6 @@
 """Off-surface hand-over on constructed scan points: a luminaire's rim goes from the ceiling to the luminaire, a
 luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
-scanned as lines far apart, is one free cluster, and so is a plate in strips with the unnamed piece between them;
+scanned as lines far apart, is one free cluster, a panel scanned along its edge is an upright piece, and so is a plate in strips with the unnamed piece between them;
 a sparsely scanned luminaire is a sheet under the ceiling; a "luminaire" in the ceiling's plane and no brighter
 than it is a patch of it; the parts of a mask off the ceiling around them are its fixtures; a grille keeps its slotted
 face and gives the ceiling round it back."""
@@ -12,7 +12,8 @@ import numpy as np
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
 from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_in_walls, free_clusters, free_with_pieces,
                                            off_surface_candidates, off_surface_parts, plate_groups, plate_rests,
-                                           plate_strips, reclaim_off_surface, slotted_patches, trim_to_grilles)
+                                           plate_strips, reclaim_off_surface, slotted_patches, trim_to_grilles,
+                                           upright_pieces)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -312,3 +313,24 @@ def test_lines_close_side_by_side_make_one_plate_only_when_together_they_are_wid
     assert len(group) == 100
     assert plate_groups(pts, parts[:2], min_spread_m=0.02, group_spread_m=0.05) == [], "two lines 8 cm apart: a bar"
     assert plate_groups(pts, parts[:2]) == [], "two lines 8 cm apart spread 4 cm, under the 5 cm a pair needs alone"
+
+
+def test_a_panel_scanned_along_its_edge_is_an_upright_piece_and_a_level_strip_or_a_short_stub_is_not():
+    rng = np.random.default_rng(17)
+    pts, ceiling, light_a, light_b = _scene()
+    z = np.arange(0.2, 2.0, 0.045)
+    edge = np.c_[np.full(len(z), 1.5), np.full(len(z), 1.5), z] + rng.normal(0, 0.003, (len(z), 3))
+    level = np.c_[np.linspace(0.3, 1.3, 30), np.full(30, 2.6), np.full(30, 1.0)] + rng.normal(0, 0.003, (30, 3))
+    stub = np.c_[np.full(20, 2.5), np.full(20, 0.4), np.linspace(1.0, 1.2, 20)] + rng.normal(0, 0.003, (20, 3))
+    big = np.vstack([np.c_[np.full(40, x), np.full(40, 0.3), np.linspace(0.5, 1.3, 40)] for x in (2.0, 2.05)])
+    start = len(pts)
+    pts = np.vstack([pts, edge, level, stub, big])
+    imap = _map(len(pts), [(light_a, "light"), (light_b, "light")])
+    got = upright_pieces(imap, pts, PLANES)
+    assert len(got) == 1 and set(got[0]) == set(range(start, start + len(edge)))
+    imap.add_observation(got[0], Evidence(view=9, mask=0, score=0.8, label="partition", probability=0.95,
+                                          n_points=len(edge)))
+    assert upright_pieces(imap, pts, PLANES) == [], "an owned edge is no free piece"
+    beside = _map(len(pts), [(light_a, "light"), (np.arange(start + 1, start + 4), "partition")])
+    assert upright_pieces(beside, pts, PLANES) == [], "a strip beside an object is a piece of it"
+

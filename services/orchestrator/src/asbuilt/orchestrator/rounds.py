@@ -585,7 +585,8 @@ class GeometricSteps:
         """Clusters of scan points no instance owns are tried as objects of their own (`_candidates`): large ones
         (`surfaces.free_clusters`: a plate no mask covered) as anything but a surface or a pipe, scan lines lying in
         one upright plate together (`_plate_strips`; so are plumb 'pipes' ending in the air, `_floating_bars`), the
-        rest of a partition's plate with it (`_plate_rests`), smaller ones with the doubtful pieces they touch
+        rest of a partition's plate with it (`_plate_rests`), smaller ones standing upright on their own
+        (`_upright_pieces`: a panel seen edge-on) as objects, smaller ones with the doubtful pieces they touch
         (`_free_with_pieces`), then ones touching a pipe
         (`pipes.free_pieces_on_pipes`: a drop or a head every mask left out) as a pipe or a terminal device; those
         still left that hang below a level pipe run are its drops (`pipes.free_drops`)."""
@@ -603,6 +604,7 @@ class GeometricSteps:
         self._plate_strips()
         self._floating_bars()
         self._plate_rests()
+        self._upright_pieces()
         self._free_with_pieces([c for c in clusters if (self.imap.owner[c] < 0).all()])
         groups = free_pieces_on_pipes(self.imap, self.scene.xyz, planes, min_points=self.loop.min_device_points)
         refused = set(self.inputs.vocabulary) - {"pipe", *DEVICES}
@@ -614,6 +616,16 @@ class GeometricSteps:
         if drops:
             self.trace("free_pieces", f"{len(drops)} clusters of free scan points left hang plumb below a level pipe "
                        "run: drops of it, pipes with its evidence", drops=drops)
+
+    def _upright_pieces(self) -> None:
+        """Free clusters too small to try alone that stand upright in one plate or bar clear of every object
+        (`surfaces.upright_pieces`: a cubicle panel or a urinal screen scanned along its edge) are tried
+        (`_try_once`)."""
+        from .surfaces import upright_pieces
+
+        assert self.imap is not None
+        self._try_once("upright_pieces", upright_pieces(self.imap, self.scene.xyz, self._site_planes()),
+                       "free scan points standing upright in one plate", "upright plates of free scan points")
 
     def _plate_strips(self) -> None:
         """Free clusters lying in one upright plate (`surfaces.plate_strips`: a urinal screen scanned in lines too

@@ -162,6 +162,32 @@ def upright_plate(points: np.ndarray, *, rms_m: float = 0.01, upright_nz: float 
     return vt[2] if sv[2] / n <= rms_m and abs(float(vt[2, 2])) < upright_nz and sv[1] / n >= min_spread_m else None
 
 
+def upright_pieces(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int = FREE_WITH_PIECES_MIN,
+                   max_points: int = FREE_ALONE_MIN, min_height_m: float = 0.4, rms_m: float = 0.015,
+                   upright_nz: float = 0.2, clear_m: float = 0.06) -> list[np.ndarray]:
+    """Free clusters (`free_clusters`) of min_points up to max_points (larger ones are tried alone anyway) that
+    stand upright: at least min_height_m tall and lying within rms_m (RMS) of a plane whose normal is within
+    upright_nz of level, a bar seen edge-on included, and clear_m clear of every instance but the surfaces (a
+    cubicle panel or a screen scanned along its edge, too few points for a cluster tried alone; a strip beside an
+    object is a piece of it). xyz (N, 3) metres; planes (P, 4) the site planes; index arrays."""
+    from scipy.spatial import cKDTree
+
+    objects = np.nonzero(np.isin(imap.owner, [i for i, inst in imap.instances.items()
+                                              if inst.label not in SURFACES]))[0]
+    tree = cKDTree(xyz[objects]) if len(objects) else None
+    out = []
+    for c in free_clusters(imap, xyz, planes, min_points=min_points):
+        if len(c) >= max_points:
+            continue
+        pts = xyz[c]
+        if float(np.ptp(pts[:, 2])) < min_height_m or upright_plate(pts, rms_m=rms_m, upright_nz=upright_nz,
+                                                                    min_spread_m=0.0) is None:
+            continue
+        if tree is None or not np.isfinite(tree.query(pts, k=1, distance_upper_bound=clear_m)[0]).any():
+            out.append(c)
+    return out
+
+
 def plate_strips(imap, xyz: np.ndarray, planes: np.ndarray, *, min_cluster: int = 4, min_points: int = 15,
                  gap_m: float = 0.35) -> list[np.ndarray]:
     """Free clusters (`free_clusters` of at least min_cluster points) grouped where they lie in one upright plate
