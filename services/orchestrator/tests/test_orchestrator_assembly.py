@@ -178,6 +178,13 @@ def test_a_pane_set_in_its_opening_is_a_recessed_pane_but_a_door_leaf_or_a_wall_
     assert [sorted(c.tolist()) for c in got] == [list(range(len(pane)))], "the pane nobody held; wall held the rest"
     imap.add_observation(np.arange(len(pane)), Evidence(0, 3, 0.9, "window", 0.95, len(pane)))
     assert recessed_panes(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]), 0.0, 2.6) == [], "a named pane is no candidate"
+    sparse = np.array([[1.0 + x, -0.11 + 0.01 * z, 1.5 + z] for x in np.arange(0.0, 1.0, 0.2)
+                       for z in np.arange(0.0, 0.7, 0.2)])                                    # glazing seen at a slant
+    pts = np.vstack([sparse, face])
+    imap = InstanceMap(len(pts))
+    imap.add_observation(np.arange(len(sparse), len(pts)), Evidence(0, 1, 0.9, "wall", 0.95, len(face)))
+    got = recessed_panes(imap, pts, np.array([[0.0, 1.0, 0.0, 0.0]]), 0.0, 2.6)
+    assert [sorted(c.tolist()) for c in got] == [list(range(len(sparse)))], "a point every 20 cm is one pane"
 
 
 def test_a_window_standing_on_the_floor_is_tried_again_but_one_over_a_sill_or_glazing_to_the_ceiling_is_not():

@@ -231,14 +231,14 @@ def facing_room(walls: np.ndarray, xyz: np.ndarray, *, beyond_m: float = 0.05) -
 
 def recessed_panes(imap, xyz: np.ndarray, walls: np.ndarray, floor_z: float, ceiling_z: float, *,
                    recess_m: float = 0.04, deep_m: float = 0.3, band_m: float = 0.06,
-                   depth_m: tuple[float, float] = (0.06, 0.2), link_m: float = 0.15, min_points: int = 10,
+                   depth_m: tuple[float, float] = (0.06, 0.2), link_m: float = 0.25, min_points: int = 10,
                    sill_m: float = 0.3, head_m: float = 0.1) -> list[np.ndarray]:
     """Clusters (index arrays) of the points a wall instance or nobody holds that lie recessed behind a wall face
     (W, 4, normals into the room: `facing_room`; recess_m..deep_m behind it), from sill_m above the floor to head_m
-    under the ceiling, linked closer than link_m, of min_points at least, whose depth behind the face is one band
-    (10th to 90th percentile within band_m, the median within depth_m): a pane set in its opening that no mask named
-    (the end of a wall meeting it spreads over the wall's whole thickness; a door leaf sits 4-6 cm in). xyz (N, 3)
-    metres."""
+    under the ceiling, linked closer than link_m (glazing lets most pulses through: a pane seen at a slant keeps a
+    point every 15-25 cm), of min_points at least, whose depth behind the face is one band (10th to 90th percentile
+    within band_m, the median within depth_m): a pane set in its opening that no mask named (the end of a wall
+    meeting it spreads over the wall's whole thickness; a door leaf sits 4-6 cm in). xyz (N, 3) metres."""
     from .recut import linked_groups
 
     held = np.isin(imap.owner, [i for i, inst in imap.instances.items() if inst.label == "wall"]) | (imap.owner < 0)
