@@ -1,9 +1,9 @@
 """Off-surface hand-over on constructed scan points: a luminaire's rim goes from the ceiling to the luminaire, a
 luminaire the ceiling swallowed whole becomes a candidate, the ceiling itself stays; a plate no mask covered,
-scanned as lines far apart, is one free cluster, a panel scanned along its edge is an upright piece, and so is a plate in strips with the unnamed piece between them;
-a sparsely scanned luminaire is a sheet under the ceiling; a "luminaire" in the ceiling's plane and no brighter
-than it is a patch of it; the parts of a mask off the ceiling around them are its fixtures; a grille keeps its slotted
-face and gives the ceiling round it back."""
+scanned as lines far apart, is one free cluster, and so is a plate in strips with the unnamed piece between them;
+a panel scanned along its edge is an upright piece; a sparsely scanned luminaire is a sheet under the ceiling; a
+"luminaire" in the ceiling's plane and no brighter than it is a patch of it; the parts of a mask off the ceiling
+around them are its fixtures; a grille keeps its slotted face and gives the ceiling round it back."""
 
 from __future__ import annotations
 
@@ -333,4 +333,3 @@ def test_a_panel_scanned_along_its_edge_is_an_upright_piece_and_a_level_strip_or
     assert upright_pieces(imap, pts, PLANES) == [], "an owned edge is no free piece"
     beside = _map(len(pts), [(light_a, "light"), (np.arange(start + 1, start + 4), "partition")])
     assert upright_pieces(beside, pts, PLANES) == [], "a strip beside an object is a piece of it"
-
