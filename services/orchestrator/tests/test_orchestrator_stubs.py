@@ -1,11 +1,12 @@
-"""The stub between a valve and the wall its main enters, read from free scan points on the main's axis."""
+"""The stub between a valve and the wall its main enters, read from free scan points on the main's axis; the
+elbow by which a run laid along a wall turns into it."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.stubs import stubs_beyond_devices
+from asbuilt.orchestrator.stubs import stubs_beyond_devices, wall_entries
 
 RNG = np.random.default_rng(4)
 
@@ -58,3 +59,43 @@ def test_a_stub_an_unnamed_mask_took_with_the_wall_corner_is_cut_out_of_it_but_a
     imap.owner[225:234] = blob
     imap.instances[blob].evidence[0].label = "light"
     assert stubs_beyond_devices(imap, pts, planes) == [], "a named instance is not an unnamed piece"
+
+
+def _supply(rng, *, riser: bool = True, y: float = 0.056, elbow=((0.335, 0.02), (0.338, 0.036))):
+    """A supply run laid level along the wall y = 0 (its room-side half scanned, radius 1.7 cm, axis y metres off
+    the face) from x = 0.35 to 2.3, the riser it rises into at x = 2.3, the wall's face and the elbow's points
+    (x, y) between the run's free end and the wall; (points, map, run id, elbow indices)."""
+    n, r, z = 120, 0.017, 0.3
+    x = rng.uniform(0.35, 2.3, n)
+    a = rng.uniform(-np.pi / 2, np.pi / 2, n)
+    run = np.c_[x, y + r * np.cos(a), z + r * np.sin(a)]
+    up = np.c_[rng.normal(2.3, 0.004, 40), y + 0.017 + rng.normal(0, 0.002, 40), rng.uniform(0.33, 0.8, 40)]
+    face = np.c_[rng.uniform(0, 2.6, 400), rng.normal(0, 0.002, 400), rng.uniform(0, 1.2, 400)]
+    bend = np.array([[ex, ey, z + 0.004] for ex, ey in elbow]).reshape(-1, 3)
+    pts = np.vstack([run, up, face, bend])
+    imap = InstanceMap(len(pts))
+    rid, _ = imap.add_observation(np.arange(n), Evidence(0, 0, 0.9, "pipe", 0.95, n))
+    if riser:
+        imap.add_observation(np.arange(n, n + 40), Evidence(0, 1, 0.9, "pipe", 0.95, 40))
+    imap.add_observation(np.arange(n + 40, n + 440), Evidence(0, 2, 0.9, "wall", 0.95, 400))
+    return pts, imap, rid, np.arange(n + 440, len(pts))
+
+
+def test_the_points_between_a_runs_free_end_and_the_wall_it_turns_into_are_the_pipe_entering_it():
+    rng = np.random.default_rng(21)
+    wall = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    pts, imap, run, bend = _supply(rng)
+    (entry,) = wall_entries(imap, pts, wall)
+    assert entry["run"] == run and set(entry["points"].tolist()) == set(bend.tolist())
+    pts, imap, run, bend = _supply(rng, elbow=((0.335, 0.003), (0.338, 0.036)))
+    (entry,) = wall_entries(imap, pts, wall)
+    assert entry["points"].tolist() == [bend[1]], "a point on the wall's face stays the wall's"
+
+
+def test_no_entry_at_a_run_meeting_no_other_pipe_off_its_wall_or_with_a_lump_at_its_end():
+    rng = np.random.default_rng(22)
+    wall = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    for kw in ({"riser": False}, {"y": 0.3, "elbow": ((0.335, 0.1), (0.338, 0.2))},
+               {"elbow": tuple((0.33 + 0.004 * k, 0.02 + 0.004 * k) for k in range(6))}):
+        pts, imap, _, _ = _supply(rng, **kw)
+        assert wall_entries(imap, pts, wall) == [], kw

@@ -175,7 +175,7 @@ class GeometricSteps:
         """Runs cut where a thin branch leaves them and where they pass through a wall; stripes on a surface given
         back to it; unknowns labelled again and their cores tried; windows standing on the floor tried whole;
         fixtures grown; dim lights, flat doors and flat partitions given back; collinear pieces bridged; stubs
-        beyond end valves and plumb columns cut off as pipes."""
+        beyond end valves, plumb columns and elbows into walls cut off as pipes."""
         from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
         from .recut import grow_fixtures
         from .stubs import stubs_beyond_devices
@@ -227,6 +227,7 @@ class GeometricSteps:
             self.trace("pipe_runs", f"{len(made)} pipes read from the free points on a run's axis between its "
                        "valve and the wall the run enters", stubs=made)
         self._drop_columns()
+        self._wall_entries()
         self._join_weak_pieces()
 
     def _join_weak_pieces(self) -> None:
@@ -489,6 +490,23 @@ class GeometricSteps:
                        "and the one above it, where they meet seen from above, or standing on a run's end up to the "
                        "ceiling",
                        risers=[int(k) for k, v in made.items() if v == "riser"])
+
+    def _wall_entries(self) -> None:
+        """The elbow by which a run laid along a wall from its riser turns into the wall (`stubs.wall_entries`: the
+        one to four scan points between the run's free end and the wall) becomes a pipe of its own with the run's
+        evidence, recorded in doc["columns"] so that it is reported whatever its size."""
+        from .stubs import wall_entries
+
+        assert self.imap is not None
+        made = self.doc.setdefault("columns", {})
+        entries = wall_entries(self.imap, self.scene.xyz, self._site_planes())
+        for e in entries:
+            e["pipe"] = self.imap.split_off(e["run"], e["points"])
+            made[str(e["pipe"])] = "entry"
+        if entries:
+            self.trace("pipe_runs", f"{len(entries)} runs laid along a wall turn into it at their free end: the "
+                       "points between the end and the wall cut off as the pipe entering it",
+                       entries=[{"run": e["run"], "pipe": e["pipe"], "points": len(e["points"])} for e in entries])
 
     def _column_heads(self, cols: list[dict], made: dict[str, str]) -> tuple[list[int], list[int]]:
         """The heads at the feet of drop columns are tried as terminal devices (`_candidates`, each with its drop

@@ -90,3 +90,80 @@ def stubs_beyond_devices(imap, xyz: np.ndarray, planes: np.ndarray, s: StubSetti
             out.append({"run": int(r), "device": int(v), "pipe": int(new), "points": n})
             free = np.setdiff1d(free, idx[:n])
     return out
+
+
+@dataclass(frozen=True)
+class EntrySettings:
+    """Thresholds of the elbow by which a run along a wall turns into it (metres unless said)."""
+
+    min_run_points: int = 15
+    """Runs looked at have at least this many points."""
+    level_max_dz: float = 0.25
+    """A run laid level: the largest vertical component of its unit axis (a riser's top enters the ceiling)..."""
+    parallel_cos: float = 0.15
+    """...along a wall: its axis within asin(this) of the wall's plane..."""
+    standoff_m: float = 0.08
+    """...and its axis at most its radius + this off the wall's face."""
+    end_m: float = 0.02
+    """The elbow's points lie within the run's radius + this of the run's end along its axis..."""
+    off_m: float = 0.008
+    """...more than the run's radius + this off its axis, on the wall's side of it (the bend behind the run, not
+    the run's own face)..."""
+    beside_m: float = 0.012
+    """...within the run's radius + this of the axis' plane square to the wall (the bend's height)..."""
+    face_m: float = 0.008
+    """...and this far off the wall's face at least (a point on the face is the wall's, out to its range noise)."""
+    clear_m: float = 0.08
+    """The run meets another pipe at its other end (its riser: another pipe's point within its radius + this of
+    the end) and none at this one (a run ending on a tee or elbow of another run)."""
+    max_points: int = 4
+    """Most points of an elbow into the wall: more is something else standing there."""
+
+
+def wall_entries(imap, xyz: np.ndarray, planes: np.ndarray, s: EntrySettings = EntrySettings()) -> list[dict]:
+    """The elbow by which a run laid along a wall (its axis parallel to the wall within its radius + standoff_m of
+    the face) turns into it at an end where no other pipe meets it: the scan points in the gap between the run's
+    end and the wall (`EntrySettings`), that the run, nobody, an unknown or a wall instance holds, 1 to max_points
+    of them. planes (P, 4) the site planes, unit normals; xyz (N, 3) metres. Each is {run, points (index array),
+    wall (4,)}; nothing is changed."""
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    walls = wall_planes(planes)
+    if not len(walls):
+        return []
+    owner = imap.owner
+    counts = np.bincount(owner[owner >= 0], minlength=imap.next_id + 1)
+    pipes = {i for i, inst in imap.instances.items() if inst.label == "pipe"}
+    loose = {i for i, inst in imap.instances.items() if inst.label in ("unknown", "wall")}
+    out: list[dict] = []
+    taken = np.zeros(len(xyz), bool)
+    for r in sorted(i for i in pipes if counts[i] >= s.min_run_points):
+        c, d, t0, t1, radius = pipe_axis(xyz[imap.points_of(r)])
+        if abs(float(d[2])) > s.level_max_dz:
+            continue
+        for w in walls:
+            n, off = w[:3], float(w[:3] @ c + w[3])
+            if abs(float(n @ d)) > s.parallel_cos or not radius < abs(off) <= radius + s.standoff_m:
+                continue
+            inward = -np.sign(off) * n
+            side = np.cross(d, n)
+            side /= max(float(np.linalg.norm(side)), 1e-9)
+            met = [bool(np.isin(owner[np.linalg.norm(xyz - (c + t * d), axis=1) <= radius + s.clear_m],
+                                list(pipes - {r})).any()) for t in (t0, t1)]
+            for t_end, sign, free in ((t0, -1.0, not met[0] and met[1]), (t1, 1.0, not met[1] and met[0])):
+                if not free:
+                    continue
+                e = c + t_end * d
+                rel = xyz - e
+                near = np.linalg.norm(rel, axis=1) <= radius + s.clear_m
+                along = rel @ d * sign
+                into = rel @ inward
+                face = np.abs(xyz @ n + w[3])
+                ok = (owner == r) | (owner < 0) | np.isin(owner, list(loose))
+                sel = (near & ok & ~taken & (np.abs(along) <= radius + s.end_m) & (into > radius + s.off_m)
+                       & (np.abs(rel @ side) <= radius + s.beside_m) & (face >= s.face_m)
+                       & (into < abs(off) + s.face_m))
+                idx = np.flatnonzero(sel)
+                if 1 <= len(idx) <= s.max_points:
+                    taken[idx] = True
+                    out.append({"run": int(r), "points": idx, "wall": w})
+    return out
