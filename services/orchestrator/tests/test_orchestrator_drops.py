@@ -38,7 +38,7 @@ def test_a_drop_below_a_branch_splits_into_the_drop_and_the_head_at_its_free_end
     rng = np.random.default_rng(0)
     run = _run(rng, 0.0, 2.0, 2.6)
     drop = _column(rng, 1.0, 2.55, 2.42)
-    head = _column(rng, 1.0, 2.41, 2.36, step=0.015, spread=0.012)
+    head = _column(rng, 1.0, 2.395, 2.36, step=0.012, spread=0.012)
     pts, imap = _scene([(run, "pipe"), (drop, None), (head, None)])
     cols = drop_columns(imap, pts, CEILING)
     assert len(cols) == 1
@@ -230,18 +230,19 @@ def test_a_drop_a_little_past_the_seen_end_of_its_branch_is_found_but_not_one_fa
     assert set(col["points"].tolist()) == set(range(len(run), len(run) + len(near)))
 
 
-def test_a_drop_seen_as_three_points_is_all_drop_but_a_thin_head_below_a_drop_stays_its_head():
+def test_three_points_over_five_centimetres_are_all_drop_but_the_lowest_of_a_sparse_drop_is_its_thin_head():
     rng = np.random.default_rng(14)
     run = _run(rng, 0.0, 2.0, 2.6)
-    short = _column(rng, 1.0, 2.55, 2.46, spread=0.003)
+    short = _column(rng, 1.0, 2.55, 2.49, step=0.025, spread=0.003)
     pts, imap = _scene([(run, "pipe"), (short, None)])
     (col,) = drop_columns(imap, pts, CEILING)
     assert len(short) == 3 and len(col["head"]) == 0
     assert set(col["drop"].tolist()) == set(range(len(run), len(pts)))
-    thin = _column(rng, 1.0, 2.56, 2.42, step=0.065, spread=0.003)
-    pts, imap = _scene([(run, "pipe"), (thin, None)])
-    (col,) = drop_columns(imap, pts, CEILING)
-    assert col["head"].tolist() == [len(pts) - 1], "two drop points over 6 cm above one head point"
+    for step, top in ((0.04, 2.55), (0.065, 2.56)):
+        thin = _column(rng, 1.0, top, 2.42, step=step, spread=0.003)
+        pts, imap = _scene([(run, "pipe"), (thin, None)])
+        (col,) = drop_columns(imap, pts, CEILING)
+        assert col["head"].tolist() == [len(pts) - 1], f"drop points {step * 100:.1f} cm apart above one head point"
 
 
 def test_a_riser_seen_edge_on_with_scan_lines_six_centimetres_apart_is_one_column():
@@ -256,3 +257,16 @@ def test_a_riser_seen_edge_on_with_scan_lines_six_centimetres_apart_is_one_colum
     pts, imap = _scene([(main, "pipe"), (branch, "pipe"), (sides, None)])
     (col,) = riser_columns(imap, pts)
     assert len(col["points"]) == len(sides), "its two sides, one scan line each, staggered"
+
+
+def test_a_valve_body_under_a_main_is_no_column_and_a_short_column_is_a_drop_without_a_head():
+    rng = np.random.default_rng(16)
+    main = _run(rng, 0.0, 2.0, 2.6, r=0.05)
+    body = _column(rng, 1.0, 2.54, 2.525, step=0.012, spread=0.01)
+    pts, imap = _scene([(main, "pipe"), (body, None)])
+    assert drop_columns(imap, pts, CEILING) == [], "a valve's body 2.5 cm under the main's bottom"
+    run = _run(rng, 0.0, 2.0, 2.6)
+    short = _column(rng, 1.0, 2.56, 2.50, step=0.03, spread=0.003)
+    pts, imap = _scene([(run, "pipe"), (short, None)])
+    (col,) = drop_columns(imap, pts, CEILING)
+    assert len(col["head"]) == 0 and len(col["drop"]) == len(short), "its foot 7.5 cm under the run: no head yet"

@@ -46,12 +46,21 @@ class DropSettings:
     runs on to the floor). One ending on a sprinkler instance is all drop, that instance its head; one whose foot
     lies on another level run (within its radius + beside_m of its axis) is a riser from it, with no head."""
     head_m: float = 0.06
-    """A pendent head's height: the points within this of a column's lowest point are its head."""
+    """A pendent head's height (a head seen apart from its drop fits in it)."""
+    drop_min_m: float = 0.04
+    """A column's lowest point lies this far under the run's lowest surface at least: a drop is 12 cm long at least
+    from its run's axis, while the body of a valve on a main hangs only 2-3 cm under the main."""
+    head_min_m: float = 0.09
+    """A column has a head only when its lowest point lies this far under the run's lowest surface at least (the
+    shortest drop with its head)."""
+    head_cut_m: float = 0.04
+    """The points within this of a column's lowest point are its head: the scan lines on a thin drop lie 3-5 cm
+    apart, so the line a head's height above its lowest point is as often the drop's foot as the head's top."""
     head_gap_m: float = 0.2
     """A head the scan saw apart from its drop (the stretch between unseen) lies plumb under the drop's foot within
     this: a few points (head_max_points) within beside_m of the foot seen from above, ending free themselves."""
     head_max_points: int = 6
-    thin_drop_m: float = 0.05
+    thin_drop_m: float = 0.03
     """Shortest drop seen above a head too thin for the VLM (one or two points) for the drop to name it."""
     small_points: int = 40
     """Instances under this many points (a piece of a drop, a head, an unnamed scrap, a drop that one mask took with
@@ -67,9 +76,10 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     points under a run (`DropSettings`) that nobody or a small instance labelled one of `loose` holds, or that
     hang below the bottom of a level run holding them (two runs meeting at a drop each hold its side next to
     them), linked into columns no wider than a head, hanging from the run and ending free (or on a sprinkler
-    instance). A column two runs share goes to the first. Each is {run, points, drop, head} (index arrays; the
-    head is what lies within head_m of the lowest point, none where the column ends on a sprinkler instance or
-    another run or is too short for a head (`_too_short_for_a_head`), the drop the rest), with t, where its top
+    instance), its lowest point drop_min_m under the run's lowest surface at least. A column two runs share goes to
+    the first. Each is {run, points, drop, head} (index arrays; the head is what lies within head_cut_m of the
+    lowest point, none where the column ends on a sprinkler instance or another run, does not reach head_min_m
+    under the run or is too short for a head (`_too_short_for_a_head`), the drop the rest), with t, where its top
     meets the run along axis (`pipe_axis` of the run: centre, unit direction, t_min, t_max, radius), and named (it
     ends on a sprinkler). xyz (N, 3) metres, z up."""
     from scipy.spatial import cKDTree
@@ -136,10 +146,12 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
             under = np.asarray(tree.query_ball_point(lo - np.array([0, 0, s.free_below_m / 2]),
                                                      s.free_below_m / 2 + s.beside_m), int)
             named = np.isin(owner[under[xyz[under, 2] < lo[2] - 0.01]], heads)
-            if not named.all():
+            depth = bottom - float(lo[2] - (c[2] + float((lo - c) @ d) * d[2]))
+            if not named.all() or depth < s.drop_min_m:
                 continue
             on_run = any(_on_axis(lo, axis, s.beside_m) for other, axis in runs if other != run)
-            head = col[:0] if named.any() or on_run else apart if len(apart) else col[q[:, 2] < lo[2] + s.head_m]
+            head = col[:0] if named.any() or on_run or depth < s.head_min_m else \
+                apart if len(apart) else col[q[:, 2] < lo[2] + s.head_cut_m]
             if _too_short_for_a_head(xyz, col, head, s):
                 head = col[:0]
             taken[col] = True
@@ -156,7 +168,7 @@ def thin_head(xyz: np.ndarray, drop: np.ndarray, head: np.ndarray, s: DropSettin
 
 
 def _too_short_for_a_head(xyz: np.ndarray, col: np.ndarray, head: np.ndarray, s: DropSettings) -> bool:
-    """Whether a column of min_points at least is all drop though head_m took its lowest points: neither the head nor
+    """Whether a column of min_points at least is all drop though head_cut_m took its lowest points: neither the head nor
     the drop above it reaches min_points and no thin head ends a drop (a drop 12-22 cm long seen as three or four
     points, its head unseen or among them)."""
     drop = np.setdiff1d(col, head)
