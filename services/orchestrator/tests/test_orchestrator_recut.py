@@ -730,6 +730,26 @@ def test_a_sparsely_scanned_valve_with_its_rows_6_cm_apart_and_one_near_the_run_
     assert inline_bulges(imap, pts, ceiling, end_margin_m=0.1) == [], "its last row lies 6 cm from the run's end"
 
 
+def test_a_mains_valve_bulges_though_its_handwheel_stands_out_past_the_reach_and_a_plain_main_does_not():
+    from asbuilt.orchestrator.pipes import inline_bulges
+
+    rng = np.random.default_rng(31)
+    ceiling = np.array([[0.0, 0.0, 1.0, -3.0]])
+    main = _pipe([0, 0, 2.5], [2.0, 0, 2.5], r=0.05, step=0.03, lines=7, rng=rng)
+    ang = rng.uniform(-np.pi / 2, np.pi / 2, 40)
+    body = np.column_stack([rng.uniform(0.9, 1.18, 40), 0.09 * np.cos(ang), 2.5 + 0.09 * np.sin(ang)])
+    wheel = np.column_stack([rng.normal(1.04, 0.01, 6), rng.normal(0, 0.01, 6), np.linspace(2.6, 2.69, 6)])
+    pts = np.vstack([main, body, wheel])
+    imap = InstanceMap(len(pts))
+    pipe, _ = imap.add_observation(np.arange(len(pts)), Evidence(0, 0, 0.9, "pipe", 0.95, len(pts)))
+    (found,) = inline_bulges(imap, pts, ceiling)
+    x = pts[found["points"], 0]
+    assert found["instance"] == pipe and 0.85 < x.min() and x.max() < 1.25
+    plain = InstanceMap(len(main))
+    plain.add_observation(np.arange(len(main)), Evidence(0, 0, 0.9, "pipe", 0.95, len(main)))
+    assert inline_bulges(plain, main, ceiling) == [], "the far side of a main seen from one side is no bulge"
+
+
 def test_a_valve_past_a_runs_end_between_it_and_a_stub_nobody_holds_still_bulges():
     from asbuilt.orchestrator.pipes import inline_bulges
 

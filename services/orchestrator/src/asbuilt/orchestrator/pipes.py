@@ -914,8 +914,11 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
     pipe run, min_len_m to max_len_m long and end_margin_m clear of its ends or on its axis up to past_m beyond
     an end (a valve between the run and a short stub that masks left to nobody), where at least min_bulge_points scan
     points (the run's own, free ones, an unknown's or a valve's, off the site's planes (P, 4)) stand between
-    bulge_m beyond the run's radius and reach_m off its axis, and none of them links (link_m) to points standing
-    further out (a branch, a drop, a hanger leaves the run; a device ends beside it). A stretch bridges gaps up to
+    bulge_m beyond the run's radius and reach_m off its axis (`pipe_section_axis`: measured from the run's
+    cross-section circle, not from the centroid of its seen side, off which the far side of the run stands out as
+    far as a valve's body), and none of them links (link_m) to points standing further out, up to beyond_m, that
+    link on to points further out still (a branch, a drop, a hanger leaves the run and goes on; a device ends beside
+    it: the handwheel of a main's valve stands 15-20 cm off its axis). A stretch bridges gaps up to
     gap_m along the axis (a sparse scan leaves 4-8 cm between its points on a valve's body). xyz (N, 3) metres;
     one {"instance", "points", "segment"} per bulge: the scan points of the stretch and bin_m past its ends
     within reach_m of the axis (the run's own there too: the device's body wraps the pipe) and the run's axis as a
@@ -923,10 +926,10 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
     planes = np.asarray(planes, float).reshape(-1, 4)
     loose = [i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve")]
     out = []
-    for inst_id, idx, (c, d, t0, t1, radius) in pipe_runs(imap, xyz, min_points, pipe_axis):
+    for inst_id, idx, (c, d, t0, t1, radius) in pipe_runs(imap, xyz, min_points, pipe_section_axis):
         if t1 - t0 < 2 * end_margin_m + min_len_m:
             continue
-        near = np.nonzero(near_axis_box(xyz, c, d, t0 - past_m, t1 + past_m, reach_m + beyond_m))[0]
+        near = np.nonzero(near_axis_box(xyz, c, d, t0 - past_m, t1 + past_m, reach_m + 2 * beyond_m))[0]
         near = near[(imap.owner[near] < 0) | np.isin(imap.owner[near], loose + [inst_id])]
         near = near[plane_distance(xyz[near], planes) > surface_m] if len(planes) and len(near) else near
         if not len(near):
@@ -940,11 +943,12 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
         if bulge.sum() < min_bulge_points:
             continue
         outer = near[(radial > reach_m) & (radial <= reach_m + beyond_m)]
+        far = near[(radial > reach_m + beyond_m) & (radial <= reach_m + 2 * beyond_m)]
         for lo, hi in _stretches(t[bulge], gap_m):
             if hi - lo < min_len_m or hi - lo > max_len_m:
                 continue
             here = bulge & (t >= lo) & (t <= hi)
-            if here.sum() < min_bulge_points or (len(outer) and _links(xyz[near[here]], xyz[outer], link_m)):
+            if here.sum() < min_bulge_points or _leaves(xyz[near[here]], xyz[outer], xyz[far], link_m):
                 continue
             pts = near[(t >= lo - bin_m) & (t <= hi + bin_m) & (radial <= reach_m)]
             out.append({"instance": inst_id, "points": pts,
@@ -969,6 +973,19 @@ def _stretches(t: np.ndarray, gap_m: float) -> list[tuple[float, float]]:
     starts = np.r_[0, breaks + 1]
     ends = np.r_[breaks, len(ts) - 1]
     return [(float(ts[a]), float(ts[e])) for a, e in zip(starts, ends)]
+
+
+def _leaves(body: np.ndarray, outer: np.ndarray, far: np.ndarray, link_m: float) -> bool:
+    """Whether something leaves a bulge's (K, 3) points: a connected part (link_m) of the (M, 3) points outer that
+    comes within link_m of them links on to the (F, 3) points far (metres)."""
+    from scipy.spatial import cKDTree
+
+    if not len(outer) or not len(far):
+        return False
+    part = connected_parts(outer, link_m)
+    d, _ = cKDTree(body).query(outer, k=1, distance_upper_bound=link_m)
+    touching = np.isin(part, part[np.isfinite(d)])
+    return bool(touching.any()) and _links(outer[touching], far, link_m)
 
 
 def _links(a: np.ndarray, b: np.ndarray, link_m: float) -> bool:
