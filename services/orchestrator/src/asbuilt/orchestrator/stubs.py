@@ -1,6 +1,6 @@
-"""The pipe on the far side of an inline device: a main's last stretch between its valve and the wall it enters,
-scanned so thinly that no mask kept it, read from the free or unnamed scan points on the run's axis beyond the
-device."""
+"""Pipes too thinly scanned for any mask at a run's end: the stretch of a main between its valve and the wall it
+enters, read from the free or unnamed scan points on the run's axis beyond the device, and the elbow by which a run
+laid along a wall turns into it."""
 
 from __future__ import annotations
 
@@ -126,20 +126,26 @@ def wall_entries(imap, xyz: np.ndarray, planes: np.ndarray, s: EntrySettings = E
     end and the wall (`EntrySettings`), that the run, nobody, an unknown or a wall instance holds, 1 to max_points
     of them. planes (P, 4) the site planes, unit normals; xyz (N, 3) metres. Each is {run, points (index array),
     wall (4,)}; nothing is changed."""
+    from scipy.spatial import cKDTree
+
     planes = np.asarray(planes, float).reshape(-1, 4)
     walls = wall_planes(planes)
     if not len(walls):
         return []
     owner = imap.owner
     counts = np.bincount(owner[owner >= 0], minlength=imap.next_id + 1)
-    pipes = {i for i, inst in imap.instances.items() if inst.label == "pipe"}
-    loose = {i for i, inst in imap.instances.items() if inst.label in ("unknown", "wall")}
+    pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
+    ok = (owner < 0) | np.isin(owner, [i for i, inst in imap.instances.items() if inst.label in ("unknown", "wall")])
+    tree = cKDTree(xyz)
     out: list[dict] = []
     taken = np.zeros(len(xyz), bool)
     for r in sorted(i for i in pipes if counts[i] >= s.min_run_points):
         c, d, t0, t1, radius = pipe_axis(xyz[imap.points_of(r)])
         if abs(float(d[2])) > s.level_max_dz:
             continue
+        others = [i for i in pipes if i != r]
+        near = [np.asarray(tree.query_ball_point(c + t * d, radius + s.clear_m), int) for t in (t0, t1)]
+        met = [bool(np.isin(owner[k], others).any()) for k in near]
         for w in walls:
             n, off = w[:3], float(w[:3] @ c + w[3])
             if abs(float(n @ d)) > s.parallel_cos or not radius < abs(off) <= radius + s.standoff_m:
@@ -147,22 +153,15 @@ def wall_entries(imap, xyz: np.ndarray, planes: np.ndarray, s: EntrySettings = E
             inward = -np.sign(off) * n
             side = np.cross(d, n)
             side /= max(float(np.linalg.norm(side)), 1e-9)
-            met = [bool(np.isin(owner[np.linalg.norm(xyz - (c + t * d), axis=1) <= radius + s.clear_m],
-                                list(pipes - {r})).any()) for t in (t0, t1)]
-            for t_end, sign, free in ((t0, -1.0, not met[0] and met[1]), (t1, 1.0, not met[1] and met[0])):
-                if not free:
+            for k, t_end in enumerate((t0, t1)):
+                if met[k] or not met[1 - k]:
                     continue
                 e = c + t_end * d
-                rel = xyz - e
-                near = np.linalg.norm(rel, axis=1) <= radius + s.clear_m
-                along = rel @ d * sign
-                into = rel @ inward
-                face = np.abs(xyz @ n + w[3])
-                ok = (owner == r) | (owner < 0) | np.isin(owner, list(loose))
-                sel = (near & ok & ~taken & (np.abs(along) <= radius + s.end_m) & (into > radius + s.off_m)
-                       & (np.abs(rel @ side) <= radius + s.beside_m) & (face >= s.face_m)
-                       & (into < abs(off) + s.face_m))
-                idx = np.flatnonzero(sel)
+                cand = near[k][(ok[near[k]] | (owner[near[k]] == r)) & ~taken[near[k]]]
+                rel = xyz[cand] - e
+                into, gap = rel @ inward, abs(float(n @ e + w[3]))
+                idx = cand[(np.abs(rel @ d) <= radius + s.end_m) & (into > radius + s.off_m)
+                           & (into <= gap - s.face_m) & (np.abs(rel @ side) <= radius + s.beside_m)]
                 if 1 <= len(idx) <= s.max_points:
                     taken[idx] = True
                     out.append({"run": int(r), "points": idx, "wall": w})
