@@ -921,8 +921,8 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
     it: the handwheel of a main's valve stands 15-20 cm off its axis). A stretch bridges gaps up to
     gap_m along the axis (a sparse scan leaves 4-8 cm between its points on a valve's body). xyz (N, 3) metres;
     one {"instance", "points", "segment"} per bulge: the scan points of the stretch and bin_m past its ends
-    within reach_m of the axis (the run's own there too: the device's body wraps the pipe) and the run's axis as a
-    pipe segment {start, end, radius} for labelling them."""
+    within reach_m of the axis (the run's own there too: the device's body wraps the pipe) and the run as a pipe
+    segment {start, end, radius} for labelling them (`_seen_segment`)."""
     planes = np.asarray(planes, float).reshape(-1, 4)
     loose = [i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve")]
     out = []
@@ -951,8 +951,7 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
             if here.sum() < min_bulge_points or _leaves(xyz[near[here]], xyz[outer], xyz[far], link_m):
                 continue
             pts = near[(t >= lo - bin_m) & (t <= hi + bin_m) & (radial <= reach_m)]
-            out.append({"instance": inst_id, "points": pts,
-                        "segment": {"start": (c + t0 * d).tolist(), "end": (c + t1 * d).tolist(), "radius": radius}})
+            out.append({"instance": inst_id, "points": pts, "segment": _seen_segment(xyz[idx])})
     return out
 
 
@@ -973,6 +972,14 @@ def _stretches(t: np.ndarray, gap_m: float) -> list[tuple[float, float]]:
     starts = np.r_[0, breaks + 1]
     ends = np.r_[breaks, len(ts) - 1]
     return [(float(ts[a]), float(ts[e])) for a, e in zip(starts, ends)]
+
+
+def _seen_segment(points: np.ndarray) -> dict:
+    """A run's (N, 3) metre points as the pipe segment {start, end, radius} a device on it is labelled against: the
+    `pipe_axis` line through its seen side and their median distance from it (the pipe the labeller's thickness rule
+    measures a device against, as for a run's other devices)."""
+    c, d, t0, t1, radius = pipe_axis(points)
+    return {"start": (c + t0 * d).tolist(), "end": (c + t1 * d).tolist(), "radius": radius}
 
 
 def _leaves(body: np.ndarray, outer: np.ndarray, far: np.ndarray, link_m: float) -> bool:
