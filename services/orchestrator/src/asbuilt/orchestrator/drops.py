@@ -168,9 +168,9 @@ def thin_head(xyz: np.ndarray, drop: np.ndarray, head: np.ndarray, s: DropSettin
 
 
 def _too_short_for_a_head(xyz: np.ndarray, col: np.ndarray, head: np.ndarray, s: DropSettings) -> bool:
-    """Whether a column of min_points at least is all drop though head_cut_m took its lowest points: neither the head nor
-    the drop above it reaches min_points and no thin head ends a drop (a drop 12-22 cm long seen as three or four
-    points, its head unseen or among them)."""
+    """Whether a column of min_points at least is all drop though head_cut_m took its lowest points: neither the head
+    nor the drop above it reaches min_points and no thin head ends a drop (a drop 12-22 cm long seen as three or
+    four points, its head unseen or among them)."""
     drop = np.setdiff1d(col, head)
     return (len(col) >= s.min_points and 0 < len(head) < s.min_points and len(drop) < s.min_points
             and not thin_head(xyz, drop, head, s))
