@@ -91,7 +91,7 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
     hanging = np.zeros(len(xyz), bool)
     for run, (c, d, _, _, _) in runs:
         idx = imap.points_of(run)
-        dz = xyz[idx, 2] - (c[2] + ((xyz[idx] - c) @ d) * d[2])
+        dz = _over_axis(xyz[idx], c, d)
         bottoms[run] = float(np.percentile(dz, 5))
         hanging[idx[dz < bottoms[run] - s.below_m]] = True
     ok_mask = (owner < 0) | (small[np.maximum(owner, 0)] & (owner >= 0)) | hanging
@@ -130,7 +130,7 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
         for k in np.unique(comp):
             col = cand[comp == k]
             q = xyz[col]
-            top_dz = float(q[:, 2].max() - (c[2] + float(((q[np.argmax(q[:, 2])] - c) @ d)) * d[2]))
+            top_dz = float(_over_axis(q[np.argmax(q[:, 2])][None], c, d)[0])
             if top_dz < bottom - s.below_m - s.top_gap_m or len(col) < 2:
                 continue
             width = float(np.max(np.ptp(q[:, :2], axis=0)))
@@ -146,7 +146,7 @@ def drop_columns(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, .
             under = np.asarray(tree.query_ball_point(lo - np.array([0, 0, s.free_below_m / 2]),
                                                      s.free_below_m / 2 + s.beside_m), int)
             named = np.isin(owner[under[xyz[under, 2] < lo[2] - 0.01]], heads)
-            depth = bottom - float(lo[2] - (c[2] + float((lo - c) @ d) * d[2]))
+            depth = bottom - float(_over_axis(lo[None], c, d)[0])
             if not named.all() or depth < s.drop_min_m:
                 continue
             on_run = any(_on_axis(lo, axis, s.beside_m) for other, axis in runs if other != run)
@@ -191,6 +191,11 @@ def _one_column_a_drop(cols: list[dict], xyz: np.ndarray, s: DropSettings) -> li
         head = np.concatenate([host["head"], col["head"]])
         host.update(points=pts, drop=np.setdiff1d(pts, head), head=head, named=host["named"] and col["named"])
     return out
+
+
+def _over_axis(p: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(N,) height of (N, 3) metre points over the axis through c along unit d, each at its own place along it."""
+    return p[:, 2] - (c[2] + ((p - c) @ d) * d[2])
 
 
 def _on_axis(p: np.ndarray, axis: tuple, within_m: float) -> bool:
@@ -325,7 +330,7 @@ def end_risers(imap, xyz: np.ndarray, ceiling_z: float, *, loose: tuple[str, ...
     out = []
     for run, (c, d, t0, t1, radius) in _level_runs(imap, xyz, s):
         idx = imap.points_of(run)
-        dz = xyz[idx, 2] - (c[2] + ((xyz[idx] - c) @ d) * d[2])
+        dz = _over_axis(xyz[idx], c, d)
         top = float(np.percentile(dz, 95))
         for t_end, sign in ((t0, -1.0), (t1, 1.0)):
             e = c + t_end * d

@@ -505,12 +505,14 @@ def resegment_pipes(imap, xyz: np.ndarray, planes: np.ndarray | None = None, s: 
     return recut_instances(imap, ids, idx, runs, xyz, attach_m=s.attach_m)
 
 
-def pipe_section_axis(points: np.ndarray, max_radius_m: float = 0.13) -> tuple[np.ndarray, np.ndarray, float, float, float]:
-    """`pipe_axis` of (N, 3) pipe points with the axis moved from the centroid of the seen side to the centre of
-    their cross-section circle when one fits (`robust_circle`): (centre, unit axis, t_min, t_max, radius)."""
+def pipe_section_axis(points: np.ndarray, max_radius_m: float = 0.13,
+                      seen: tuple | None = None) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """`pipe_axis` of (N, 3) pipe points (`seen`, when already fitted) with the axis moved from the centroid of the
+    seen side to the centre of their cross-section circle when one fits (`robust_circle`): (centre, unit axis,
+    t_min, t_max, radius)."""
     from asbuilt.core.features import robust_circle
 
-    c, d, t0, t1, radius = pipe_axis(points)
+    c, d, t0, t1, radius = pipe_axis(points) if seen is None else seen
     uv = _cross_section(points - c, d)
     fit = robust_circle(uv, max_radius_m)
     if fit is None or fit[2].mean() < 0.6:
@@ -926,7 +928,8 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
     planes = np.asarray(planes, float).reshape(-1, 4)
     loose = [i for i, inst in imap.instances.items() if inst.label in ("unknown", "valve")]
     out = []
-    for inst_id, idx, (c, d, t0, t1, radius) in pipe_runs(imap, xyz, min_points, pipe_section_axis):
+    for inst_id, idx, seen in pipe_runs(imap, xyz, min_points, pipe_axis):
+        c, d, t0, t1, radius = pipe_section_axis(xyz[idx], seen=seen)
         if t1 - t0 < 2 * end_margin_m + min_len_m:
             continue
         near = np.nonzero(near_axis_box(xyz, c, d, t0 - past_m, t1 + past_m, reach_m + 2 * beyond_m))[0]
@@ -951,7 +954,7 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
             if here.sum() < min_bulge_points or _leaves(xyz[near[here]], xyz[outer], xyz[far], link_m):
                 continue
             pts = near[(t >= lo - bin_m) & (t <= hi + bin_m) & (radial <= reach_m)]
-            out.append({"instance": inst_id, "points": pts, "segment": _seen_segment(xyz[idx])})
+            out.append({"instance": inst_id, "points": pts, "segment": _seen_segment(seen)})
     return out
 
 
@@ -974,11 +977,11 @@ def _stretches(t: np.ndarray, gap_m: float) -> list[tuple[float, float]]:
     return [(float(ts[a]), float(ts[e])) for a, e in zip(starts, ends)]
 
 
-def _seen_segment(points: np.ndarray) -> dict:
-    """A run's (N, 3) metre points as the pipe segment {start, end, radius} a device on it is labelled against: the
-    `pipe_axis` line through its seen side and their median distance from it (the pipe the labeller's thickness rule
-    measures a device against, as for a run's other devices)."""
-    c, d, t0, t1, radius = pipe_axis(points)
+def _seen_segment(seen: tuple) -> dict:
+    """A run's `pipe_axis` fit (the line through its seen side and its points' median distance from it) as the pipe
+    segment {start, end, radius} a device on it is labelled against (the pipe the labeller's thickness rule measures
+    a device against, as for a run's other devices)."""
+    c, d, t0, t1, radius = seen
     return {"start": (c + t0 * d).tolist(), "end": (c + t1 * d).tolist(), "radius": radius}
 
 
