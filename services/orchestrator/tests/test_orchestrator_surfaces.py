@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from asbuilt.orchestrator.lifting import Evidence, InstanceMap
-from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, flat_in_walls, free_clusters, free_with_pieces,
-                                           off_surface_candidates, off_surface_parts, plate_groups, plate_rests,
-                                           plate_strips, reclaim_off_surface, slotted_patches, trim_to_grilles,
-                                           upright_pieces)
+from asbuilt.orchestrator.surfaces import (ceiling_sheets, dim_lights, fixtures_off_surfaces, flat_in_walls,
+                                           free_clusters, free_with_pieces, off_surface_candidates, off_surface_parts,
+                                           plate_groups, plate_rests, plate_strips, reclaim_off_surface,
+                                           slotted_patches, trim_to_grilles, upright_pieces)
 
 RNG = np.random.default_rng(5)
 CEILING_Z = 2.6
@@ -232,6 +232,25 @@ def test_a_partition_lying_in_the_wall_face_goes_back_to_it_and_a_panel_against_
 
 
 
+def test_the_wall_a_urinals_mask_spilled_onto_goes_back_and_a_patch_of_wall_named_urinal_is_dropped():
+    walls = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    face = _upright(0.0, 3.0, 0.0, 2.6, 0.0)
+    spill = (face[:, 0] > 0.9) & (face[:, 0] < 1.5) & (face[:, 2] > 0.4) & (face[:, 2] < 1.2)
+    patch = (face[:, 0] > 2.0) & (face[:, 0] < 2.5) & (face[:, 2] > 0.4) & (face[:, 2] < 1.0)
+    bowl = _upright(1.0, 1.4, 0.5, 1.1, 0.12)
+    rest = face[~spill & ~patch]
+    pts = np.vstack([rest, face[spill], bowl, face[patch]])
+    cut = np.cumsum([len(rest), int(spill.sum()), len(bowl), int(patch.sum())])
+    spans = [(np.arange(cut[0]), "wall"), (np.arange(cut[0], cut[2]), "urinal"), (np.arange(cut[2], cut[3]), "urinal")]
+    imap = _map(len(pts), spans)
+    wall, urinal, patch_id = (int(imap.owner[i]) for i in (0, cut[0], cut[2]))
+    got = fixtures_off_surfaces(imap, pts, walls)
+    assert got == {urinal: int(spill.sum()), patch_id: int(patch.sum())}
+    assert (imap.owner[cut[0]:cut[1]] == wall).all() and (imap.owner[cut[1]:cut[2]] == urinal).all()
+    assert patch_id not in imap.instances and (imap.owner[cut[2]:] == wall).all()
+    assert fixtures_off_surfaces(imap, pts, walls) == {}, "nothing more on the surface"
+
+
 def test_a_grille_flush_with_the_ceiling_is_found_by_its_dark_slots_but_a_dark_strip_or_a_door_leaf_is_not():
     ceiling = _grid(0, 3, 0, 3, CEILING_Z)
     rgb = np.full((len(ceiling), 3), 235, np.uint8)
@@ -333,3 +352,17 @@ def test_a_panel_scanned_along_its_edge_is_an_upright_piece_and_a_level_strip_or
     assert upright_pieces(imap, pts, PLANES) == [], "an owned edge is no free piece"
     beside = _map(len(pts), [(light_a, "light"), (np.arange(start + 1, start + 4), "partition")])
     assert upright_pieces(beside, pts, PLANES) == [], "a strip beside an object is a piece of it"
+
+
+def test_a_luminaire_hanging_below_the_ceiling_stays_one_though_the_ceiling_took_the_luminaire_round_it():
+    ceiling = _grid(0, 3, 0, 3, CEILING_Z)
+    ceiling = ceiling[~((ceiling[:, 0] > 1.6) & (ceiling[:, 0] < 2.8) & (ceiling[:, 1] > 1.6) & (ceiling[:, 1] < 2.8))]
+    panel = _grid(1.6, 2.8, 1.6, 2.8, CEILING_Z - 0.044)
+    inner = (panel[:, 0] > 1.9) & (panel[:, 0] < 2.5) & (panel[:, 1] > 1.9) & (panel[:, 1] < 2.5)
+    pts = np.vstack([ceiling, panel[~inner], panel[inner]])
+    n_light = int(inner.sum())
+    rgb = np.full((len(pts), 3), 230, np.uint8)
+    spans = [(np.arange(len(pts) - n_light), "ceiling"), (np.arange(len(pts) - n_light, len(pts)), "light")]
+    light = int(_map(len(pts), spans).owner[-1])
+    assert light in dim_lights(_map(len(pts), spans), pts, rgb), "the band round it hangs at its level"
+    assert dim_lights(_map(len(pts), spans), pts, rgb, ceiling_z=CEILING_Z) == {}, "44 mm under the ceiling"

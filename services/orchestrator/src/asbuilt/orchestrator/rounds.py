@@ -179,7 +179,7 @@ class GeometricSteps:
         from .pipes import branch_stubs, bridge_runs, cut_at_branches, stripes_to_surfaces
         from .recut import grow_fixtures
         from .stubs import stubs_beyond_devices
-        from .surfaces import dim_lights, flat_in_walls
+        from .surfaces import dim_lights, fixtures_off_surfaces, flat_in_walls
         from .walls import cut_at_walls
 
         assert self.imap is not None
@@ -204,7 +204,7 @@ class GeometricSteps:
         if grown:
             self.trace("merge_fragments", f"grew {len(grown)} fixtures over the free scan points and small "
                        "pieces beside them", grown=grown)
-        back = dim_lights(self.imap, self.scene.xyz, self.scene.rgb)
+        back = dim_lights(self.imap, self.scene.xyz, self.scene.rgb, ceiling_z=self.doc["site"]["ceiling_z"])
         if back:
             self.trace("surfaces", f"gave {len(back)} 'lights' lying in the ceiling's plane, no brighter than the "
                        "ceiling around them, back to the ceiling", pairs=[[k, v] for k, v in back.items()])
@@ -213,6 +213,11 @@ class GeometricSteps:
             self.trace("surfaces", f"gave {len(back)} 'doors' and 'partitions' lying flat in their wall's face (no "
                        "leaf set back or standing proud, no frame standing out) back to the wall",
                        pairs=[[k, v] for k, v in back.items()])
+        back = fixtures_off_surfaces(self.imap, self.scene.xyz, planes)
+        if back:
+            self.trace("surfaces", f"gave {sum(back.values())} points of {len(back)} urinals and basins lying on a "
+                       "wall or floor plane back to that surface (a wall-hung fixture stands off it)",
+                       fixtures={str(k): v for k, v in back.items()})
         bridged = bridge_runs(self.imap, self.scene.xyz, planes, known_joints=tees)
         if bridged:
             self.trace("merge_fragments", f"joined {len(bridged)} pairs of collinear pipe pieces across the stretch "

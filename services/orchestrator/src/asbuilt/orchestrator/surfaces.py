@@ -300,10 +300,11 @@ def free_with_pieces(imap, xyz: np.ndarray, clusters: list[np.ndarray], pieces: 
 
 def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, float] = (0.05, 0.3),
                level_m: float = 0.05, min_ring: int = 20, darker: float = 0.5 / 255, shading: float = 0.25,
-               in_plane_m: float = 0.02) -> dict[int, int]:
+               in_plane_m: float = 0.02, ceiling_z: float | None = None, proud_m: float = 0.025) -> dict[int, int]:
     """Luminaires lying in the ceiling's plane and no brighter than the ceiling around them are patches of it: a
-    light instance whose median height lies within in_plane_m of that of the ceiling-owned points in the band
-    ring_m outside its plan outline and within level_m of its height (at least min_ring of them; a luminaire
+    light instance whose median height lies within proud_m of the site's ceiling height ceiling_z (m, when given:
+    the band may hold another luminaire the ceiling took) and within in_plane_m of that of the ceiling-owned points
+    in the band ring_m outside its plan outline and within level_m of its height (at least min_ring of them; a luminaire
     stands proud of the ceiling or is recessed into it, 3-5 cm, while a patch of the ceiling named a light was seen
     up to 1.5 cm under the ceiling points around it), whose median brightness (max of R, G, B in 0..1) is no
     more above the band's than the larger of `darker` and `shading` times the band's standard deviation (the
@@ -326,6 +327,8 @@ def dim_lights(imap, xyz: np.ndarray, rgb: np.ndarray, *, ring_m: tuple[float, f
         lo, hi = xyz[idx, :2].min(axis=0), xyz[idx, :2].max(axis=0)
         out_by = np.maximum(np.maximum(lo - q[:, :2], q[:, :2] - hi), 0.0).max(axis=1)
         z = float(np.median(xyz[idx, 2]))
+        if ceiling_z is not None and abs(ceiling_z - z) > proud_m:
+            continue
         band = on_ceiling[(out_by > ring_m[0]) & (out_by < ring_m[1]) & (np.abs(q[:, 2] - z) < level_m)]
         if len(band) < min_ring or abs(float(np.median(xyz[band, 2])) - z) > in_plane_m:
             continue
@@ -422,6 +425,30 @@ def trim_to_grilles(imap, xyz: np.ndarray, rgb: np.ndarray, planes: np.ndarray, 
             continue
         to_nearest_surface(imap, xyz, back, index, reach_m=reach_m, patch=True)
         out[i] = int(len(back))
+    return out
+
+
+def fixtures_off_surfaces(imap, xyz: np.ndarray, planes: np.ndarray, *, labels: tuple[str, ...] = ("urinal", "basin"),
+                          face_m: float = 0.015, min_keep: int = 15, reach_m: float = 0.1) -> dict[int, int]:
+    """A wall-hung fixture (`labels`) stands off the wall it hangs on: its points within face_m of a site plane
+    (P, 4) are the wall or floor its mask spilled onto and go back to the surface beside them
+    (`to_nearest_surface`, a patch); an instance left with fewer than min_keep points was a patch of the surface
+    and is dropped (the rest of its points to nobody). xyz (N, 3) metres; returns {instance: points given back}."""
+    planes = np.asarray(planes, float).reshape(-1, 4)
+    index = surface_index(imap, xyz)
+    out: dict[int, int] = {}
+    for i in [i for i, inst in imap.instances.items() if inst.label in labels]:
+        idx = imap.points_of(i)
+        if not len(idx) or not len(planes):
+            continue
+        on = plane_distance(xyz[idx], planes) <= face_m
+        if not on.any():
+            continue
+        to_nearest_surface(imap, xyz, idx[on], index, reach_m=reach_m, patch=True)
+        out[i] = int(on.sum())
+        if len(idx) - out[i] < min_keep:
+            imap.owner[idx[~on]] = -1
+            del imap.instances[i]
     return out
 
 
