@@ -436,14 +436,14 @@ def test_a_two_point_head_under_a_drop_is_named_by_the_drop_but_a_lone_pair_unde
     assert {e["id"]: e["label"] for e in seg["instances"]}[h] == "sprinkler"
 
 
-def _asked_again(tmp_path, label: str, probability: float, answer):
-    """A job holding one instance of `label` named with `probability`, seen facing the view, whose labeller
-    answers `answer`; (job, instance id)."""
+def _asked_again(tmp_path, label: str, probability: float, answer, radius: float = 0.6):
+    """A job holding one instance of `label` named with `probability` (the box's points within radius m of a
+    point facing the view), whose labeller answers `answer`; (job, instance id)."""
     job, box, cam, events = _job(tmp_path, coverage=0.0)
     _view_png(job)
     facing = cameras.look_at([2.0, 3.5, 1.2], [2.0, 0.0, 1.2], width=96, height=72, fov_deg=80)
     job.doc["views"][0]["camera_cloud"] = camera_dict(facing)
-    idx = _near(box, [2.0, 1.0, 1.2], 0.6)
+    idx = _near(box, [2.0, 1.0, 1.2], radius)
     inst, _ = job.imap.add_observation(idx, Evidence(0, 0, 0.93, label, probability, len(idx)))
     job.ports = _FixedAnswers([answer])
     return job, inst
@@ -464,10 +464,16 @@ def test_a_label_too_weak_to_report_is_asked_again_and_taken_only_when_the_same_
     assert job.ports.asked == [], "asked once while its points stay"
 
 
-@pytest.mark.parametrize("answer,taken", [(("sprinkler", 0.95), True), (("basin", 0.95), True),
-                                          (("window", 0.97), False), (("basin", 0.8), False)])
-def test_an_unnamed_instance_asked_again_takes_only_a_device_or_a_basin_named_sure(tmp_path, answer, taken):
-    job, inst = _asked_again(tmp_path, "unknown", 0.6, answer)
+@pytest.mark.parametrize("answer,radius,taken", [(("sprinkler", 0.95), 0.6, True), (("basin", 0.95), 0.6, True),
+                                                 (("window", 0.97), 0.6, False), (("basin", 0.8), 0.6, False),
+                                                 (("urinal", 0.97), 0.6, True), (("urinal", 0.97), 0.5, False)])
+def test_an_unnamed_instance_asked_again_takes_only_a_device_a_basin_or_a_whole_urinal_named_sure(
+        tmp_path, answer, radius, taken):
+    from asbuilt.orchestrator.rounds import URINAL_MIN_POINTS
+
+    job, inst = _asked_again(tmp_path, "unknown", 0.6, answer, radius)
+    n = len(job.imap.points_of(inst))
+    assert (n >= URINAL_MIN_POINTS) == (radius > 0.55) and n >= job.loop.min_instance_points, n
     job._relabel_unknowns()
     got = job.imap.instances[inst]
     assert (got.label == answer[0]) == taken
@@ -704,3 +710,45 @@ def test_a_job_stopping_with_targets_open_settles_its_instances_once_more_but_a_
     assert calls.count("settle") == settles and calls[-1] == "reason", "the results' graph is reasoned on last"
     assert job.doc["phase"] == "finalize"
     assert any(e["data"].get("step") == "settle" for e in events) == (settles == 2)
+
+
+@pytest.mark.parametrize("z0,tall,apart", [(0.1, 1.8, True), (0.45, 0.88, False)])
+def test_a_seam_parts_two_plates_of_a_cubicle_row_but_not_the_pieces_of_a_low_free_screen(tmp_path, z0, tall, apart):
+    from asbuilt.orchestrator.plates import seam_between
+
+    rng = np.random.default_rng(4)
+
+    def plate(x0, x1, y, step=0.012):
+        x, z = np.meshgrid(np.arange(x0, x1, step), np.arange(z0, z0 + tall, step))
+        return np.c_[x.ravel(), np.full(x.size, y), z.ravel()] + rng.normal(0, 0.004, (x.size, 3))
+
+    a, b, joint = plate(0.0, 0.885, 1.52), plate(0.915, 1.8, 1.52), plate(0.89, 0.91, 1.545)
+    pts = np.vstack([a, b, joint])
+    assert seam_between(a, b, context=joint), "the scan sees into the joint between them"
+    job, _, _, _ = _job(tmp_path, box=pts)
+    job._hidden = []
+    ids = [job.imap.add_observation(idx, Evidence(0, k, 0.9, lab, 0.95, len(idx)))[0] for k, (idx, lab) in enumerate(
+        [(np.arange(len(a)), "partition"), (np.arange(len(a), len(a) + len(b)), "partition"),
+         (np.arange(len(a) + len(b), len(pts)), "unknown")])]
+    assert job._seam_apart(ids[0], ids[1]) == apart
+
+
+def test_before_the_results_a_collar_proud_of_its_run_joins_it_and_a_stub_beside_it_stays(tmp_path):
+    rng = np.random.default_rng(6)
+    ang = np.linspace(-np.pi / 2, np.pi / 2, 5)
+
+    def half_ring(x0, x1, r):
+        tt, aa = np.meshgrid(np.arange(x0, x1, 0.02), ang)
+        return np.c_[tt.ravel(), r * np.cos(aa).ravel(), 2.3 + r * np.sin(aa).ravel()]
+
+    run, collar = half_ring(0.0, 2.0, 0.025), half_ring(0.9, 0.98, 0.06)
+    stub = np.array([[1.5, 0.06, 2.3], [1.52, 0.06, 2.3]])
+    pts = np.vstack([run, collar, stub]) + rng.normal(0, 0.002, (len(run) + len(collar) + 2, 3))
+    job, _, _, events = _job(tmp_path, box=pts)
+    cut = np.cumsum([len(run), len(collar), len(stub)])
+    ids = [job.imap.add_observation(np.arange(a, b), Evidence(0, k, 0.9, "pipe", 0.95, b - a))[0]
+           for k, (a, b) in enumerate(zip([0, *cut[:-1]], cut))]
+    assert len(collar) >= 5
+    job._proud_pipe_pieces()
+    assert (job.imap.owner[: cut[1]] == ids[0]).all() and ids[1] not in job.imap.instances
+    assert (job.imap.owner[cut[1]:] == ids[2]).all(), "a two-point stub is never a run's collar"

@@ -316,6 +316,24 @@ def test_an_unnamed_drop_seen_with_its_head_gives_the_head_as_its_free_lower_end
     assert len(ends) == 1 and (truth[ends[0]] == 2).mean() > 0.8 and (truth[ends[0]] == 2).sum() >= 20
 
 
+def test_a_collar_proud_of_a_run_joins_it_when_asked_but_a_two_point_stub_as_far_off_does_not():
+    run = _pipe([0.0, 0.0, 2.3], [2.0, 0.0, 2.3])
+    collar = _pipe([0.9, 0.0, 2.3], [0.98, 0.0, 2.3], r=0.06, noise=0.002)
+    stub = np.array([[1.5, 0.06, 2.3], [1.52, 0.06, 2.3]])
+    parts = [run, collar, stub]
+    pts = np.vstack(parts)
+    truth = _truth(parts)
+    imap = InstanceMap(len(pts))
+    for k in range(3):
+        idx = np.nonzero(truth == k)[0]
+        imap.add_observation(idx, Evidence(k, 0, 0.9, "pipe", 0.95, len(idx)))
+    run_id, collar_id, stub_id = (int(imap.owner[np.nonzero(truth == k)[0][0]]) for k in range(3))
+    assert len(collar) >= 5
+    assert absorb_pipe_pieces(imap, pts) == [], "3 cm off the circle at most"
+    assert absorb_pipe_pieces(imap, pts, tol_m=0.05, min_points=5) == [(run_id, collar_id)]
+    assert stub_id in imap.instances
+
+
 def test_a_small_piece_on_a_runs_axis_joins_it_and_a_branch_beside_it_does_not():
     run = _pipe([0.0, 0.0, 2.3], [2.0, 0.0, 2.3])
     piece = _pipe([2.05, 0.0, 2.3], [2.13, 0.0, 2.3])

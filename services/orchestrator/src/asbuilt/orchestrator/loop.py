@@ -609,8 +609,11 @@ class SegmentJob(Relabelling, GeometricSteps, OperationPlanning):
     def _settle_again(self) -> dict:
         """Stopping with targets still open: the instances settled once more and reasoned on again for the results
         (a pass's late cuts, such as a run cut where its drop leaves it, open joins and splits its earlier steps
-        make only on the next pass); the stop criteria on that state."""
+        make only on the next pass, and pieces standing proud of their run joined to it); the stop criteria on
+        that state."""
         self._settle_instances()
+        if self.loop.recut_by_geometry:
+            self._proud_pipe_pieces()
         crit = self._criteria(self._reason_and_verify())
         self.trace("settle", "settled the instances once more before the results", round=self.doc["round"], **crit)
         return crit

@@ -278,12 +278,12 @@ def free_drops(imap, xyz: np.ndarray, planes: np.ndarray, *, off_m: float = 0.02
 
 
 def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: float = 0.03, extend_m: float = 0.2,
-                       share: float = 0.8, walls: np.ndarray | None = None) -> list[tuple[int, int]]:
-    """Join small pipe pieces (under max_points, smallest first) to the larger pipe run whose axis holds them: at
-    least `share` of the piece's points within the run's radius + tol_m of its axis and within extend_m beyond its
-    ends (a stretch of one pipe that a mask or a re-cut left on its own), never through one of the (W, 4) walls
-    (`walls.wall_crossings`: the pipe on the wall's far side is another). xyz (N, 3) metres; returns (run, piece)
-    pairs."""
+                       share: float = 0.8, walls: np.ndarray | None = None, min_points: int = 1) -> list[tuple[int, int]]:
+    """Join small pipe pieces (min_points up to under max_points, smallest first) to the larger pipe run whose axis
+    holds them: at least `share` of the piece's points within the run's radius + tol_m of its axis and within
+    extend_m beyond its ends (a stretch of one pipe that a mask or a re-cut left on its own), never through one of
+    the (W, 4) walls (`walls.wall_crossings`: the pipe on the wall's far side is another). xyz (N, 3) metres;
+    returns (run, piece) pairs."""
     walls = np.zeros((0, 4)) if walls is None else np.asarray(walls, float).reshape(-1, 4)
     pipes = [i for i, inst in imap.instances.items() if inst.label == "pipe"]
     size = {i: len(imap.points_of(i)) for i in pipes}
@@ -292,7 +292,7 @@ def absorb_pipe_pieces(imap, xyz: np.ndarray, *, max_points: int = 30, tol_m: fl
         if size[i] >= max_points:
             axes[i] = pipe_axis(xyz[imap.points_of(i)])
     joined = []
-    for i in sorted((i for i in pipes if 0 < size[i] < max_points), key=lambda i: size[i]):
+    for i in sorted((i for i in pipes if max(1, min_points) <= size[i] < max_points), key=lambda i: size[i]):
         idx = imap.points_of(i)
         rel_best, run = share, None
         for j, (c, d, t0, t1, radius) in axes.items():

@@ -15,6 +15,21 @@ SHEET_RMS_M = 0.004
 plate's lines fit within 2 mm, parallel pipes side by side 5 mm or more (their round faces)."""
 
 
+PROUD_PIECE_M = 0.05
+"""Farthest off a run's fitted circle (metres) the points of a pipe piece lie that joins the run before the
+results (pieces mid-job join within 3 cm)."""
+PROUD_PIECE_MIN = 5
+"""Fewest points of such a piece."""
+SCREEN_TOP_M = 1.6
+"""Highest top above the floor (metres) of two partition pieces taken as one free screen whatever seam seems to
+part them (a urinal screen's top stands at 1.3-1.35 m, a cubicle's plates at 1.95-2.15 m)."""
+SCREEN_TALL_M = 1.2
+"""Tallest such a screen (metres; urinal screens stand 0.8-0.9 m tall)."""
+URINAL_MIN_POINTS = 40
+"""Fewest points of an unnamed instance taken as a urinal when labelled again on its own points (a bowl the masks
+named nothing for the wall they took with it; the pieces of a urinal named so were smaller)."""
+
+
 class GeometricSteps:
     """The geometric steps of a `SegmentJob` (it provides doc, loop, imap, scene, sim, inputs, trace, _relabel,
     _candidates, _relabel_record, _site_walls, _site_planes and _gaussians)."""
@@ -95,6 +110,21 @@ class GeometricSteps:
             self.trace("merge_fragments", f"joined {len(joined)} small pieces named basin or urinal to the fixture of "
                        "the other kind that they touch and fit (a urinal's rim seen alone and named a basin)",
                        pairs=[list(p) for p in joined])
+
+    def _proud_pipe_pieces(self) -> None:
+        """Before the results, the pipe pieces of PROUD_PIECE_MIN points or more still apart from their run that lie
+        within PROUD_PIECE_M of its fitted circle (a collar, or the run's far side, seen 2-4 cm proud of the circle
+        fitted to its seen side) join it (`pipes.absorb_pipe_pieces`); only then, when no device search comes
+        after: mid-job such a piece may be a valve's body, and a stub of one or two points entering the wall
+        beside a run is never one."""
+        from .pipes import absorb_pipe_pieces
+
+        assert self.imap is not None
+        joined = absorb_pipe_pieces(self.imap, self.scene.xyz, walls=self._site_walls(), tol_m=PROUD_PIECE_M,
+                                    min_points=PROUD_PIECE_MIN)
+        if joined:
+            self.trace("merge_fragments", f"joined {len(joined)} pipe pieces standing within {PROUD_PIECE_M} m of "
+                       "their run's circle to the run", pairs=[list(p) for p in joined])
 
     def _pipe_sheets(self) -> None:
         """Pipes lying three or more together in one thin upright sheet (`surfaces.plate_groups`, SHEET_RMS_M) are
@@ -814,7 +844,9 @@ class GeometricSteps:
         """Two partition instances with a seam between them, or a plate abutting both, stay two plates; the scan
         points of other instances near them count as seen into a seam, the other partitions near them as plates
         that may abut; two faces of one plate (`plates.two_faces`: each face's points read as seen into a seam of
-        the other) are one. Two pipes on the two sides of a wall they pass through stay two pipes."""
+        the other) are one, and so are two pieces standing together lower than SCREEN_TOP_M and under
+        SCREEN_TALL_M tall (a urinal screen, one free panel; the plates of a cubicle row stand full height). Two
+        pipes on the two sides of a wall they pass through stay two pipes."""
         from .plates import PlateSettings, near_box, seam_between, two_faces
         from .walls import wall_sides
 
@@ -829,6 +861,9 @@ class GeometricSteps:
             return bool(np.bincount(side[:len(ia)]).argmax() != np.bincount(side[len(ia):]).argmax())
         pa, pb = xyz[self.imap.points_of(a)], xyz[self.imap.points_of(b)]
         if two_faces(pa, pb):
+            return False
+        z = np.concatenate([pa[:, 2], pb[:, 2]]) - self.doc["site"]["floor_z"]
+        if z.max() < SCREEN_TOP_M and np.ptp(z) < SCREEN_TALL_M:
             return False
         rest = near_box(xyz, np.vstack([pa, pb]), PlateSettings().seam_behind_m) & (owner != a) & (owner != b)
         others = np.unique(owner[rest & (owner >= 0)])
@@ -939,11 +974,12 @@ class GeometricSteps:
     def _relabel_unknowns(self) -> None:
         """Instances nobody named (every answer 'unknown') are labelled again on their own points once the round's
         re-cuts have settled, measured against the pipes known by then (a sprinkler head seen before its drop
-        was a pipe is 'unknown'); only a terminal device or a basin named with confidence is taken (the other
-        confident answers on such leftovers, window, light or urinal, were mostly pieces of one). Instances other
-        than pipes whose label is too weak to report are asked again too, and the answer taken only when it names
-        the same label with confidence (a partition named with 0.58 from a mask over it and more, 0.97 on its own
-        points). An instance is asked again only when its points changed by more than a fifth."""
+        was a pipe is 'unknown'); only a terminal device, a basin or a urinal of URINAL_MIN_POINTS or more named
+        with confidence is taken (the other confident answers on such leftovers, window or light, and urinals on
+        fewer points, were mostly pieces of one). Instances other than pipes whose label is too weak to report are
+        asked again too, and the answer taken only when it names the same label with confidence (a partition named
+        with 0.58 from a mask over it and more, 0.97 on its own points). An instance is asked again only when its
+        points changed by more than a fifth."""
         from .results import too_weak_to_report
 
         assert self.imap is not None
@@ -968,7 +1004,8 @@ class GeometricSteps:
         for g in self._relabel(ask, "instances nobody named or named too weakly, on their own points against the "
                                "pipes known now"):
             first = was[g["instance"]]
-            wanted = g["label"] in (*DEVICES, "basin") if first == "unknown" else g["label"] == first
+            urinal = g["label"] == "urinal" and asked[str(g["instance"])] >= URINAL_MIN_POINTS
+            wanted = g["label"] in (*DEVICES, "basin") or urinal if first == "unknown" else g["label"] == first
             if not (wanted and g["probability"] >= L.label_prob_min):
                 inst = self.imap.instances[g["instance"]]
                 inst.evidence = inst.evidence[:n_before[inst.id]]
