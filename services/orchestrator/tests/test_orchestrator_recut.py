@@ -316,18 +316,22 @@ def test_an_unnamed_drop_seen_with_its_head_gives_the_head_as_its_free_lower_end
     assert len(ends) == 1 and (truth[ends[0]] == 2).mean() > 0.8 and (truth[ends[0]] == 2).sum() >= 20
 
 
+def _pipe_pieces(parts):
+    """(points, InstanceMap with one pipe instance per part, the instance ids in the parts' order)."""
+    pts = np.vstack(parts)
+    truth = _truth(parts)
+    imap = InstanceMap(len(pts))
+    for k in range(len(parts)):
+        idx = np.nonzero(truth == k)[0]
+        imap.add_observation(idx, Evidence(k, 0, 0.9, "pipe", 0.95, len(idx)))
+    return pts, imap, [int(imap.owner[np.nonzero(truth == k)[0][0]]) for k in range(len(parts))]
+
+
 def test_a_collar_proud_of_a_run_joins_it_when_asked_but_a_two_point_stub_as_far_off_does_not():
     run = _pipe([0.0, 0.0, 2.3], [2.0, 0.0, 2.3])
     collar = _pipe([0.9, 0.0, 2.3], [0.98, 0.0, 2.3], r=0.06, noise=0.002)
     stub = np.array([[1.5, 0.06, 2.3], [1.52, 0.06, 2.3]])
-    parts = [run, collar, stub]
-    pts = np.vstack(parts)
-    truth = _truth(parts)
-    imap = InstanceMap(len(pts))
-    for k in range(3):
-        idx = np.nonzero(truth == k)[0]
-        imap.add_observation(idx, Evidence(k, 0, 0.9, "pipe", 0.95, len(idx)))
-    run_id, collar_id, stub_id = (int(imap.owner[np.nonzero(truth == k)[0][0]]) for k in range(3))
+    pts, imap, (run_id, collar_id, stub_id) = _pipe_pieces([run, collar, stub])
     assert len(collar) >= 5
     assert absorb_pipe_pieces(imap, pts) == [], "3 cm off the circle at most"
     assert absorb_pipe_pieces(imap, pts, tol_m=0.05, min_points=5) == [(run_id, collar_id)]
@@ -338,14 +342,7 @@ def test_a_small_piece_on_a_runs_axis_joins_it_and_a_branch_beside_it_does_not()
     run = _pipe([0.0, 0.0, 2.3], [2.0, 0.0, 2.3])
     piece = _pipe([2.05, 0.0, 2.3], [2.13, 0.0, 2.3])
     branch = _pipe([1.0, 0.05, 2.3], [1.0, 0.13, 2.3])
-    parts = [run, piece, branch]
-    pts = np.vstack(parts)
-    truth = _truth(parts)
-    imap = InstanceMap(len(pts))
-    for k in range(3):
-        idx = np.nonzero(truth == k)[0]
-        imap.add_observation(idx, Evidence(k, 0, 0.9, "pipe", 0.95, len(idx)))
-    run_id, piece_id, branch_id = (int(imap.owner[np.nonzero(truth == k)[0][0]]) for k in range(3))
+    pts, imap, (run_id, piece_id, branch_id) = _pipe_pieces([run, piece, branch])
     assert len(piece) < 30 and len(branch) < 30
     assert absorb_pipe_pieces(imap, pts) == [(run_id, piece_id)]
     assert branch_id in imap.instances and piece_id not in imap.instances
