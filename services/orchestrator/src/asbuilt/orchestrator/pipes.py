@@ -947,11 +947,13 @@ def inline_bulges(imap, xyz: np.ndarray, planes: np.ndarray, *, min_points: int 
             continue
         outer = near[(radial > reach_m) & (radial <= reach_m + beyond_m)]
         far = near[(radial > reach_m + beyond_m) & (radial <= reach_m + 2 * beyond_m)]
+        parts = connected_parts(xyz[outer], link_m) if len(outer) and len(far) else None
         for lo, hi in _stretches(t[bulge], gap_m):
             if hi - lo < min_len_m or hi - lo > max_len_m:
                 continue
             here = bulge & (t >= lo) & (t <= hi)
-            if here.sum() < min_bulge_points or _leaves(xyz[near[here]], xyz[outer], xyz[far], link_m):
+            if here.sum() < min_bulge_points or (
+                    parts is not None and _leaves(xyz[near[here]], xyz[outer], parts, xyz[far], link_m)):
                 continue
             pts = near[(t >= lo - bin_m) & (t <= hi + bin_m) & (radial <= reach_m)]
             out.append({"instance": inst_id, "points": pts, "segment": _seen_segment(seen)})
@@ -985,14 +987,12 @@ def _seen_segment(seen: tuple) -> dict:
     return {"start": (c + t0 * d).tolist(), "end": (c + t1 * d).tolist(), "radius": radius}
 
 
-def _leaves(body: np.ndarray, outer: np.ndarray, far: np.ndarray, link_m: float) -> bool:
-    """Whether something leaves a bulge's (K, 3) points: a connected part (link_m) of the (M, 3) points outer that
-    comes within link_m of them links on to the (F, 3) points far (metres)."""
+def _leaves(body: np.ndarray, outer: np.ndarray, part: np.ndarray, far: np.ndarray, link_m: float) -> bool:
+    """Whether something leaves a bulge's (K, 3) points: a connected part (`part`, the (M,) labels of
+    `connected_parts` at link_m) of the (M, 3) points outer that comes within link_m of them links on to the
+    (F, 3) points far (metres)."""
     from scipy.spatial import cKDTree
 
-    if not len(outer) or not len(far):
-        return False
-    part = connected_parts(outer, link_m)
     d, _ = cKDTree(body).query(outer, k=1, distance_upper_bound=link_m)
     touching = np.isin(part, part[np.isfinite(d)])
     return bool(touching.any()) and _links(outer[touching], far, link_m)
